@@ -1,0 +1,241 @@
+"""The multi-arm world: N UR5 arms of one task, stepped by delta-joint actions at 20 Hz.
+
+Two dynamics modes:
+
+* ``kinematic`` (default): each joint moves by the action clipped to +-``max_joint_step``
+  (0.025 rad per step, 0.5 rad/s: a straight reach of a benchmark task takes a median of 48
+  steps, an expert's detours more, of the 400 allowed).
+* ``position_control`` (Ha et al.): the clipped action sets PyBullet POSITION_CONTROL targets,
+  then 12 physics sub-steps at 240 Hz; collisions are checked at every sub-step.
+
+Criteria (the paper's): an arm is at its target within 0.03 m and 0.1 rad; success is the first
+step at which all arms are at their targets together; any self, ground or arm-arm contact
+(margin 0) at any checked state is a collision. Collision checks use the capsule checker of
+:mod:`dgmap.collision`, whose shapes are exactly the URDF's that PyBullet loads (a test holds
+them equal); :meth:`World.recheck` replays the trajectory through PyBullet's own queries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from dgmap import collision, kinematics, observation, sim, ur5
+from dgmap.tasks import Task
+
+DYNAMICS = ("kinematic", "position_control")
+CONTROL_HZ = 20
+PHYSICS_HZ = 240
+SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Settings of the world; the defaults are the benchmark's."""
+
+    dynamics: str = "kinematic"
+    """'kinematic' (joints move by the clipped delta) or 'position_control' (PyBullet motors)."""
+    max_joint_step: float = 0.025
+    """Radians per 20 Hz step and joint: the clip bound of every action (and its normaliser)."""
+    pos_tolerance: float = 0.03
+    """Metres between EE and target for an arm to count as at its target."""
+    rot_tolerance: float = 0.1
+    """Radians between EE and target orientation (2 arccos |<q_a, q_b>|)."""
+    max_steps: int = 400
+    margin: float = 0.0
+    """Metres: surfaces closer than this count as a collision."""
+
+    def __post_init__(self):
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"unknown dynamics {self.dynamics!r}: expected one of {DYNAMICS}")
+        for name in ("max_joint_step", "pos_tolerance", "rot_tolerance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be at least 1, got {self.max_steps}")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one call of :meth:`World.step` did. Arrays are per arm."""
+
+    executed: np.ndarray
+    """``(N, 6)`` the joint deltas actually executed (after the clip; the demonstration label)."""
+    collision: collision.Collision | None
+    """The first contact during the step (its ``step`` is the sub-step index), or None."""
+    at_target: np.ndarray
+    """``(N,)`` bool after the step."""
+    success: bool
+    """All arms at their targets after the step (and no collision)."""
+    reward: np.ndarray
+    """``(N,)`` Ha et al.'s reward summed over the sub-steps: -0.05 per colliding sub-step for
+    the arms involved, +0.01 per sub-step at target, +1 to every arm when all are there."""
+    done: bool
+    """Collision, success or the step limit."""
+
+
+class World:
+    """A task's arms in a PyBullet scene of their own (an explicit DIRECT client).
+
+    State: ``q`` ``(N, 6)`` radians; ``trajectory`` ``(steps + 1, N, 6)`` of every executed
+    state, so that an episode can be re-checked afterwards.
+    """
+
+    def __init__(self, task: Task, config: WorldConfig = WorldConfig()):
+        self.task, self.config = task, config
+        self.base_poses = task.base_poses
+        self.targets = task.target_eff_poses
+        self.goal_config = task.goal_config if task.goal_config is not None else goal_from_ik(task)
+        self.scene = sim.BulletScene(task.base_poses, gravity=config.dynamics == "position_control")
+        if config.dynamics == "position_control":
+            pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.scene.client)
+        self.reset()
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.base_poses)
+
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Back to the task's start (or to ``q`` ``(N, 6)``), with an empty history."""
+        self.q = np.array(self.task.start_config if q is None else q, dtype=np.float64)
+        self.scene.set_configs(self.q)
+        self.steps = 0
+        self._history = [self.q.copy()]
+        self.last: StepResult | None = None
+
+    @property
+    def trajectory(self) -> np.ndarray:
+        return np.array(self._history)
+
+    # ----------------------------------------------------------------------------------------
+    # Criteria
+
+    def segments(self, q: np.ndarray | None = None) -> np.ndarray:
+        """Capsule end points ``(N, C, 2, 3)`` of state ``q`` (the current one if None)."""
+        return collision.arm_segments(self.q if q is None else q, self.base_poses)
+
+    def at_target(self, q: np.ndarray | None = None) -> np.ndarray:
+        """``(N,)`` whether each arm's EE is within tolerance of its target."""
+        ee = kinematics.ee_pose(self.q if q is None else q, self.base_poses)
+        pos = np.linalg.norm(ee[:, :3] - self.targets[:, :3], axis=-1)
+        rot = kinematics.rotation_distance(ee[:, 3:], self.targets[:, 3:])
+        return (pos <= self.config.pos_tolerance) & (rot <= self.config.rot_tolerance)
+
+    def in_collision(self, q: np.ndarray | None = None) -> collision.Collision | None:
+        return collision.first_collision(self.segments(q)[:, None], self.config.margin)
+
+    # ----------------------------------------------------------------------------------------
+    # Stepping
+
+    def clip(self, delta_q: np.ndarray) -> np.ndarray:
+        """Actions ``(N, 6)`` clipped to the per-step bound."""
+        step = self.config.max_joint_step
+        return np.clip(np.asarray(delta_q, dtype=np.float64), -step, step)
+
+    def step(self, delta_q: np.ndarray) -> StepResult:
+        """Execute one 20 Hz action ``(N, 6)`` (radians) for every arm."""
+        delta_q = np.asarray(delta_q, dtype=np.float64)
+        if delta_q.shape != (self.n_arms, ur5.N_JOINTS):
+            raise ValueError(f"action must have shape ({self.n_arms}, 6), got {delta_q.shape}")
+        if not np.all(np.isfinite(delta_q)):
+            raise ValueError("action contains NaN or infinity")
+        start = self.q.copy()
+        target = np.clip(start + self.clip(delta_q), -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
+        if self.config.dynamics == "kinematic":
+            states = target[None]
+        else:
+            states = self._simulate(target)
+        self.q = states[-1].copy()
+        if self.config.dynamics == "kinematic":
+            self.scene.set_configs(self.q)
+        self.steps += 1
+        self._history.append(self.q.copy())
+
+        reward = np.zeros(self.n_arms)
+        first_hit, at = None, None
+        for k, q in enumerate(states):
+            hit = self.in_collision(q)
+            at = self.at_target(q)
+            reward += 0.01 * at + (1.0 if at.all() else 0.0)
+            if hit is not None:
+                reward[hit.i] -= 0.05
+                if hit.j >= 0 and hit.j != hit.i:
+                    reward[hit.j] -= 0.05
+                if first_hit is None:
+                    first_hit = hit._replace(step=k)
+        success = bool(at.all()) and first_hit is None
+        done = first_hit is not None or success or self.steps >= self.config.max_steps
+        self.last = StepResult(self.q - start, first_hit, at, success, reward, done)
+        return self.last
+
+    def _simulate(self, target: np.ndarray) -> np.ndarray:
+        """Run the physics sub-steps towards ``target`` (N, 6); the joint states after each."""
+        c = self.scene.client
+        for arm, qa in zip(self.scene.arms, target):
+            pb.setJointMotorControlArray(arm, list(range(ur5.N_JOINTS)), pb.POSITION_CONTROL,
+                                         targetPositions=qa.tolist(),
+                                         forces=list(ur5.EFFORT_LIMITS), physicsClientId=c)
+        states = []
+        for _ in range(SUBSTEPS):
+            pb.stepSimulation(physicsClientId=c)
+            states.append(self.scene.joint_positions())
+        return np.array(states)
+
+    # ----------------------------------------------------------------------------------------
+    # Observations
+
+    def _frame(self, q: np.ndarray, i: int, ref: int, layout: str) -> np.ndarray:
+        return observation.arm_observation(q[i], self.base_poses[i], self.targets[i],
+                                           self.base_poses[ref], self.goal_config[i], layout)
+
+    def observe(self, layout: str = "paper") -> np.ndarray:
+        """Every arm's 2-frame observation in its own base frame: ``(N, 2 W)``."""
+        frames = self._history[-observation.N_FRAMES:]
+        per_frame = [np.stack([self._frame(q, i, i, layout) for i in range(self.n_arms)])
+                     for q in frames]
+        return observation.stack_history(per_frame)
+
+    def observe_pair(self, ego: int, other: int, layout: str = "paper") -> np.ndarray:
+        """The dual-arm observation of ``ego`` against ``other`` ``(4 W,)``: per frame, the
+        other arm seen from the ego's base, then the ego; oldest frame first."""
+        if ego == other:
+            raise ValueError("observe_pair needs two different arms")
+        frames = self._history[-observation.N_FRAMES:]
+        per_frame = [np.concatenate([self._frame(q, other, ego, layout),
+                                     self._frame(q, ego, ego, layout)]) for q in frames]
+        return observation.stack_history(per_frame)
+
+    # ----------------------------------------------------------------------------------------
+
+    def recheck(self, margin: float | None = None) -> int | None:
+        """Re-check the executed trajectory with PyBullet's own queries: the first state in
+        collision, or None."""
+        with sim.PyBulletChecker(self.base_poses) as checker:
+            return checker.first_collision_step(self.trajectory,
+                                                self.config.margin if margin is None else margin)
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def goal_from_ik(task: Task) -> np.ndarray:
+    """Goal configurations ``(N, 6)`` for a task given only by target poses: position-only IK
+    seeded at home, as Ha et al.'s generator did (which keeps to its IK branch), then full-pose
+    IK seeded there."""
+    pos, quat = task.target_eff_poses[:, :3], task.target_eff_poses[:, 3:]
+    q, _ = kinematics.solve_ik(pos, task.base_poses)
+    q, ok = kinematics.solve_ik(pos, task.base_poses, q0=q, target_quat=quat, iters=500)
+    if not ok.all():
+        from dgmap.errors import TaskError
+
+        raise TaskError(f"IK found no goal configuration for arms {np.nonzero(~ok)[0].tolist()}",
+                        path=task.id, field="target_eff_poses")
+    return q

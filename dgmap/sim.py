@@ -1,0 +1,108 @@
+"""PyBullet scenes with an explicit client, and the reference collision checker.
+
+Each :class:`BulletScene` owns its own DIRECT client, so several worlds in one process never
+interfere (no global client, unlike many PyBullet helpers). Arms are loaded from the same URDF
+whose capsules the fast checker uses (:mod:`dgmap.ur5`); :class:`PyBulletChecker` answers the same
+questions as :mod:`dgmap.collision` with PyBullet's ``getClosestPoints``, to test it against.
+
+PyBullet link index = our link index - 1 (the base link is -1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+
+from dgmap import ur5
+
+
+class BulletScene:
+    """A PyBullet DIRECT client holding a floor plane and N UR5 arms at ``base_poses`` (N, 7)."""
+
+    def __init__(self, base_poses: np.ndarray, gravity: bool = False):
+        self.client = pb.connect(pb.DIRECT)
+        self.base_poses = np.asarray(base_poses, dtype=np.float64)
+        c = self.client
+        plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        self.floor = pb.createMultiBody(0, plane, physicsClientId=c)
+        self.arms = [
+            pb.loadURDF(ur5.urdf_path(), p[:3].tolist(), p[3:].tolist(), useFixedBase=True,
+                        physicsClientId=c)
+            for p in self.base_poses
+        ]
+        if gravity:
+            pb.setGravity(0, 0, -9.81, physicsClientId=c)
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.arms)
+
+    def set_configs(self, q: np.ndarray) -> None:
+        """Reset every arm's joints to ``q`` ``(N, 6)`` (radians), velocities to zero."""
+        for arm, qa in zip(self.arms, np.asarray(q, dtype=np.float64)):
+            for k in range(ur5.N_JOINTS):
+                pb.resetJointState(arm, k, float(qa[k]), 0.0, physicsClientId=self.client)
+
+    def joint_positions(self) -> np.ndarray:
+        """``(N, 6)`` current joint values."""
+        return np.array([[s[0] for s in pb.getJointStates(a, range(ur5.N_JOINTS),
+                                                         physicsClientId=self.client)]
+                         for a in self.arms])
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may be gone already
+            pass
+
+
+class PyBulletChecker(BulletScene):
+    """Reference collision checks by PyBullet's closest-point queries on the same capsules."""
+
+    def _min_distance(self, body_a, body_b, horizon, link_a=None, link_b=None) -> float:
+        kwargs = {} if link_a is None else {"linkIndexA": link_a}
+        if link_b is not None:
+            kwargs["linkIndexB"] = link_b
+        pts = pb.getClosestPoints(body_a, body_b, horizon, physicsClientId=self.client, **kwargs)
+        return min((p[8] for p in pts), default=np.inf)
+
+    def distances(self, q: np.ndarray, horizon: float = 0.1):
+        """Min surface distances of state ``q`` (N, 6): self (N,), ground (N,), arm-arm (N, N).
+
+        Distances at or above ``horizon`` (metres) come back as inf, as PyBullet only reports
+        pairs closer than that.
+        """
+        self.set_configs(q)
+        n = self.n_arms
+        self_d, ground_d, arm_d = np.full(n, np.inf), np.full(n, np.inf), np.full((n, n), np.inf)
+        for i, arm in enumerate(self.arms):
+            self_d[i] = min(self._min_distance(arm, arm, horizon, a - 1, b - 1)
+                            for a, b in ur5.SELF_LINK_PAIRS)
+            ground_d[i] = min(self._min_distance(arm, self.floor, horizon, link - 1)
+                              for link in sorted({ur5.CAPSULES[c].link for c in ur5.GROUND_CAPSULES}))
+            for j in range(i + 1, n):
+                arm_d[i, j] = arm_d[j, i] = self._min_distance(arm, self.arms[j], horizon)
+        return self_d, ground_d, arm_d
+
+    def in_collision(self, q: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether state ``q`` (N, 6) has any self, ground or arm contact closer than ``margin``."""
+        s, g, a = self.distances(q, horizon=max(margin, 0.0) + 1e-3)
+        return bool(np.any(s < margin) or np.any(g < margin) or np.any(a < margin))
+
+    def first_collision_step(self, trajectory: np.ndarray, margin: float = 0.0) -> int | None:
+        """First step of ``trajectory`` (T, N, 6) in collision, or None: to re-check a record."""
+        for t, q in enumerate(np.asarray(trajectory)):
+            if self.in_collision(q, margin):
+                return t
+        return None

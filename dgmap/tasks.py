@@ -1,0 +1,399 @@
+"""The multi-arm task benchmark of Ha et al. 2020: layouts, difficulty, start/goal sampling, files.
+
+A task is N UR5 arms at fixed base poses, a collision-free start configuration and a goal
+configuration per arm, and each arm's target EE pose (= FK of its goal). Files are one JSON per
+task with Ha et al.'s keys (``base_poses``, ``start_config``, ``goal_config``,
+``target_eff_poses``, ``ur5_count``, ``difficulty``, ``id``) and nested ``[[xyz], [xyzw]]``
+poses; DG-MAP's spellings (``target_eef_poses``, ``arm_count``) load as they are.
+
+Difficulty (Ha et al.): per base i, a 0.05 m grid over [x +- 0.85] x [y +- 0.85] x [0, 0.85);
+volume_i = grid points within 0.85 m of base i, intersection_i = those also within 0.85 m of
+another base; difficulty = max_i intersection_i / volume_i. Buckets: easy [0, 0.35],
+medium (0.35, 0.45], hard (0.45, 0.5].
+
+Layouts: Ha et al.'s random walk (b0 ~ U[-1, 1]^2, b_k = b_{k-1} + s U[-1, 1]^2, all pairwise
+distances > 0.3 m, yaw ~ U[0, 2 pi)) with a step scale s chosen per arm count and bucket
+(:data:`STEP_SCALES`): their s = 1 cannot make an easy, medium or hard layout of 8 arms (the
+difficulty never falls below 0.58), so we widen the walk and keep only layouts whose true
+difficulty lies in the bucket. Each file records the sampler and its scale.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dgmap import collision, kinematics, ur5
+from dgmap.errors import TaskError
+from dgmap.io import atomic_write_json
+
+REACH = 0.85
+"""Metres: the workspace radius used by the difficulty grid and the target sampler."""
+MIN_BASE_DISTANCE = 0.3
+BUCKETS: dict[str, tuple[float, float]] = {
+    "easy": (0.0, 0.35), "medium": (0.35, 0.45), "hard": (0.45, 0.5),
+}
+"""Difficulty buckets as (lo, hi]: easy also takes 0. A layout above 0.5 is in no bucket."""
+SPLITS = ("train", "val", "test")
+"""Seed namespaces: the same seed gives unrelated tasks in different splits."""
+
+# Step scale of the random walk per (arm count, bucket): the smallest scale (the most compact
+# layouts, where arms interact most) whose acceptance is at least half the best one seen over
+# scales 0.75..4, measured with 400 layouts per scale: `python -m dgmap.tasks --calibrate`.
+# Acceptance at the chosen scale: 4% to 63%. Other arm counts use Ha et al.'s plain walk (s = 1).
+STEP_SCALES: dict[tuple[int, str], float] = {
+    (3, "easy"): 2.0, (3, "medium"): 1.0, (3, "hard"): 1.0,
+    (4, "easy"): 2.0, (4, "medium"): 1.25, (4, "hard"): 1.25,
+    (5, "easy"): 2.5, (5, "medium"): 1.5, (5, "hard"): 1.25,
+    (6, "easy"): 2.5, (6, "medium"): 2.0, (6, "hard"): 2.0,
+    (7, "easy"): 3.0, (7, "medium"): 2.0, (7, "hard"): 2.0,
+    (8, "easy"): 3.0, (8, "medium"): 2.5, (8, "hard"): 2.5,
+}
+
+
+def _grid() -> tuple[np.ndarray, np.ndarray]:
+    xy = np.arange(-REACH, REACH + 1e-9, 0.05)
+    z = np.arange(0.0, REACH - 1e-9, 0.05)
+    g = np.stack(np.meshgrid(xy, xy, z, indexing="ij"), -1).reshape(-1, 3)
+    return g, g[np.linalg.norm(g, axis=-1) < REACH]
+
+
+_GRID, _GRID_IN = _grid()
+
+
+def difficulty(base_xy: np.ndarray) -> float:
+    """Ha et al.'s difficulty of a layout: base positions ``(N, 2)`` or ``(N, 3)`` (metres).
+
+    Only points within reach of base i count (the volume), so the grid is cut to them once;
+    a point is in the intersection when it is within reach of any other base too.
+    """
+    b = np.asarray(base_xy, dtype=np.float64)[:, :2]
+    n = len(b)
+    if n < 2:
+        return 0.0
+    best = 0.0
+    for i in range(n):
+        others = [j for j in range(n) if j != i and np.linalg.norm(b[j] - b[i]) < 2 * REACH]
+        if not others:
+            continue
+        shared = np.zeros(len(_GRID_IN), dtype=bool)
+        for j in others:
+            off = np.array([*(b[i] - b[j]), 0.0])
+            shared |= np.linalg.norm(_GRID_IN + off, axis=-1) < REACH
+        best = max(best, shared.sum() / len(_GRID_IN))
+    return float(best)
+
+
+def bucket_of(d: float) -> str | None:
+    """Name of the bucket that difficulty ``d`` falls in, or None above 0.5."""
+    for name, (lo, hi) in BUCKETS.items():
+        if (lo < d or (name == "easy" and d >= lo)) and d <= hi:
+            return name
+    return None
+
+
+def _bucket_range(name: str) -> tuple[float, float]:
+    if name not in BUCKETS:
+        raise TaskError(f"unknown difficulty {name!r}: expected one of {', '.join(BUCKETS)}",
+                        field="difficulty")
+    return BUCKETS[name]
+
+
+# --------------------------------------------------------------------------------------------
+# The task
+
+
+@dataclass(frozen=True)
+class Task:
+    """One benchmark task for N arms. Arrays: poses ``(N, 7)`` (xyz, xyzw), configs ``(N, 6)``."""
+
+    id: str
+    base_poses: np.ndarray
+    start_config: np.ndarray
+    goal_config: np.ndarray | None
+    target_eff_poses: np.ndarray
+    difficulty: float
+    sampler: dict = field(default_factory=dict)
+    start_in_collision: bool = False
+    """Only for foreign files: our capsule model finds the start in collision (see load_task)."""
+
+    @property
+    def n_arms(self) -> int:
+        return len(self.base_poses)
+
+    @property
+    def bucket(self) -> str | None:
+        return bucket_of(self.difficulty)
+
+    def to_json(self) -> dict:
+        def pose_list(poses):
+            return [[p[:3].tolist(), p[3:].tolist()] for p in poses]
+
+        out = {
+            "id": self.id, "ur5_count": self.n_arms, "difficulty": self.difficulty,
+            "base_poses": pose_list(self.base_poses), "start_config": self.start_config.tolist(),
+            "goal_config": None if self.goal_config is None else self.goal_config.tolist(),
+            "target_eff_poses": pose_list(self.target_eff_poses),
+        }
+        if self.sampler:
+            out["sampler"] = self.sampler
+        return out
+
+
+def save_task(task: Task, folder: str | Path) -> Path:
+    """Write ``task`` as ``folder/<id>.json`` atomically; returns the path."""
+    path = Path(folder) / f"{task.id}.json"
+    atomic_write_json(path, task.to_json())
+    return path
+
+
+_ALIASES = {"target_eef_poses": "target_eff_poses", "arm_count": "ur5_count"}
+
+
+def _array(raw: dict, key: str, shape: tuple[int, ...], path: str) -> np.ndarray:
+    try:
+        value = raw[key]
+    except KeyError:
+        raise TaskError("missing", path=path, field=key) from None
+    try:
+        if shape[-1] == 7:  # poses: [[xyz], [xyzw]] per arm, or 7 flat numbers
+            value = [list(p[0]) + list(p[1]) if len(p) == 2 else list(p) for p in value]
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TaskError("not an array of numbers", path=path, field=key) from None
+    if arr.shape != shape:
+        raise TaskError(f"expected shape {shape}, got {arr.shape}", path=path, field=key)
+    if not np.all(np.isfinite(arr)):
+        raise TaskError("contains NaN or infinity", path=path, field=key)
+    if shape[-1] == 7:
+        norms = np.linalg.norm(arr[:, 3:], axis=-1)
+        if np.any(norms < 1e-6):
+            raise TaskError(f"quaternion of zero norm for arm {int(np.argmin(norms))}",
+                            path=path, field=key)
+        arr[:, 3:] = kinematics.canonical_quat(arr[:, 3:] / norms[:, None])
+    return arr
+
+
+def parse_task(raw: dict, path: str = "<task>") -> Task:
+    """Validate a task dictionary (ours, Ha et al.'s or DG-MAP's spelling) into a :class:`Task`.
+
+    Every problem raises :class:`TaskError` naming ``path`` and the field. A start in collision
+    is an error for our own files (they carry ``sampler``); a foreign file loads with a warning
+    and ``start_in_collision=True``, since its authors' collision model is not ours.
+    """
+    if not isinstance(raw, dict):
+        raise TaskError("not a JSON object", path=path)
+    raw = {_ALIASES.get(k, k): v for k, v in raw.items()}
+    n = raw.get("ur5_count")
+    if n is None:
+        raise TaskError("missing", path=path, field="ur5_count")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise TaskError(f"must be a positive integer, got {n!r}", path=path, field="ur5_count")
+    base = _array(raw, "base_poses", (n, 7), path)
+    start = _array(raw, "start_config", (n, 6), path)
+    target = _array(raw, "target_eff_poses", (n, 7), path)
+    goal = None if raw.get("goal_config") is None else _array(raw, "goal_config", (n, 6), path)
+    for key, q in (("start_config", start), ("goal_config", goal)):
+        if q is not None and not np.all(ur5.check_limits(q)):
+            raise TaskError("outside the joint limits (+-2 pi, elbow +-pi)", path=path, field=key)
+    d = raw.get("difficulty")
+    if d is None:
+        d = difficulty(base[:, :3])
+    elif not isinstance(d, (int, float)) or isinstance(d, bool) or not math.isfinite(d):
+        raise TaskError(f"must be a finite number, got {d!r}", path=path, field="difficulty")
+    sampler = raw.get("sampler") or {}
+    task = Task(id=str(raw.get("id", Path(path).stem)), base_poses=base, start_config=start,
+                goal_config=goal, target_eff_poses=target, difficulty=float(d), sampler=sampler)
+    hit = collision.first_collision(collision.arm_segments(start, base)[:, None])
+    if hit is not None:
+        what = f"arm {hit.i} in {hit.kind} collision" + (f" with arm {hit.j}" if hit.kind == "arm" else "")
+        if sampler:
+            raise TaskError(f"start is in collision ({what})", path=path, field="start_config")
+        warnings.warn(f"{path}: start is in collision under dgmap's capsule model ({what}); "
+                      "loaded with start_in_collision=True", stacklevel=2)
+        task = Task(**{**task.__dict__, "start_in_collision": True})
+    return task
+
+
+def load_task(path: str | Path) -> Task:
+    """Read and validate one task file (see :func:`parse_task`)."""
+    path = str(path)
+    try:
+        with open(path) as f:
+            raw = json.load(f)
+    except FileNotFoundError:
+        raise TaskError("no such file", path=path) from None
+    except json.JSONDecodeError as e:
+        raise TaskError(f"not valid JSON ({e})", path=path) from None
+    return parse_task(raw, path)
+
+
+def load_tasks(folder: str | Path) -> list[Task]:
+    """Every ``*.json`` task in ``folder``, sorted by file name."""
+    files = sorted(Path(folder).glob("*.json"))
+    if not files:
+        raise TaskError("no task files (*.json) found", path=str(folder))
+    return [load_task(f) for f in files]
+
+
+# --------------------------------------------------------------------------------------------
+# The generator
+
+
+def _random_walk(rng: np.random.Generator, n: int, scale: float) -> np.ndarray:
+    steps = rng.uniform(-1.0, 1.0, (n, 2))
+    steps[1:] *= scale
+    return np.cumsum(steps, axis=0)
+
+
+def sample_layout(rng: np.random.Generator, n: int, lo: float, hi: float, scale: float,
+                  max_draws: int = 20000) -> tuple[np.ndarray, float]:
+    """Base poses ``(n, 7)`` from the scaled random walk whose difficulty lies in (lo, hi]
+    (or equals lo = 0), and that difficulty. Raises TaskError after ``max_draws`` draws."""
+    for _ in range(max_draws):
+        xy = _random_walk(rng, n, scale)
+        gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(n, 1)]
+        if np.any(gaps <= MIN_BASE_DISTANCE):
+            continue
+        d = difficulty(xy)
+        if (lo < d or d == lo == 0.0) and d <= hi:
+            yaw = rng.uniform(0.0, 2 * math.pi, n)
+            quat = np.stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)], -1)
+            return np.concatenate([xy, np.zeros((n, 1)), quat], -1), d
+    raise TaskError(f"no {n}-arm layout with difficulty in ({lo}, {hi}] within {max_draws} "
+                    f"draws of the random walk at step scale {scale}", field="difficulty")
+
+
+def _hemisphere_points(rng: np.random.Generator, count: int) -> np.ndarray:
+    """``(count, 3)`` points in the upper half ball of radius REACH (base frame), Ha et al.'s way."""
+    r = REACH * np.sqrt(rng.uniform(size=count))
+    az = 2 * math.pi * rng.uniform(size=count)
+    el = (math.pi / 2) * rng.uniform(size=count)
+    return np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], -1)
+
+
+def sample_configs(rng: np.random.Generator, base_poses: np.ndarray, per_round: int = 16,
+                   max_rounds: int = 50) -> np.ndarray:
+    """One collision-free configuration ``(N, 6)`` for arms at ``base_poses`` ``(N, 7)``.
+
+    Each arm, in order: sample points in its hemisphere, solve position-only IK seeded at home,
+    and keep the first solution that converged, is within the joint limits, and has no self,
+    ground or arm contact with the arms already placed. A round solves ``per_round`` candidates
+    for every arm not yet placed in one batched IK call.
+    """
+    n = len(base_poses)
+    chosen: list[np.ndarray] = []
+    placed: list[np.ndarray] = []
+    for _ in range(max_rounds):
+        first = len(chosen)
+        if first == n:
+            break
+        bases = base_poses[first:]
+        world = kinematics.transform_points(bases, _hemisphere_points(rng, (n - first) * per_round)
+                                            .reshape(n - first, per_round, 3))
+        q, ok = kinematics.solve_ik(world, bases[:, None])
+        ok &= ur5.check_limits(q)
+        segs = collision.arm_segments(q, bases[:, None])  # (arms, per_round, C, 2, 3)
+        solo = collision.solo_first_hit(segs.reshape(-1, 1, *segs.shape[2:]))[:, 0]
+        ok &= (solo == collision.NO_HIT).reshape(ok.shape)
+        for k in range(n - first):
+            pick = next((c for c in np.nonzero(ok[k])[0]
+                         if all(collision.arm_distance(segs[k, c], p) >= 0.0 for p in placed)), None)
+            if pick is None:
+                break  # this arm found no place beside the others: a new round from here
+            chosen.append(q[k, pick])
+            placed.append(segs[k, pick])
+    if len(chosen) < n:
+        raise TaskError(f"could not place {n} collision-free arms in {max_rounds} rounds")
+    return np.array(chosen)
+
+
+def generate_task(n_arms: int, bucket: str | tuple[float, float], rng: np.random.Generator,
+                  task_id: str, max_layouts: int = 50) -> Task:
+    """One task: a layout in the bucket (name or (lo, hi]), then start and goal configurations."""
+    lo, hi = _bucket_range(bucket) if isinstance(bucket, str) else bucket
+    name = bucket if isinstance(bucket, str) else f"({lo}, {hi}]"
+    scale = step_scale(n_arms, bucket if isinstance(bucket, str) else None)
+    for _ in range(max_layouts):
+        base, d = sample_layout(rng, n_arms, lo, hi, scale)
+        try:
+            start = sample_configs(rng, base)
+            goal = sample_configs(rng, base)
+        except TaskError:
+            continue  # a layout too cramped for collision-free configurations: draw another
+        target = kinematics.ee_pose(goal, base)
+        sampler = {"name": "random_walk", "step_scale": scale, "bucket": name}
+        return Task(task_id, base, start, goal, target, d, sampler)
+    raise TaskError(f"could not make a {n_arms}-arm {name} task within {max_layouts} layouts")
+
+
+def step_scale(n_arms: int, bucket: str | None) -> float:
+    """Random-walk step scale for ``n_arms`` in ``bucket`` (see :data:`STEP_SCALES`)."""
+    return STEP_SCALES.get((n_arms, bucket), 1.0) if bucket else 1.0
+
+
+def task_seed(seed: int, split: str, n_arms: int, bucket: str, index: int) -> np.random.SeedSequence:
+    """The seed of task ``index`` of a set: independent of the set's size, so sets nest."""
+    if split not in SPLITS:
+        raise TaskError(f"unknown split {split!r}: expected one of {', '.join(SPLITS)}", field="split")
+    tag = sum(ord(c) * 31**k for k, c in enumerate(bucket)) % (2**31)
+    return np.random.SeedSequence([int(seed), SPLITS.index(split), n_arms, tag, index])
+
+
+def task_id(seed: int, split: str, n_arms: int, bucket: str, index: int) -> str:
+    return f"{split}-{n_arms}arm-{bucket}-s{seed}-{index:05d}"
+
+
+def generate_tasks(n_arms: int, bucket: str, count: int, seed: int, split: str = "test"):
+    """Yield ``count`` reproducible tasks for ``n_arms`` arms in ``bucket`` (a generator, so a
+    caller can write each as it comes and show progress)."""
+    if not isinstance(n_arms, int) or n_arms < 1:
+        raise TaskError(f"arm count must be a positive integer, got {n_arms!r}", field="arms")
+    if count < 1:
+        raise TaskError(f"count must be at least 1, got {count}", field="count")
+    _bucket_range(bucket)
+    if n_arms == 1 and bucket != "easy":
+        raise TaskError("a single arm has difficulty 0: only 'easy' exists", field="difficulty")
+    for k in range(count):
+        rng = np.random.default_rng(task_seed(seed, split, n_arms, bucket, k))
+        yield generate_task(n_arms, bucket, rng, task_id(seed, split, n_arms, bucket, k))
+
+
+def calibrate_step_scales(arm_counts=range(3, 9), scales=(0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0),
+                          draws: int = 400, seed: int = 0) -> dict[tuple[int, str], tuple[float, float]]:
+    """For each arm count and bucket, the chosen step scale and its acceptance rate, from
+    ``draws`` valid random-walk layouts per scale: the smallest scale whose acceptance is at
+    least half the best one. Prints a table as it goes."""
+    rng = np.random.default_rng(seed)
+    rates_by: dict[tuple[int, str], list[tuple[float, float]]] = {}
+    for n in arm_counts:
+        for s in scales:
+            ds = []
+            while len(ds) < draws:
+                xy = _random_walk(rng, n, s)
+                gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(n, 1)]
+                if np.all(gaps > MIN_BASE_DISTANCE):
+                    ds.append(difficulty(xy))
+            rates = {b: float(np.mean([bucket_of(d) == b for d in ds])) for b in BUCKETS}
+            print(f"arms {n} scale {s:4.2f} " + " ".join(f"{b} {r:.3f}" for b, r in rates.items()),
+                  flush=True)
+            for b, r in rates.items():
+                rates_by.setdefault((n, b), []).append((s, r))
+    chosen = {}
+    for key, pairs in rates_by.items():
+        top = max(r for _, r in pairs)
+        chosen[key] = next((s, r) for s, r in pairs if r >= 0.5 * top)
+    return chosen
+
+
+if __name__ == "__main__":
+    import sys
+
+    if "--calibrate" in sys.argv:
+        for key, (s, r) in calibrate_step_scales().items():
+            print(f"    {key}: {s},  # acceptance {r:.3f}")

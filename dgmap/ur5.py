@@ -1,0 +1,185 @@
+"""The UR5 arm: kinematic parameters, joint limits and the one capsule table.
+
+Every consumer of the arm's shape reads :data:`CAPSULES`: the URDF that PyBullet loads
+(:func:`urdf_text`, committed as ``dgmap/assets/ur5.urdf``), the compiled collision kernels
+(:mod:`dgmap.collision`) and the Rerun shapes. So PyBullet and the fast checker test the very
+same geometry.
+
+Frames. The URDF's link ``k`` (k = 1..6) is the standard DH frame ``k-1`` rotated by joint
+``k`` about its z axis; joint ``k+1`` then sits at the fixed offset
+``Tz(d_k) Tx(a_k) Rx(alpha_k)``. Link 7 is the flange (DH frame 6), link 8 the tool tip
+``TOOL_LENGTH`` past the flange along its z axis: the end effector (EE). Link 0 is the base.
+At q = 0 the flange is at (a2 + a3, -(d4 + d6), d1 - d5) = (-0.817, -0.191, -0.005) m.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+# Standard DH table of the UR5 (metres, radians). a2 and a3 are negative in this convention.
+D1, A2, A3, D4, D5, D6 = 0.089159, -0.425, -0.39225, 0.10915, 0.09465, 0.0823
+DH_D = np.array([D1, 0.0, 0.0, D4, D5, D6])
+DH_A = np.array([0.0, A2, A3, 0.0, 0.0, 0.0])
+DH_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
+
+TOOL_LENGTH = 0.13
+"""Metres from the flange to the EE point: a stand-in for a gripper."""
+
+N_JOINTS = 6
+N_LINKS = 9
+"""Links 0..8: base, the six joint links, flange, tool tip."""
+EE_LINK = 8
+FLANGE_LINK = 7
+
+JOINT_NAMES = (
+    "shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3",
+)
+JOINT_LIMITS = np.array([2 * math.pi, 2 * math.pi, math.pi, 2 * math.pi, 2 * math.pi, 2 * math.pi])
+"""Symmetric limits |q_k| <= JOINT_LIMITS[k] (radians): +-2 pi, elbow +-pi (Ha et al.)."""
+HOME = np.array([-math.pi, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
+"""Ha et al.'s home configuration: upper arm up, forearm level, tool pointing down."""
+
+# Dynamics (position_control mode only): public UR5 masses (kg) and effort limits (N m).
+LINK_MASSES = (4.0, 3.7, 8.393, 2.275, 1.219, 1.219, 0.1879, 0.05, 0.01)
+EFFORT_LIMITS = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)
+VELOCITY_LIMITS = (3.15, 3.15, 3.15, 3.2, 3.2, 3.2)
+
+
+class Capsule(NamedTuple):
+    """A capsule fixed to one link: the segment a -> b (link frame, metres) swept by a sphere."""
+
+    name: str
+    link: int
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    radius: float
+
+
+# Offsets along the joint-2/3/4 axes (the link frames' z): the upper arm runs 0.136 m out from
+# the shoulder axis, the forearm 0.016 m; wrist 1 ends at d4. They follow the real UR5's layout
+# (shoulder offset 0.13585, elbow offset -0.1197) closely enough for a benchmark.
+_UPPER_Z, _FORE_Z = 0.136, 0.016
+CAPSULES: tuple[Capsule, ...] = (
+    Capsule("base", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.05), 0.075),
+    Capsule("shoulder", 1, (0.0, 0.0, D1), (0.0, -0.12, D1), 0.065),
+    Capsule("upper_arm", 2, (0.0, 0.0, _UPPER_Z), (A2, 0.0, _UPPER_Z), 0.055),
+    Capsule("elbow", 3, (0.0, 0.0, _FORE_Z), (0.0, 0.0, _UPPER_Z), 0.055),
+    Capsule("forearm", 3, (0.0, 0.0, _FORE_Z), (A3, 0.0, _FORE_Z), 0.045),
+    Capsule("wrist_1", 4, (0.0, 0.0, _FORE_Z), (0.0, 0.0, D4), 0.042),
+    Capsule("wrist_2", 5, (0.0, 0.0, 0.0), (0.0, 0.0, D5), 0.042),
+    Capsule("wrist_3", 6, (0.0, 0.0, 0.0), (0.0, 0.0, D6 - 0.02), 0.042),
+    Capsule("tool", 7, (0.0, 0.0, 0.0), (0.0, 0.0, TOOL_LENGTH - 0.035), 0.035),
+)
+N_CAPSULES = len(CAPSULES)
+CAPSULE_LINKS = np.array([c.link for c in CAPSULES], dtype=np.int64)
+CAPSULE_RADII = np.array([c.radius for c in CAPSULES])
+CAPSULE_A = np.array([c.a for c in CAPSULES])
+CAPSULE_B = np.array([c.b for c in CAPSULES])
+
+# The wrist chain (links 4..7) is built so that its parts cannot reach each other except where
+# they are joined (their capsules sit in planes d5 and d6 apart), so only pairs outside it count.
+_WRIST = {4, 5, 6, 7}
+# Link pairs whose capsules lie in parallel planes a fixed distance apart and so never touch,
+# but come within 6 mm of it: checking them would turn any safety margin above 6 mm into a
+# permanent self-collision. Base / upper arm: 0.136 m apart along the shoulder axis (radii
+# 0.13); forearm / wrist 2: d4 - 0.016 = 0.093 m along the wrist-1 axis (radii 0.087; the
+# elbow capsule of link 3 stays over 0.2 m from wrist 2).
+_NEVER = {(0, 2), (3, 5)}
+
+
+def _self_link_pairs() -> list[tuple[int, int]]:
+    return [(a, b) for a in range(N_LINKS) for b in range(a + 2, N_LINKS)
+            if not (a in _WRIST and b in _WRIST) and (a, b) not in _NEVER
+            and a in CAPSULE_LINKS and b in CAPSULE_LINKS]
+
+
+SELF_LINK_PAIRS = _self_link_pairs()
+"""Link pairs checked for self-collision: at least two joints apart, outside the wrist chain."""
+
+
+def _self_pairs() -> np.ndarray:
+    return np.array([(i, j) for i, ci in enumerate(CAPSULES) for j, cj in enumerate(CAPSULES)
+                     if i < j and (ci.link, cj.link) in SELF_LINK_PAIRS], dtype=np.int64)
+
+
+SELF_PAIRS = _self_pairs()
+"""(P, 2) capsule index pairs checked for self-collision: links at least two joints apart."""
+GROUND_CAPSULES = np.array([i for i, c in enumerate(CAPSULES) if c.link >= 2], dtype=np.int64)
+"""Capsules checked against the floor (z = 0): the base and shoulder stand on it by design."""
+
+OBS_POINTS = 10
+"""Observation link points: the centres of the eight moving capsules, the flange and the EE."""
+
+
+# --------------------------------------------------------------------------------------------
+# URDF
+
+
+def _rpy_z_to(direction: np.ndarray) -> tuple[float, float, float]:
+    """Roll-pitch-yaw (URDF's fixed-axis XYZ) of a rotation taking +z to ``direction``."""
+    d = direction / np.linalg.norm(direction)
+    pitch = math.atan2(math.hypot(d[0], d[1]), d[2])
+    yaw = math.atan2(d[1], d[0]) if abs(d[2]) < 1.0 - 1e-12 else 0.0
+    # R = Rz(yaw) Ry(pitch) maps z to (cos yaw sin pitch, sin yaw sin pitch, cos pitch).
+    return 0.0, pitch, yaw
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{x:.9g}" for x in v)
+
+
+def _joint_origin(k: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Origin of URDF joint k+1 (k = 0..5 is the DH row) in link k's frame: Tz(d) Tx(a) Rx(alpha)."""
+    return (DH_A[k], 0.0, DH_D[k]), (DH_ALPHA[k], 0.0, 0.0)
+
+
+def urdf_text() -> str:
+    """The UR5 URDF, written from the DH table and :data:`CAPSULES` (collision and visual)."""
+    names = ["base_link", *(f"{n}_link" for n in JOINT_NAMES), "flange", "ee_link"]
+    out = ['<?xml version="1.0"?>', "<!-- Generated by dgmap.ur5.urdf_text(); do not edit. -->",
+           '<robot name="ur5_capsules">']
+    for link in range(N_LINKS):
+        out.append(f'  <link name="{names[link]}">')
+        mass = LINK_MASSES[link]
+        out.append(f'    <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="{mass}"/>'
+                   f'<inertia ixx="{0.01 * mass:.6g}" ixy="0" ixz="0" iyy="{0.01 * mass:.6g}" '
+                   f'iyz="0" izz="{0.01 * mass:.6g}"/></inertial>')
+        for cap in (c for c in CAPSULES if c.link == link):
+            a, b = np.array(cap.a), np.array(cap.b)
+            centre, length = (a + b) / 2, float(np.linalg.norm(b - a))
+            rpy = _rpy_z_to(b - a) if length > 0 else (0.0, 0.0, 0.0)
+            shape = f'<capsule radius="{cap.radius}" length="{length:.9g}"/>'
+            origin = f'<origin xyz="{_fmt(centre)}" rpy="{_fmt(rpy)}"/>'
+            out.append(f"    <collision name=\"{cap.name}\">{origin}<geometry>{shape}</geometry></collision>")
+            out.append(f"    <visual name=\"{cap.name}\">{origin}<geometry>{shape}</geometry>"
+                       '<material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>')
+        out.append("  </link>")
+    for k, name in enumerate(JOINT_NAMES):
+        xyz, rpy = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) if k == 0 else _joint_origin(k - 1)
+        lim = JOINT_LIMITS[k]
+        out.append(f'  <joint name="{name}_joint" type="revolute"><parent link="{names[k]}"/>'
+                   f'<child link="{names[k + 1]}"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>'
+                   f'<axis xyz="0 0 1"/><limit lower="{-lim:.9g}" upper="{lim:.9g}" '
+                   f'effort="{EFFORT_LIMITS[k]}" velocity="{VELOCITY_LIMITS[k]}"/></joint>')
+    xyz, rpy = _joint_origin(5)
+    out.append(f'  <joint name="flange_joint" type="fixed"><parent link="{names[6]}"/>'
+               f'<child link="flange"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/></joint>')
+    out.append('  <joint name="ee_joint" type="fixed"><parent link="flange"/><child link="ee_link"/>'
+               f'<origin xyz="0 0 {TOOL_LENGTH}" rpy="0 0 0"/></joint>')
+    out.append("</robot>")
+    return "\n".join(out) + "\n"
+
+
+def urdf_path() -> str:
+    """Path of the committed URDF (``dgmap/assets/ur5.urdf``)."""
+    from importlib.resources import files
+
+    return str(files("dgmap") / "assets" / "ur5.urdf")
+
+
+def check_limits(q: np.ndarray) -> np.ndarray:
+    """``(...,)`` bool: configurations ``q`` ``(..., 6)`` (radians) within the joint limits."""
+    return np.all(np.abs(q) <= JOINT_LIMITS, axis=-1)
