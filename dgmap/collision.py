@@ -50,8 +50,48 @@ class Collision(NamedTuple):
 
 
 def arm_segments(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
-    """Capsule end points ``(..., C, 2, 3)`` of configurations ``q`` ``(..., 6)`` at ``base_pose``."""
-    return kinematics.capsule_segments(kinematics.link_frames(np.asarray(q, float), base_pose))
+    """Capsule end points ``(..., C, 2, 3)`` of configurations ``q`` ``(..., 6)`` at
+    ``base_pose`` ``(..., 7)`` (broadcast). The compiled twin of
+    ``kinematics.capsule_segments(kinematics.link_frames(q, base_pose))``, tested equal to it."""
+    q = np.asarray(q, dtype=np.float64)
+    base = kinematics.pose_to_matrix(np.asarray(base_pose, dtype=np.float64))
+    shape = np.broadcast_shapes(q.shape[:-1], base.shape[:-2])
+    q = np.ascontiguousarray(np.broadcast_to(q, (*shape, 6))).reshape(-1, 6)
+    base = np.ascontiguousarray(np.broadcast_to(base, (*shape, 4, 4))).reshape(-1, 4, 4)
+    out = np.empty((q.shape[0], ur5.N_CAPSULES, 2, 3))
+    _segments_kernel(q, base, kinematics._DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A,
+                     ur5.CAPSULE_B, out)
+    return out.reshape(*shape, ur5.N_CAPSULES, 2, 3)
+
+
+@numba.njit(cache=True)
+def _segments_kernel(q, base, dh, cap_links, cap_a, cap_b, out):
+    """Forward kinematics straight to capsule end points, for ``q`` (M, 6), ``base`` (M, 4, 4)."""
+    frames = np.empty((8, 4, 4))
+    nxt = np.empty((4, 4))
+    for m in range(q.shape[0]):
+        cur = base[m].copy()
+        frames[0] = cur
+        for k in range(6):
+            c, s = math.cos(q[m, k]), math.sin(q[m, k])
+            for r in range(4):  # cur = cur @ Rz(q_k)
+                x, y = cur[r, 0], cur[r, 1]
+                cur[r, 0] = x * c + y * s
+                cur[r, 1] = y * c - x * s
+            frames[k + 1] = cur
+            for r in range(4):  # cur = cur @ dh[k], by hand (numba's @ needs scipy's BLAS)
+                for col in range(4):
+                    nxt[r, col] = (cur[r, 0] * dh[k, 0, col] + cur[r, 1] * dh[k, 1, col]
+                                   + cur[r, 2] * dh[k, 2, col] + cur[r, 3] * dh[k, 3, col])
+            cur[:, :] = nxt
+        frames[7] = cur
+        for ci in range(cap_links.shape[0]):
+            f = frames[cap_links[ci]]
+            for r in range(3):
+                out[m, ci, 0, r] = (f[r, 0] * cap_a[ci, 0] + f[r, 1] * cap_a[ci, 1]
+                                    + f[r, 2] * cap_a[ci, 2] + f[r, 3])
+                out[m, ci, 1, r] = (f[r, 0] * cap_b[ci, 0] + f[r, 1] * cap_b[ci, 1]
+                                    + f[r, 2] * cap_b[ci, 2] + f[r, 3])
 
 
 # --------------------------------------------------------------------------------------------
@@ -129,41 +169,62 @@ def _sphere(seg, radii):
 
 @numba.njit(cache=True)
 def _spheres(segs, radii):
-    """Bounding spheres ``(M, 4)`` of states ``segs`` ``(M, C, 2, 3)``."""
-    out = np.empty((segs.shape[0], 4))
+    """Bounding spheres of states ``segs`` ``(M, C, 2, 3)``: ``(M, C + 1, 4)``, row 0 the whole
+    arm's, rows 1.. each capsule's."""
+    out = np.empty((segs.shape[0], segs.shape[1] + 1, 4))
     for m in range(segs.shape[0]):
         cx, cy, cz, r = _sphere(segs[m], radii)
-        out[m, 0], out[m, 1], out[m, 2], out[m, 3] = cx, cy, cz, r
+        out[m, 0, 0], out[m, 0, 1], out[m, 0, 2], out[m, 0, 3] = cx, cy, cz, r
+        _capsule_spheres(segs[m], radii, out[m, 1:])
     return out
 
 
 @numba.njit(cache=True)
-def _arm_arm_distance(sa, sb, radii, stop_below):
-    """Min surface distance between two arms' capsules; returns early once below ``stop_below``."""
+def _capsule_spheres(seg, radii, out):
+    """Per-capsule bounding spheres of one state ``seg`` (C, 2, 3) into ``out`` (C, 4)."""
+    for c in range(seg.shape[0]):
+        hx = 0.5 * (seg[c, 1, 0] - seg[c, 0, 0])
+        hy = 0.5 * (seg[c, 1, 1] - seg[c, 0, 1])
+        hz = 0.5 * (seg[c, 1, 2] - seg[c, 0, 2])
+        out[c, 0] = seg[c, 0, 0] + hx
+        out[c, 1] = seg[c, 0, 1] + hy
+        out[c, 2] = seg[c, 0, 2] + hz
+        out[c, 3] = math.sqrt(hx * hx + hy * hy + hz * hz) + radii[c]
+
+
+@numba.njit(cache=True)
+def _arm_arm_distance(sa, ca, sb, cb, radii, stop_below, cull_above):
+    """Min surface distance between two arm states (capsules ``s*`` (C, 2, 3), their spheres
+    ``c*`` (C + 1, 4) with row 0 the whole arm's). Returns as soon as it falls below
+    ``stop_below``; capsules whose spheres are ``cull_above`` apart or more are skipped, so a
+    result at or above ``cull_above`` means only "no closer pair than that"."""
     best = np.inf
     n = sa.shape[0]
-    for ca in range(n):
-        pa, qa = sa[ca, 0], sa[ca, 1]
-        # Per-capsule sphere culling against each of b's capsules.
-        mid_x = 0.5 * (pa[0] + qa[0])
-        mid_y = 0.5 * (pa[1] + qa[1])
-        mid_z = 0.5 * (pa[2] + qa[2])
-        ha = 0.5 * math.sqrt((qa[0] - pa[0]) ** 2 + (qa[1] - pa[1]) ** 2 + (qa[2] - pa[2]) ** 2)
-        for cb in range(n):
-            pb, qb = sb[cb, 0], sb[cb, 1]
-            mx = 0.5 * (pb[0] + qb[0]) - mid_x
-            my = 0.5 * (pb[1] + qb[1]) - mid_y
-            mz = 0.5 * (pb[2] + qb[2]) - mid_z
-            hb = 0.5 * math.sqrt((qb[0] - pb[0]) ** 2 + (qb[1] - pb[1]) ** 2 + (qb[2] - pb[2]) ** 2)
-            lower = math.sqrt(mx * mx + my * my + mz * mz) - ha - hb - radii[ca] - radii[cb]
-            if lower >= best:
+    for i in range(n):
+        # Capsule i of a against the whole of b first: most rows end here.
+        dx, dy, dz = ca[i + 1, 0] - cb[0, 0], ca[i + 1, 1] - cb[0, 1], ca[i + 1, 2] - cb[0, 2]
+        lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[i + 1, 3] - cb[0, 3]
+        if lower >= best or lower >= cull_above:
+            continue
+        for j in range(n):
+            dx, dy, dz = (ca[i + 1, 0] - cb[j + 1, 0], ca[i + 1, 1] - cb[j + 1, 1],
+                          ca[i + 1, 2] - cb[j + 1, 2])
+            lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[i + 1, 3] - cb[j + 1, 3]
+            if lower >= best or lower >= cull_above:
                 continue
-            d = _segment_distance(pa, qa, pb, qb) - radii[ca] - radii[cb]
+            d = _segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - radii[i] - radii[j]
             if d < best:
                 best = d
                 if best < stop_below:
                     return best
     return best
+
+
+@numba.njit(cache=True)
+def _arm_arm_exact(sa, sb, radii):
+    ca = _spheres(sa.reshape((1,) + sa.shape), radii)[0]
+    cb = _spheres(sb.reshape((1,) + sb.shape), radii)[0]
+    return _arm_arm_distance(sa, ca, sb, cb, radii, -np.inf, np.inf)
 
 
 @numba.njit(cache=True)
@@ -206,25 +267,50 @@ def _solo_first_hit(segs, radii, pairs, caps, margin):
 
 
 @numba.njit(cache=True)
+def _swept(sph):
+    """One sphere per plan ``(B, 4)`` holding its arm spheres over the horizon ``sph[:, :, 0]``."""
+    out = np.empty((sph.shape[0], 4))
+    for b in range(sph.shape[0]):
+        horizon = sph.shape[1]
+        cx = cy = cz = 0.0
+        for t in range(horizon):
+            cx += sph[b, t, 0, 0] / horizon
+            cy += sph[b, t, 0, 1] / horizon
+            cz += sph[b, t, 0, 2] / horizon
+        r = 0.0
+        for t in range(horizon):
+            dx, dy, dz = sph[b, t, 0, 0] - cx, sph[b, t, 0, 1] - cy, sph[b, t, 0, 2] - cz
+            r = max(r, math.sqrt(dx * dx + dy * dy + dz * dz) + sph[b, t, 0, 3])
+        out[b, 0], out[b, 1], out[b, 2], out[b, 3] = cx, cy, cz, r
+    return out
+
+
+@numba.njit(cache=True)
 def _pair_first_hit(seg_i, sph_i, seg_j, sph_j, radii, margin, todo, out):
     """First colliding step of plan pairs; fills ``out[bi, bj]`` where ``todo[bi, bj]``.
 
-    seg_*: (B, T, C, 2, 3) capsule end points; sph_*: (B, T, 4) bounding spheres.
+    seg_*: (B, T, C, 2, 3) capsule end points; sph_*: (B, T, C + 1, 4) bounding spheres.
     """
     horizon = seg_i.shape[1]
+    swept_i, swept_j = _swept(sph_i), _swept(sph_j)
     for bi in range(seg_i.shape[0]):
         for bj in range(seg_j.shape[0]):
             if not todo[bi, bj]:
                 continue
             hit = -1
+            dx = swept_i[bi, 0] - swept_j[bj, 0]
+            dy = swept_i[bi, 1] - swept_j[bj, 1]
+            dz = swept_i[bi, 2] - swept_j[bj, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - swept_i[bi, 3] - swept_j[bj, 3] >= margin:
+                out[bi, bj] = hit  # the whole plans' swept volumes are apart
+                continue
             for t in range(horizon):
-                dx = sph_i[bi, t, 0] - sph_j[bj, t, 0]
-                dy = sph_i[bi, t, 1] - sph_j[bj, t, 1]
-                dz = sph_i[bi, t, 2] - sph_j[bj, t, 2]
-                gap = math.sqrt(dx * dx + dy * dy + dz * dz) - sph_i[bi, t, 3] - sph_j[bj, t, 3]
-                if gap >= margin:
+                a, b = sph_i[bi, t], sph_j[bj, t]
+                dx, dy, dz = a[0, 0] - b[0, 0], a[0, 1] - b[0, 1], a[0, 2] - b[0, 2]
+                if math.sqrt(dx * dx + dy * dy + dz * dz) - a[0, 3] - b[0, 3] >= margin:
                     continue
-                if _arm_arm_distance(seg_i[bi, t], seg_j[bj, t], radii, margin) < margin:
+                if _arm_arm_distance(seg_i[bi, t], a, seg_j[bj, t], b, radii,
+                                     margin, margin) < margin:
                     hit = t
                     break
             out[bi, bj] = hit
@@ -238,21 +324,21 @@ def _first_collision(segs, radii, pairs, caps, margin):
     order, then arm pairs (i, j) in lexicographic order.
     """
     n, horizon = segs.shape[0], segs.shape[1]
-    sph = np.empty((n, 4))
     for t in range(horizon):
         for i in range(n):
             if _ground_distance(segs[i, t], radii, caps) < margin:
                 return t, i, -1, 2
             if _self_distance(segs[i, t], radii, pairs, margin) < margin:
                 return t, i, i, 1
-            cx, cy, cz, r = _sphere(segs[i, t], radii)
-            sph[i, 0], sph[i, 1], sph[i, 2], sph[i, 3] = cx, cy, cz, r
+        sph = _spheres(segs[:, t], radii)
         for i in range(n):
             for j in range(i + 1, n):
-                dx, dy, dz = sph[i, 0] - sph[j, 0], sph[i, 1] - sph[j, 1], sph[i, 2] - sph[j, 2]
-                if math.sqrt(dx * dx + dy * dy + dz * dz) - sph[i, 3] - sph[j, 3] >= margin:
+                a, b = sph[i], sph[j]
+                dx, dy, dz = a[0, 0] - b[0, 0], a[0, 1] - b[0, 1], a[0, 2] - b[0, 2]
+                if math.sqrt(dx * dx + dy * dy + dz * dz) - a[0, 3] - b[0, 3] >= margin:
                     continue
-                if _arm_arm_distance(segs[i, t], segs[j, t], radii, margin) < margin:
+                if _arm_arm_distance(segs[i, t], a, segs[j, t], b, radii,
+                                     margin, margin) < margin:
                     return t, i, j, 0
     return -1, -1, -1, 0
 
@@ -271,7 +357,7 @@ def _state_distances(segs, radii, pairs, caps):
         s[i] = _self_distance(segs[i], radii, pairs, -np.inf)
         g[i] = _ground_distance(segs[i], radii, caps)
         for j in range(i + 1, n):
-            a[i, j] = _arm_arm_distance(segs[i], segs[j], radii, -np.inf)
+            a[i, j] = _arm_arm_exact(segs[i], segs[j], radii)
             a[j, i] = a[i, j]
     return s, g, a
 
@@ -311,8 +397,7 @@ def state_distances(segments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
 
 def arm_distance(seg_a: np.ndarray, seg_b: np.ndarray) -> float:
     """Minimum surface distance (metres) between two arm states ``(C, 2, 3)``."""
-    return _arm_arm_distance(_as_segments(seg_a, 3, "seg_a"), _as_segments(seg_b, 3, "seg_b"),
-                             _RADII, -np.inf)
+    return _arm_arm_exact(_as_segments(seg_a, 3, "seg_a"), _as_segments(seg_b, 3, "seg_b"), _RADII)
 
 
 def solo_first_hit(segments: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -336,7 +421,7 @@ def pair_table(seg_i: np.ndarray, seg_j: np.ndarray, margin: float = 0.0) -> np.
 
 def _plan_spheres(segs: np.ndarray) -> np.ndarray:
     b, t = segs.shape[:2]
-    return _spheres(segs.reshape(b * t, *segs.shape[2:]), _RADII).reshape(b, t, 4)
+    return _spheres(segs.reshape(b * t, *segs.shape[2:]), _RADII).reshape(b, t, ur5.N_CAPSULES + 1, 4)
 
 
 class PairwiseChecker:
@@ -362,7 +447,7 @@ class PairwiseChecker:
         self.horizon = _as_segments(plans[0], 5, "plans[0]").shape[1]
         for p in plans:
             self._segs.append(np.empty((0, self.horizon, ur5.N_CAPSULES, 2, 3)))
-            self._spheres.append(np.empty((0, self.horizon, 4)))
+            self._spheres.append(np.empty((0, self.horizon, ur5.N_CAPSULES + 1, 4)))
             self._solo.append(np.empty((0, 2), np.int64))
         for i, p in enumerate(plans):
             self.add_plans(i, p)
@@ -382,11 +467,15 @@ class PairwiseChecker:
         start = self.n_plans(i)
         self._segs[i] = np.concatenate([self._segs[i], segs])
         self._spheres[i] = np.concatenate([self._spheres[i], _plan_spheres(segs)])
-        self._solo[i] = np.concatenate([self._solo[i], solo_first_hit(segs, self.margin)])
         return range(start, self.n_plans(i))
 
     def solo(self, i: int, b: int) -> Collision | None:
-        """First self or ground contact of plan b of arm i, or None."""
+        """First self or ground contact of plan b of arm i, or None (computed for all of the
+        arm's new plans on first use)."""
+        done = len(self._solo[i])
+        if b >= done:
+            self._solo[i] = np.concatenate([self._solo[i],
+                                            solo_first_hit(self._segs[i][done:], self.margin)])
         t, kind = self._solo[i][b]
         return None if t == NO_HIT else Collision(int(t), i, i if kind == 1 else -1, _KINDS[kind])
 

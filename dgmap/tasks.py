@@ -263,7 +263,8 @@ def sample_layout(rng: np.random.Generator, n: int, lo: float, hi: float, scale:
         d = difficulty(xy)
         if (lo < d or d == lo == 0.0) and d <= hi:
             yaw = rng.uniform(0.0, 2 * math.pi, n)
-            quat = np.stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)], -1)
+            quat = kinematics.canonical_quat(
+                np.stack([np.zeros(n), np.zeros(n), np.sin(yaw / 2), np.cos(yaw / 2)], -1))
             return np.concatenate([xy, np.zeros((n, 1)), quat], -1), d
     raise TaskError(f"no {n}-arm layout with difficulty in ({lo}, {hi}] within {max_draws} "
                     f"draws of the random walk at step scale {scale}", field="difficulty")
