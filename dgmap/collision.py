@@ -54,7 +54,11 @@ def arm_segments(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
     ``base_pose`` ``(..., 7)`` (broadcast). The compiled twin of
     ``kinematics.capsule_segments(kinematics.link_frames(q, base_pose))``, tested equal to it."""
     q = np.asarray(q, dtype=np.float64)
-    base = kinematics.pose_to_matrix(np.asarray(base_pose, dtype=np.float64))
+    base_pose = np.asarray(base_pose, dtype=np.float64)
+    if q.shape[-1:] != (ur5.N_JOINTS,) or base_pose.shape[-1:] != (7,):
+        raise ValueError(f"arm_segments needs q (..., 6) and base_pose (..., 7), got "
+                         f"{q.shape} and {base_pose.shape}")
+    base = kinematics.pose_to_matrix(base_pose)
     shape = np.broadcast_shapes(q.shape[:-1], base.shape[:-2])
     q = np.ascontiguousarray(np.broadcast_to(q, (*shape, 6))).reshape(-1, 6)
     base = np.ascontiguousarray(np.broadcast_to(base, (*shape, 4, 4))).reshape(-1, 4, 4)

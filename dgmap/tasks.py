@@ -57,8 +57,10 @@ STEP_SCALES: dict[tuple[int, str], float] = {
 
 
 def _grid() -> tuple[np.ndarray, np.ndarray]:
-    xy = np.arange(-REACH, REACH + 1e-9, 0.05)
-    z = np.arange(0.0, REACH - 1e-9, 0.05)
+    # Offsets from the base: 35 x 35 x 17 points, rounded so that each is the double nearest
+    # its decimal value (an accumulated arange would decide points at exactly 0.85 m by noise).
+    xy = np.round(0.05 * np.arange(-17, 18), 10)
+    z = np.round(0.05 * np.arange(0, 17), 10)
     g = np.stack(np.meshgrid(xy, xy, z, indexing="ij"), -1).reshape(-1, 3)
     return g, g[np.linalg.norm(g, axis=-1) < REACH]
 
@@ -175,7 +177,9 @@ def _array(raw: dict, key: str, shape: tuple[int, ...], path: str) -> np.ndarray
         if np.any(norms < 1e-6):
             raise TaskError(f"quaternion of zero norm for arm {int(np.argmin(norms))}",
                             path=path, field=key)
-        arr[:, 3:] = kinematics.canonical_quat(arr[:, 3:] / norms[:, None])
+        off = np.abs(norms - 1.0) > 1e-12  # keep unit quaternions bit-exact, so files round-trip
+        arr[off, 3:] /= norms[off, None]
+        arr[:, 3:] = kinematics.canonical_quat(arr[:, 3:])
     return arr
 
 

@@ -107,8 +107,11 @@ def _self_pairs() -> np.ndarray:
 
 SELF_PAIRS = _self_pairs()
 """(P, 2) capsule index pairs checked for self-collision: links at least two joints apart."""
-GROUND_CAPSULES = np.array([i for i, c in enumerate(CAPSULES) if c.link >= 2], dtype=np.int64)
-"""Capsules checked against the floor (z = 0): the base and shoulder stand on it by design."""
+GROUND_CAPSULES = np.array([i for i, c in enumerate(CAPSULES) if c.link >= 3], dtype=np.int64)
+"""Capsules checked against the floor (z = 0): links 3 and up. The base and shoulder stand on
+it by design, and the upper arm's shoulder end lies on the shoulder axis, 0.034 m above the
+floor in every pose (checking it would make any margin above that a permanent collision); its
+elbow end is inside link 3's elbow capsule, which is checked."""
 
 OBS_POINTS = 10
 """Observation link points: the centres of the eight moving capsules, the flange and the EE."""

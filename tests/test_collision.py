@@ -1,0 +1,160 @@
+"""The fast capsule checker against PyBullet, and the planner's two entry points."""
+
+import numpy as np
+import pytest
+from conftest import random_base_poses
+
+from dgmap import collision, kinematics, sim, ur5
+
+
+def _pair_scene(rng, n_states):
+    """Two arms 0.45-0.9 m apart in random configurations: about half in or near contact."""
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [0.0, 0, 0, 0, 0, 0, 1.0]])
+    dist, heading, yaw = rng.uniform(0.45, 0.9), rng.uniform(0, 2 * np.pi), rng.uniform(0, 2 * np.pi)
+    bases[1, :2] = dist * np.cos(heading), dist * np.sin(heading)
+    bases[1, 5:] = np.sin(yaw / 2), np.cos(yaw / 2)
+    q = ur5.HOME + rng.uniform(-1.2, 1.2, (n_states, 2, 6))
+    return bases, q
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.02])
+def test_fast_verdicts_equal_pybullet_closest_points_on_10000_configurations(rng, margin):
+    verdicts_fast, verdicts_ref, near_margin, disagree_far = [], [], [], 0
+    per_scene = 500
+    for _ in range(10_000 // per_scene):
+        bases, qs = _pair_scene(rng, per_scene)
+        segs = collision.arm_segments(qs, bases)
+        with sim.PyBulletChecker(bases) as checker:
+            for q, seg in zip(qs, segs):
+                self_d, ground_d, arm_d = collision.state_distances(seg)
+                d_fast = min(self_d.min(), ground_d.min(), arm_d[0, 1])
+                fast = d_fast < margin
+                ref = checker.in_collision(q, margin)
+                assert fast == (collision.first_collision(seg[:, None], margin) is not None)
+                verdicts_fast.append(fast)
+                verdicts_ref.append(ref)
+                near_margin.append(d_fast < margin + 0.02)
+                if fast != ref and abs(d_fast - margin) > 1e-4:
+                    disagree_far += 1
+    fast, ref = np.array(verdicts_fast), np.array(verdicts_ref)
+    assert len(fast) == 10_000
+    assert 0.35 < np.mean(near_margin) < 0.85  # about half in or near contact
+    assert 0.3 < fast.mean() < 0.7
+    assert disagree_far == 0
+    assert (fast != ref).sum() <= 5  # any disagreement lies within 1e-4 m of the margin
+
+
+def test_fast_distances_equal_pybullet_distances(rng):
+    bases, qs = _pair_scene(rng, 300)
+    with sim.PyBulletChecker(bases) as checker:
+        for q in qs:
+            ref = checker.distances(q, horizon=5.0)
+            ours = collision.state_distances(collision.arm_segments(q, bases))
+            for a, b in zip(ours, ref):
+                np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_segment_distance_matches_dense_sampling(rng):
+    for _ in range(300):
+        p1, q1, p2, q2 = rng.normal(size=(4, 3))
+        if rng.uniform() < 0.2:
+            q2 = p2 + (q1 - p1) * rng.uniform(0.5, 2)  # parallel segments
+        s = np.linspace(0, 1, 400)
+        a = p1 + s[:, None] * (q1 - p1)
+        b = p2 + s[:, None] * (q2 - p2)
+        brute = np.linalg.norm(a[:, None] - b[None], axis=-1).min()
+        d = collision._segment_distance(p1, q1, p2, q2)
+        assert d <= brute + 1e-12
+        assert brute - d < 5e-3
+
+
+def _crossing_plans():
+    """Four arms in a row; arms 2 and 3 (1.3 m apart, facing each other) both lean forwards at
+    step 5 and touch; either alone leaning would miss the other by 0.095 m."""
+    bases = np.array([[x, 0, 0, 0, 0, 0, 1.0] for x in (0.0, 3.0, 6.0, 7.3)])
+    bases[3, 5:] = [1.0, 0.0]  # arm 3 faces arm 2
+    horizon = 8
+    q = np.broadcast_to(ur5.HOME, (4, horizon, 6)).copy()
+    reach = np.array(ur5.HOME)
+    reach[1], reach[2] = -0.3, 0.3  # lean forwards, arm stretched out
+    for t in range(5, horizon):
+        q[2, t] = reach
+        q[3, t] = reach
+    return bases, q
+
+
+def test_first_collision_checks_all_pairs_and_returns_the_earliest():
+    bases, q = _crossing_plans()
+    segs = collision.arm_segments(q, bases[:, None])
+    hit = collision.first_collision(segs)
+    assert hit == collision.Collision(5, 2, 3, "arm")  # found beyond the pair (0, 1)
+    assert collision.first_collision(segs[:2]) is None
+    assert collision.first_collision(segs[:, :5]) is None
+
+
+def test_first_collision_reports_self_and_ground_contacts():
+    q = np.array(ur5.HOME)
+    q[1] = 0.4  # shoulder tipped forward and down: the upper arm goes below the floor
+    segs = collision.arm_segments(np.stack([ur5.HOME, q])[None], kinematics.IDENTITY_POSE)
+    hit = collision.first_collision(segs)
+    assert hit == collision.Collision(1, 0, -1, "ground")
+    folded = np.array(ur5.HOME)
+    folded[2] = np.pi  # elbow folded back onto the upper arm and base
+    folded[1] = -np.pi / 2 + 0.3
+    hit = collision.first_collision(collision.arm_segments(folded[None, None], kinematics.IDENTITY_POSE))
+    assert hit is not None and hit.kind in ("self", "ground")
+
+
+def test_pair_table_equals_brute_force_per_step_checks(rng):
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [0.8, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
+    plans = ur5.HOME + np.cumsum(rng.uniform(-0.25, 0.25, (2, 6, 12, 6)), axis=2)
+    segs = collision.arm_segments(plans, bases[:, None, None])
+    table = collision.pair_table(segs[0], segs[1])
+    for bi in range(6):
+        for bj in range(6):
+            steps = [t for t in range(12) if collision.arm_distance(segs[0, bi, t], segs[1, bj, t]) < 0]
+            assert table[bi, bj] == (steps[0] if steps else collision.NO_HIT)
+    assert (table != collision.NO_HIT).any() and (table == collision.NO_HIT).any()
+
+
+def test_checker_caches_by_arm_and_plan_of_both_arms(rng):
+    bases = random_base_poses(rng, 4, spread=0.6)
+    plans = ur5.HOME + np.cumsum(rng.uniform(-0.1, 0.1, (4, 3, 10, 6)), axis=2)
+    segs = collision.arm_segments(plans, bases[:, None, None])
+    checker = collision.PairwiseChecker(list(segs))
+    tables = checker.full_table()
+    assert set(tables) == {(i, j) for i in range(4) for j in range(i + 1, 4)}
+    keys = set(checker.cache)
+    assert keys == {(i, bi, j, bj) for (i, j) in tables for bi in range(3) for bj in range(3)}
+    # Each key holds its own pair's answer, not the answer of (0, 1) with the same plan indices.
+    for (i, bi, j, bj), hit in checker.cache.items():
+        assert hit == collision.pair_table(segs[i, bi:bi + 1], segs[j, bj:bj + 1])[0, 0]
+    checks = checker.checks
+    assert checker.pair(2, 1, 0, 2) == checker.cache[(0, 2, 2, 1)]  # order of the arms is free
+    assert checker.checks == checks and checker.hits > 0
+
+
+def test_checker_appends_plans_and_finds_the_earliest_conflict_of_a_joint_plan():
+    bases, q = _crossing_plans()
+    segs = collision.arm_segments(q, bases[:, None])
+    checker = collision.PairwiseChecker([s[None] for s in segs])
+    assert checker.first_collision((0, 0, 0, 0)) == collision.Collision(5, 2, 3, "arm")
+    # Arm 3 gains a plan that stays at home: the joint plan (0, 0, 0, 1) is free.
+    new = checker.add_plans(3, collision.arm_segments(np.broadcast_to(ur5.HOME, (1, 8, 6)), bases[3]))
+    assert list(new) == [1]
+    assert checker.first_collision((0, 0, 0, 1)) is None
+
+
+def test_margin_turns_near_misses_into_collisions():
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [1.2, 0, 0, 0, 0, 1.0, 0.0]])
+    q = np.broadcast_to(ur5.HOME, (2, 1, 6))
+    segs = collision.arm_segments(q, bases[:, None])
+    gap = collision.arm_distance(segs[0, 0], segs[1, 0])
+    assert gap > 0
+    assert collision.pair_table(segs[0:1], segs[1:2], margin=gap - 1e-3)[0, 0] == collision.NO_HIT
+    assert collision.pair_table(segs[0:1], segs[1:2], margin=gap + 1e-3)[0, 0] == 0
+
+
+def test_shape_errors_name_the_argument():
+    with pytest.raises(ValueError, match="segments"):
+        collision.first_collision(np.zeros((2, 3, 4)))

@@ -1,0 +1,172 @@
+"""The multi-arm world: dynamics, criteria, observations."""
+
+import numpy as np
+import pytest
+
+from dgmap import kinematics, observation, tasks, ur5
+from dgmap.env import SUBSTEPS, World, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def task3():
+    return next(tasks.generate_tasks(3, "hard", 1, seed=11))
+
+
+def _face_to_face(distance=1.3):
+    """Two arms facing each other; leaning both forwards makes them touch."""
+    base = np.array([[0, 0, 0, 0, 0, 0, 1.0], [distance, 0, 0, 0, 0, 1.0, 0.0]])
+    start = np.stack([ur5.HOME, ur5.HOME])
+    goal = start.copy()
+    goal[:, 0] += 1.0  # somewhere else, so that no step succeeds
+    target = kinematics.ee_pose(goal, base)
+    return tasks.Task("face", base, start, goal, target, tasks.difficulty(base[:, :2]))
+
+
+def test_kinematic_step_moves_by_the_clipped_delta(task3):
+    with World(task3) as world:
+        step = world.config.max_joint_step
+        delta = np.zeros((3, 6))
+        delta[0, 0], delta[1, 1], delta[2, 2] = 1.0, -0.5 * step, -1.0
+        q0 = world.q.copy()
+        result = world.step(delta)
+        expected = np.clip(delta, -step, step)
+        np.testing.assert_allclose(result.executed, expected, atol=1e-12)
+        np.testing.assert_allclose(world.q, q0 + expected, atol=1e-12)
+        assert world.trajectory.shape == (2, 3, 6)
+        np.testing.assert_allclose(world.scene.joint_positions(), world.q, atol=1e-12)
+
+
+def test_joint_limits_bound_the_state(task3):
+    with World(task3, WorldConfig(max_joint_step=10.0)) as world:
+        delta = np.zeros((3, 6))
+        delta[0, 2] = 10.0
+        world.step(delta)
+        assert world.q[0, 2] == pytest.approx(np.pi)
+
+
+def test_straight_reach_takes_a_typical_number_of_steps(task3):
+    with World(task3) as world:
+        steps = np.ceil(np.abs(task3.goal_config - task3.start_config).max() / world.config.max_joint_step)
+        assert 10 <= steps <= 200
+
+
+def test_position_control_tracks_the_target_with_12_substeps(task3):
+    assert SUBSTEPS == 12
+    with World(task3, WorldConfig(dynamics="position_control")) as world:
+        for _ in range(150):
+            result = world.step(world.goal_config - world.q)
+            if result.done:
+                break
+        assert result.success and result.collision is None and world.at_target().all()
+        assert world.steps < 150
+
+
+def test_success_is_the_first_step_with_every_arm_at_target(task3):
+    with World(task3) as world:
+        assert not world.at_target().all()
+        steps = 0
+        while True:
+            result = world.step(world.goal_config - world.q)
+            steps += 1
+            if result.done:
+                break
+        assert result.success and result.at_target.all()
+        needed = np.ceil(np.abs(task3.goal_config - task3.start_config).max() / world.config.max_joint_step)
+        assert steps <= needed
+        assert result.reward == pytest.approx(np.full(3, 1.01))
+
+
+def test_collision_ends_the_episode_and_names_the_arms():
+    task = _face_to_face()
+    with World(task) as world:
+        lean = np.array(ur5.HOME)
+        lean[1], lean[2] = -0.3, 0.3
+        for _ in range(200):
+            result = world.step(np.stack([lean, lean]) - world.q)
+            if result.done:
+                break
+        assert result.collision is not None and not result.success
+        assert (result.collision.i, result.collision.j, result.collision.kind) == (0, 1, "arm")
+        np.testing.assert_allclose(result.reward, [-0.05, -0.05])
+        assert world.recheck() == len(world.trajectory) - 1  # PyBullet agrees on when
+
+
+def test_two_worlds_in_one_process_do_not_interfere(task3):
+    a, b = World(task3), World(task3)
+    try:
+        assert a.scene.client != b.scene.client
+        before = b.scene.joint_positions()
+        a.step(np.full((3, 6), 0.02))
+        np.testing.assert_array_equal(b.scene.joint_positions(), before)
+        assert not np.allclose(a.scene.joint_positions(), before)
+    finally:
+        a.close()
+        b.close()
+
+
+def test_observation_layout_and_frames(task3):
+    with World(task3) as world:
+        obs = world.observe("paper")
+        assert obs.shape == (3, 114)
+        w = 57
+        np.testing.assert_array_equal(obs[:, :w], obs[:, w:])  # before any step: repeated frame
+        frame = obs[:, w:]
+        np.testing.assert_allclose(frame[:, :6], world.q)
+        np.testing.assert_allclose(frame[:, 50:57], np.tile(kinematics.IDENTITY_POSE, (3, 1)), atol=1e-12)
+        for i in range(3):  # EE and target in the arm's own base frame
+            to_base = kinematics.invert_pose(task3.base_poses[i])
+            ee = kinematics.compose_poses(to_base, kinematics.ee_pose(world.q[i], task3.base_poses[i]))
+            np.testing.assert_allclose(frame[i, 6:13], ee, atol=1e-12)
+            tgt = kinematics.compose_poses(to_base, task3.target_eff_poses[i])
+            np.testing.assert_allclose(frame[i, 13:20], tgt, atol=1e-12)
+        assert np.all(frame[:, [12, 19]] >= 0)  # canonical quaternions, w >= 0
+        goal = world.observe("goal")
+        assert goal.shape == (3, 126)
+        np.testing.assert_allclose(goal[:, -6:], world.goal_config - world.q)
+        np.testing.assert_allclose(goal[:, :57], obs[:, :57])
+
+
+def test_history_is_oldest_frame_first(task3):
+    with World(task3) as world:
+        first = world.observe()[:, 57:]
+        world.step(np.full((3, 6), 0.01))
+        obs = world.observe()
+        np.testing.assert_allclose(obs[:, :57], first)
+        np.testing.assert_allclose(obs[:, 57:60], world.q[:, :3])
+
+
+def test_paired_observation_is_time_major_other_then_ego(task3):
+    with World(task3) as world:
+        world.step(np.full((3, 6), 0.01))
+        single = world.observe("goal")
+        pair = world.observe_pair(0, 2, "goal")
+        w = observation.frame_width("goal")
+        assert pair.shape == (4 * w,)
+        np.testing.assert_allclose(pair[w:2 * w], single[0, :w])          # ego, oldest frame
+        np.testing.assert_allclose(pair[3 * w:], single[0, w:])           # ego, newest frame
+        other = pair[2 * w:3 * w]
+        np.testing.assert_allclose(other[:6], world.q[2])
+        rel = kinematics.compose_poses(kinematics.invert_pose(task3.base_poses[0]), task3.base_poses[2])
+        np.testing.assert_allclose(other[50:57], rel, atol=1e-12)       # the other's base, ego frame
+        assert world.observe_pair(0, 1).shape == (228,)
+
+
+def test_goal_configuration_comes_from_ik_when_a_task_has_none(task3):
+    bare = tasks.Task(**{**task3.__dict__, "goal_config": None})
+    with World(bare) as world:
+        ee = kinematics.ee_pose(world.goal_config, task3.base_poses)
+        assert np.linalg.norm(ee[:, :3] - task3.target_eff_poses[:, :3], axis=-1).max() < 1e-3
+        assert kinematics.rotation_distance(ee[:, 3:], task3.target_eff_poses[:, 3:]).max() < 1e-2
+
+
+@pytest.mark.parametrize("bad", [np.zeros((2, 6)), np.full((3, 6), np.nan)])
+def test_bad_actions_are_named_errors(task3, bad):
+    with World(task3) as world, pytest.raises(ValueError, match="action"):
+        world.step(bad)
+
+
+def test_bad_world_settings_are_named_errors():
+    with pytest.raises(ValueError, match="dynamics"):
+        WorldConfig(dynamics="teleport")
+    with pytest.raises(ValueError, match="max_joint_step"):
+        WorldConfig(max_joint_step=0.0)

@@ -1,0 +1,212 @@
+"""Ha et al.'s benchmark generator, difficulty measure and task files."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from dgmap import cli, collision, io, kinematics, tasks
+from dgmap.errors import TaskError
+
+
+def brute_force_difficulty(bases_xy):
+    """Ha et al.'s definition written out point by point, no shortcuts. Grid points are taken
+    as offsets from base i (so points exactly 0.85 m away are decided the same way)."""
+    n = len(bases_xy)
+    if n < 2:
+        return 0.0
+    steps_xy = [round(-0.85 + 0.05 * k, 10) for k in range(35)]
+    steps_z = [round(0.05 * k, 10) for k in range(17)]
+    best = 0.0
+    for i, (bx, by) in enumerate(bases_xy):
+        volume = shared = 0
+        for dx in steps_xy:
+            for dy in steps_xy:
+                for z in steps_z:
+                    if math.hypot(dx, dy, z) >= 0.85:
+                        continue
+                    volume += 1
+                    if any(math.hypot(dx + (bx - ox), dy + (by - oy), z) < 0.85
+                           for j, (ox, oy) in enumerate(bases_xy) if j != i):
+                        shared += 1
+        best = max(best, shared / volume)
+    return best
+
+
+def test_difficulty_matches_a_brute_force_recomputation(rng):
+    for n in (2, 3, 4):
+        for _ in range(2):
+            xy = rng.uniform(-0.9, 0.9, (n, 2))
+            assert tasks.difficulty(xy) == pytest.approx(brute_force_difficulty(xy.tolist()), abs=1e-12)
+    assert tasks.difficulty(np.array([[0.0, 0.0]])) == 0.0
+    assert tasks.difficulty(np.array([[0.0, 0.0], [1.71, 0.0]])) == 0.0
+
+
+def test_buckets_follow_ha_et_al():
+    assert tasks.bucket_of(0.0) == "easy" and tasks.bucket_of(0.35) == "easy"
+    assert tasks.bucket_of(0.36) == "medium" and tasks.bucket_of(0.45) == "medium"
+    assert tasks.bucket_of(0.46) == "hard" and tasks.bucket_of(0.5) == "hard"
+    assert tasks.bucket_of(0.51) is None
+
+
+def _check_task(task, n, bucket):
+    assert task.n_arms == n
+    lo, hi = tasks.BUCKETS[bucket]
+    assert tasks.bucket_of(task.difficulty) == bucket and lo <= task.difficulty <= hi
+    assert task.difficulty == pytest.approx(tasks.difficulty(task.base_poses[:, :2]))
+    xy = task.base_poses[:, :2]
+    assert np.all(np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(n, 1)] > 0.3)
+    for q in (task.start_config, task.goal_config):
+        assert collision.first_collision(collision.arm_segments(q, task.base_poses)[:, None]) is None
+        assert np.all(np.abs(q) <= 2 * np.pi) and np.all(np.abs(q[:, 2]) <= np.pi)
+    np.testing.assert_allclose(task.target_eff_poses, kinematics.ee_pose(task.goal_config, task.base_poses))
+    assert task.sampler["name"] == "random_walk" and task.sampler["step_scale"] > 0
+
+
+@pytest.mark.parametrize("n", range(3, 9))
+@pytest.mark.parametrize("bucket", ["easy", "medium", "hard"])
+def test_20_tasks_fill_every_cell(n, bucket):
+    made = list(tasks.generate_tasks(n, bucket, 20, seed=7))
+    assert len(made) == 20 and len({t.id for t in made}) == 20
+    for task in made:
+        _check_task(task, n, bucket)
+
+
+def test_task_sets_are_reproducible_and_nest():
+    a = list(tasks.generate_tasks(3, "hard", 3, seed=1))
+    b = list(tasks.generate_tasks(3, "hard", 5, seed=1))
+    for x, y in zip(a, b):
+        assert x.to_json() == y.to_json()
+    c = next(tasks.generate_tasks(3, "hard", 1, seed=2))
+    d = next(tasks.generate_tasks(3, "hard", 1, seed=1, split="train"))
+    assert c.to_json()["base_poses"] != a[0].to_json()["base_poses"]
+    assert d.to_json()["base_poses"] != a[0].to_json()["base_poses"]
+
+
+def test_a_request_that_cannot_fill_says_so():
+    with pytest.raises(TaskError, match="within 50 draws"):
+        tasks.sample_layout(np.random.default_rng(0), 8, 0.0, 0.35, scale=1.0, max_draws=50)
+    with pytest.raises(TaskError, match="only 'easy'"):
+        next(tasks.generate_tasks(1, "hard", 1, seed=0))
+
+
+def test_task_files_round_trip(tmp_path):
+    task = next(tasks.generate_tasks(4, "medium", 1, seed=3))
+    path = tasks.save_task(task, tmp_path)
+    raw = json.loads(path.read_text())
+    assert set(raw) >= {"base_poses", "start_config", "goal_config", "target_eff_poses",
+                        "ur5_count", "difficulty", "id"}
+    assert len(raw["base_poses"][0]) == 2 and len(raw["base_poses"][0][1]) == 4  # [[xyz], [xyzw]]
+    back = tasks.load_task(path)
+    assert back.to_json() == task.to_json()
+
+
+def test_dgmap_spellings_load_as_they_are(tmp_path):
+    task = next(tasks.generate_tasks(3, "easy", 1, seed=3))
+    raw = task.to_json()
+    raw["target_eef_poses"] = raw.pop("target_eff_poses")
+    raw["arm_count"] = raw.pop("ur5_count")
+    del raw["sampler"]
+    (tmp_path / "foreign.json").write_text(json.dumps(raw))
+    back = tasks.load_task(tmp_path / "foreign.json")
+    np.testing.assert_allclose(back.target_eff_poses, task.target_eff_poses)
+    assert back.n_arms == 3 and not back.start_in_collision
+
+
+def _colliding_raw():
+    task = next(tasks.generate_tasks(3, "hard", 1, seed=3))
+    raw = task.to_json()
+    raw["base_poses"][1] = [raw["base_poses"][0][0], raw["base_poses"][0][1]]  # two arms in one spot
+    raw["start_config"][1] = raw["start_config"][0]
+    return raw
+
+
+def test_a_foreign_file_in_collision_loads_with_a_warning_and_a_flag(tmp_path):
+    raw = _colliding_raw()
+    del raw["sampler"]
+    (tmp_path / "ha.json").write_text(json.dumps(raw))
+    with pytest.warns(UserWarning, match="start is in collision"):
+        task = tasks.load_task(tmp_path / "ha.json")
+    assert task.start_in_collision
+
+
+def _bad(raw, key, value):
+    raw = dict(raw)
+    if value is KeyError:
+        del raw[key]
+    else:
+        raw[key] = value
+    return raw
+
+
+@pytest.fixture(scope="module")
+def good_raw():
+    return next(tasks.generate_tasks(3, "medium", 1, seed=5)).to_json()
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("start_config", KeyError, "missing"),
+    ("base_poses", KeyError, "missing"),
+    ("ur5_count", KeyError, "missing"),
+    ("start_config", [[0.0] * 6] * 2, r"expected shape \(3, 6\)"),
+    ("goal_config", [[0.0] * 5] * 3, r"expected shape \(3, 6\)"),
+    ("start_config", [[float("nan")] * 6] * 3, "NaN"),
+    ("target_eff_poses", [[[0, 0, 0], [0, 0, 0, 0]]] * 3, "zero norm"),
+    ("difficulty", "hard", "finite number"),
+    ("ur5_count", 0, "positive integer"),
+    ("start_config", [[9.0] * 6] * 3, "joint limits"),
+])
+def test_malformed_tasks_raise_one_error_naming_file_and_field(tmp_path, good_raw, key, value, message):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(_bad(good_raw, key, value)))
+    with pytest.raises(TaskError, match=message) as err:
+        tasks.load_task(path)
+    assert str(path) in str(err.value) and f"'{key}'" in str(err.value)
+
+
+def test_our_own_task_in_collision_is_an_error(tmp_path):
+    path = tmp_path / "ours.json"
+    path.write_text(json.dumps(_colliding_raw()))
+    with pytest.raises(TaskError, match="start_config.*collision"):
+        tasks.load_task(path)
+
+
+def test_unknown_difficulty_is_a_named_error():
+    with pytest.raises(TaskError, match="unknown difficulty 'insane'"):
+        next(tasks.generate_tasks(3, "insane", 1, seed=0))
+
+
+def test_cli_writes_tasks_and_resumes(tmp_path, capsys):
+    args = ["tasks", "--arms", "3", "--difficulty", "hard", "--count", "2", "--seed", "4",
+            "--out", str(tmp_path), "--quiet"]
+    assert cli.main(args) == 0
+    files = sorted(tmp_path.glob("*.json"))
+    assert len(files) == 2
+    first = files[0].read_text()
+    files[1].unlink()  # as if the run had stopped after one task
+    assert cli.main(args) == 0
+    assert files[0].read_text() == first and files[1].exists()
+
+
+def test_cli_bad_input_exits_nonzero_with_one_message_and_no_traceback(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    for argv in (["tasks", "--arms", "3", "--difficulty", "insane", "--count", "1", "--out", "x"],
+                 ["tasks", "--arms", "0", "--difficulty", "easy", "--count", "1", "--out", "x"],
+                 ["tasks", "--arms", "1", "--difficulty", "hard", "--count", "1", "--out", str(tmp_path)]):
+        proc = subprocess.run([sys.executable, "-m", "dgmap.cli", *argv], capture_output=True, text=True)
+        assert proc.returncode != 0
+        assert "Traceback" not in proc.stderr and "error" in proc.stderr
+
+
+def test_interrupted_writes_leave_no_half_written_file(tmp_path, monkeypatch):
+    def fail(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(io.os, "replace", fail)
+    with pytest.raises(KeyboardInterrupt):
+        io.atomic_write_json(tmp_path / "task.json", {"a": 1})
+    assert list(tmp_path.iterdir()) == []
