@@ -41,6 +41,33 @@ def _cmd_tasks(args) -> int:
     return 0
 
 
+def _cmd_collect(args) -> int:
+    from dgmap import collect
+
+    cfg = collect.CollectConfig(kind=args.kind, seed=args.seed)
+    command = "dgmap " + " ".join(sys.argv[1:]) if args.command_line is None else args.command_line
+    path = collect.collect(cfg, args.episodes, args.out, workers=args.workers, backend=args.backend,
+                           manifest=args.manifest, command=command, progress=not args.quiet)
+    if not args.quiet:
+        print(f"dataset: {path}")
+    return 0
+
+
+def _cmd_manifest(args) -> int:
+    from dgmap import manifest
+
+    if args.action == "verify":
+        problems = manifest.verify(args.manifest, args.names or None)
+        for name, problem in problems:
+            print(f"DIFFERS {name}: {problem}")
+        n = len(manifest.load(args.manifest)["artifacts"])
+        print(f"{n - len(problems)} of {n} artifacts match {args.manifest}")
+        return 1 if problems else 0
+    entry = manifest.record(args.manifest, args.name, args.kind, args.path)
+    print(f"recorded {entry['name']}: {entry['sha256'][:12]}... ({entry['bytes']} bytes)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from dgmap import tasks
 
@@ -57,6 +84,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for the task files (one JSON each)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tasks)
+
+    from dgmap.collect import BACKENDS, KINDS
+
+    p = sub.add_parser("collect", help="collect expert demonstrations (BiRRT) into a dataset")
+    p.add_argument("--kind", choices=KINDS, required=True)
+    p.add_argument("--episodes", type=_positive_int, required=True, help="demonstrations to keep")
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--backend", choices=BACKENDS, default="process",
+                   help="ray: the cluster at RAY_ADDRESS if set, else a local one")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="collection folder (shards, dataset.zarr)")
+    p.add_argument("--manifest", default="data_manifest.json",
+                   help="manifest to record the dataset in ('' for none)")
+    p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_collect)
+
+    p = sub.add_parser("manifest", help="check or add artifacts of data_manifest.json")
+    p.add_argument("action", choices=["verify", "add"])
+    p.add_argument("names", nargs="*", help="verify: only these artifacts")
+    p.add_argument("--manifest", default="data_manifest.json")
+    p.add_argument("--name", help="add: the artifact's name")
+    p.add_argument("--kind", default="run", help="add: tasks, dataset, checkpoint or run")
+    p.add_argument("--path", help="add: the file or folder")
+    p.set_defaults(run=_cmd_manifest)
     return parser
 
 

@@ -76,6 +76,22 @@ class StepResult:
     """Collision, success or the step limit."""
 
 
+@dataclass(frozen=True)
+class Rollout:
+    """What :meth:`World.rollout` did: T executed steps (it stops at the first collision, the
+    first success or the step limit)."""
+
+    states: np.ndarray
+    """``(T + 1, N, 6)`` from the state before the first action to the last one reached."""
+    executed: np.ndarray
+    """``(T, N, 6)`` the deltas actually executed."""
+    reward: np.ndarray
+    """``(T, N)`` Ha et al.'s reward per step (one physics step per action in this mode)."""
+    collision: collision.Collision | None
+    """The first contact (its ``step`` indexes ``executed``), or None."""
+    success: bool
+
+
 class World:
     """A task's arms in a PyBullet scene of their own (an explicit DIRECT client).
 
@@ -88,10 +104,20 @@ class World:
         self.base_poses = task.base_poses
         self.targets = task.target_eff_poses
         self.goal_config = task.goal_config if task.goal_config is not None else goal_from_ik(task)
-        self.scene = sim.BulletScene(task.base_poses, gravity=config.dynamics == "position_control")
-        if config.dynamics == "position_control":
-            pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.scene.client)
+        self._scene: sim.BulletScene | None = None
         self.reset()
+
+    @property
+    def scene(self) -> sim.BulletScene:
+        """The PyBullet scene, made on first use (the kinematic mode needs none to step), and
+        kept in step with ``q``."""
+        if self._scene is None:
+            dyn = self.config.dynamics == "position_control"
+            self._scene = sim.BulletScene(self.base_poses, gravity=dyn)
+            if dyn:
+                pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self._scene.client)
+            self._scene.set_configs(self.q)
+        return self._scene
 
     @property
     def n_arms(self) -> int:
@@ -100,7 +126,8 @@ class World:
     def reset(self, q: np.ndarray | None = None) -> None:
         """Back to the task's start (or to ``q`` ``(N, 6)``), with an empty history."""
         self.q = np.array(self.task.start_config if q is None else q, dtype=np.float64)
-        self.scene.set_configs(self.q)
+        if self._scene is not None:
+            self._scene.set_configs(self.q)
         self.steps = 0
         self._history = [self.q.copy()]
         self.last: StepResult | None = None
@@ -148,8 +175,8 @@ class World:
         else:
             states = self._simulate(target)
         self.q = states[-1].copy()
-        if self.config.dynamics == "kinematic":
-            self.scene.set_configs(self.q)
+        if self.config.dynamics == "kinematic" and self._scene is not None:
+            self._scene.set_configs(self.q)
         self.steps += 1
         self._history.append(self.q.copy())
 
@@ -169,6 +196,54 @@ class World:
         done = first_hit is not None or success or self.steps >= self.config.max_steps
         self.last = StepResult(self.q - start, first_hit, at, success, reward, done)
         return self.last
+
+    def rollout(self, actions: np.ndarray) -> "Rollout":
+        """Execute a whole action sequence ``(T, N, 6)`` at once (kinematic mode only), with the
+        same result as calling :meth:`step` T times and stopping at ``done``; used to replay
+        demonstrations fast. The world is left at the last executed state."""
+        if self.config.dynamics != "kinematic":
+            raise ValueError("rollout() replays kinematic dynamics only; use step() for "
+                             "position_control")
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.ndim != 3 or actions.shape[1:] != (self.n_arms, ur5.N_JOINTS):
+            raise ValueError(f"actions must have shape (T, {self.n_arms}, 6), got {actions.shape}")
+        clipped = self.clip(actions)
+        states = np.empty((len(actions) + 1, self.n_arms, ur5.N_JOINTS))
+        states[0] = self.q
+        for t in range(len(actions)):  # sequential: the joint limits clip each step
+            states[t + 1] = np.clip(states[t] + clipped[t], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
+        segs = collision.arm_segments(states[1:], self.base_poses)  # (T, N, C, 2, 3)
+        hit = collision.first_collision(np.swapaxes(segs, 0, 1), self.config.margin)
+        at = self.at_target_batch(states[1:])                        # (T, N)
+        all_at = at.all(-1)
+        first_hit = hit.step if hit is not None else np.inf
+        first_success = int(np.argmax(all_at)) if all_at.any() else np.inf
+        limit = self.config.max_steps - self.steps
+        if limit < 1:
+            raise ValueError(f"the episode is over: {self.steps} of {self.config.max_steps} steps done")
+        n = int(min(len(actions), limit, first_hit + 1, first_success + 1))
+        collided = first_hit < n
+        reward = 0.01 * at[:n] + all_at[:n, None] * 1.0
+        if collided:
+            reward[hit.step, hit.i] -= 0.05
+            if hit.j >= 0 and hit.j != hit.i:
+                reward[hit.step, hit.j] -= 0.05
+        for q in states[1:n + 1]:
+            self._history.append(q.copy())
+        self.q = states[n].copy()
+        self.steps += n
+        if self._scene is not None:
+            self._scene.set_configs(self.q)
+        success = first_success < n and not collided
+        return Rollout(states[:n + 1], states[1:n + 1] - states[:n], reward,
+                       hit if collided else None, success)
+
+    def at_target_batch(self, states: np.ndarray) -> np.ndarray:
+        """``(T, N)`` at-target flags of states ``(T, N, 6)``."""
+        ee = kinematics.ee_pose(states, self.base_poses)
+        pos = np.linalg.norm(ee[..., :3] - self.targets[:, :3], axis=-1)
+        rot = kinematics.rotation_distance(ee[..., 3:], self.targets[:, 3:])
+        return (pos <= self.config.pos_tolerance) & (rot <= self.config.rot_tolerance)
 
     def _simulate(self, target: np.ndarray) -> np.ndarray:
         """Run the physics sub-steps towards ``target`` (N, 6); the joint states after each."""
@@ -217,7 +292,8 @@ class World:
                                                 self.config.margin if margin is None else margin)
 
     def close(self) -> None:
-        self.scene.close()
+        if self._scene is not None:
+            self._scene.close()
 
     def __enter__(self):
         return self

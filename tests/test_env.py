@@ -170,3 +170,39 @@ def test_bad_world_settings_are_named_errors():
         WorldConfig(dynamics="teleport")
     with pytest.raises(ValueError, match="max_joint_step"):
         WorldConfig(max_joint_step=0.0)
+
+
+def test_rollout_equals_stepping_one_action_at_a_time(task3):
+    rng = np.random.default_rng(3)
+    actions = np.broadcast_to((task3.goal_config - task3.start_config) / 60, (80, 3, 6)).copy()
+    actions += rng.normal(0, 0.003, actions.shape)
+    with World(task3) as a, World(task3) as b:
+        roll = a.rollout(actions)
+        rewards, executed = [], []
+        for act in actions:
+            r = b.step(act)
+            rewards.append(r.reward)
+            executed.append(r.executed)
+            if r.done:
+                break
+        assert roll.success == r.success
+        assert (roll.collision is None) == (r.collision is None)
+        np.testing.assert_allclose(roll.states, b.trajectory, atol=1e-12)
+        np.testing.assert_allclose(roll.executed, np.array(executed), atol=1e-12)
+        np.testing.assert_allclose(roll.reward, np.array(rewards), atol=1e-12)
+        assert a.steps == b.steps
+
+
+def test_rollout_stops_at_the_first_collision():
+    task = _face_to_face()
+    lean = np.array(ur5.HOME)
+    lean[1], lean[2] = -0.3, 0.3
+    actions = np.broadcast_to((lean - ur5.HOME) / 40, (100, 2, 6))
+    with World(task) as a, World(task) as b:
+        roll = a.rollout(actions)
+        for act in actions:
+            r = b.step(act)
+            if r.done:
+                break
+        assert roll.collision == r.collision._replace(step=b.steps - 1)
+        assert len(roll.executed) == b.steps

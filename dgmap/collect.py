@@ -1,0 +1,528 @@
+"""Expert demonstrations: tasks -> BiRRT -> actions -> replay in the world -> dataset.
+
+Collection is split into *slots* (one kept demonstration each, or none if every attempt fails)
+and *shards* (consecutive slots, the unit of parallel work and of resuming). Everything random
+in slot ``s`` draws from ``SeedSequence([seed, kind, s, attempt])``, so a slot's result does not
+depend on which worker ran it, on the worker count or on the backend; shards are merged in slot
+order and the first ``episodes`` kept slots make the dataset.
+
+Kinds:
+
+* ``single``: one arm, no neighbours. Besides plain expert episodes, recovery episodes that start
+  off the expert's path: ``perturbed`` (a point on the path plus noise), ``near_goal`` (the goal
+  plus a little noise) and ``moving_away`` (a short lead-in moving away from the goal, recorded
+  with ``expert = False``, then the expert from where it ended), since a policy cloned from
+  straight expert lines keeps its velocity and overshoots (DESIGN.md section 8).
+* ``dual``: two arms whose workspaces overlap (difficulty >= 0.35, no upper cap), preferring
+  tasks where the arms' independent single-arm plans collide: Repair is called in such states.
+* ``multi``: 3 or 4 arms, any bucket, for the extended-data baseline.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from dgmap import collision, dataset, observation, tasks, ur5
+from dgmap.env import World, WorldConfig
+from dgmap.errors import DgmapError, TaskError
+from dgmap.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
+from dgmap.io import atomic_write_json
+
+KINDS = ("single", "dual", "multi")
+BACKENDS = ("process", "ray")
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+class CollectError(DgmapError):
+    pass
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What a collection makes. Two runs with equal configs make the same dataset."""
+
+    kind: str
+    seed: int = 0
+    shard_size: int = 25
+    """Slots per shard: the unit of parallel work and of resuming."""
+    max_attempts: int = 10
+    """Attempts per slot (each with a new task) before the slot is given up."""
+    variants: tuple[float, float, float, float] = (0.5, 0.2, 0.1, 0.2)
+    """Single-arm mix of plain, perturbed, near_goal and moving_away episodes."""
+    perturb_std: float = 0.3
+    """Radians of noise on a point of the expert path (perturbed episodes)."""
+    near_goal_std: float = 0.1
+    """Radians of noise on the goal (near_goal episodes)."""
+    lead_in: tuple[int, int] = (3, 10)
+    """Range of lead-in steps moving away from the goal (moving_away episodes)."""
+    dual_min_difficulty: float = 0.35
+    dual_free_keep: float = 0.25
+    """Chance to keep a dual task whose independent single-arm plans do not collide."""
+    multi_arms: tuple[int, ...] = (3, 4)
+    planner: BiRRTConfig = field(default_factory=BiRRTConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise CollectError(f"unknown kind {self.kind!r}: expected one of {', '.join(KINDS)}")
+        if self.shard_size < 1 or self.max_attempts < 1:
+            raise CollectError("shard_size and max_attempts must be at least 1")
+        if abs(sum(self.variants) - 1.0) > 1e-9 or min(self.variants) < 0:
+            raise CollectError(f"variants must be a probability mix, got {self.variants}")
+        if self.planner.resolution != self.world.max_joint_step:
+            raise CollectError("the planner's edge resolution must equal the world's "
+                               "max_joint_step, so that every replayed state was checked")
+
+    @property
+    def max_arms(self) -> int:
+        return {"single": 1, "dual": 2, "multi": max(self.multi_arms)}[self.kind]
+
+    def settings(self) -> dict:
+        """Everything that decides the data (not episodes, workers or backend)."""
+        return json.loads(json.dumps(asdict(self)))
+
+    @classmethod
+    def from_settings(cls, s: dict) -> "CollectConfig":
+        s = dict(s)
+        s["planner"] = BiRRTConfig(**s["planner"])
+        s["world"] = WorldConfig(**s["world"])
+        for key in ("variants", "lead_in", "multi_arms"):
+            s[key] = tuple(s[key])
+        return cls(**s)
+
+
+# --------------------------------------------------------------------------------------------
+# One demonstration
+
+
+def _rng(cfg: CollectConfig, slot: int, attempt: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([cfg.seed, KINDS.index(cfg.kind), slot, attempt]))
+
+
+class _Reject(Exception):
+    """An attempt that yields no demonstration (the reason is counted)."""
+
+
+def _expert_actions(task: tasks.Task, start: np.ndarray, cfg: CollectConfig, rng, stats) -> np.ndarray:
+    space = JointSpace(task.base_poses, cfg.planner)
+    t0 = time.perf_counter()
+    plan = birrt(start, task.goal_config, space, rng)
+    stats["plan_seconds"] += time.perf_counter() - t0
+    stats["plan_iterations"] += plan.stats.iterations
+    if not plan.ok:
+        raise _Reject("planner")
+    return path_to_actions(plan.path, cfg.planner.resolution)
+
+
+def _along(path_actions: np.ndarray, start: np.ndarray, frac: float) -> np.ndarray:
+    """The state a fraction ``frac`` of the way along an action sequence from ``start``."""
+    k = int(frac * len(path_actions))
+    return start + path_actions[:k].sum(0)
+
+
+def _single_start(task, cfg, rng, stats):
+    """(start state, lead-in actions) of a single-arm episode of a random variant."""
+    variant = int(rng.choice(len(dataset.VARIANTS), p=cfg.variants))
+    goal, start = task.goal_config, task.start_config
+    space = JointSpace(task.base_poses, cfg.planner)
+    lead = np.zeros((0, 1, 6))
+    if variant == 1:  # perturbed: a point on the expert path plus noise
+        ref = _expert_actions(task, start, cfg, rng, stats)
+        start = _along(ref, start, rng.uniform(0.1, 0.9)) + rng.normal(0, cfg.perturb_std, start.shape)
+    elif variant == 2:  # near the goal
+        start = goal + rng.normal(0, cfg.near_goal_std, goal.shape)
+    elif variant == 3:  # moving away from the goal, from somewhere on the expert path
+        ref = _expert_actions(task, start, cfg, rng, stats)
+        begin = _along(ref, start, rng.uniform(0.0, 0.9))
+        away = begin - goal
+        away /= max(np.abs(away).max(), 1e-9)
+        n = int(rng.integers(cfg.lead_in[0], cfg.lead_in[1] + 1))
+        step = cfg.world.max_joint_step * rng.uniform(0.5, 1.0)
+        lead = np.broadcast_to(away * step, (n, 1, 6)) + rng.normal(0, 0.2 * step, (n, 1, 6))
+        lead = np.clip(lead, -cfg.world.max_joint_step, cfg.world.max_joint_step)
+        states = begin + np.cumsum(lead, axis=0)
+        if space.first_hit(np.concatenate([begin[None], states])) >= 0:
+            raise _Reject("lead_in")
+        start = begin
+    if space.first_hit(start[None]) >= 0:
+        raise _Reject("start")
+    return variant, start, lead
+
+
+def _independent_plans_collide(task, cfg, rng, stats) -> bool:
+    """Would the arms' own single-arm plans, executed together, collide?"""
+    actions = []
+    for i in range(task.n_arms):
+        solo = tasks.Task(task.id, task.base_poses[i:i + 1], task.start_config[i:i + 1],
+                          task.goal_config[i:i + 1], task.target_eff_poses[i:i + 1], 0.0)
+        actions.append(_expert_actions(solo, solo.start_config, cfg, rng, stats)[:, 0])
+    horizon = max(len(a) for a in actions)
+    q = np.stack([np.concatenate([task.start_config[i][None],
+                                  task.start_config[i] + np.cumsum(np.pad(a, ((0, horizon - len(a)), (0, 0))), 0)])
+                  for i, a in enumerate(actions)])
+    segs = collision.arm_segments(q, task.base_poses[:, None])
+    return collision.first_collision(segs) is not None
+
+
+def _attempt(cfg: CollectConfig, slot: int, rng, stats) -> dict:
+    task_id = f"{cfg.kind}-s{cfg.seed}-{slot:07d}"
+    if cfg.kind == "single":
+        task = tasks.generate_task(1, "easy", rng, task_id)
+        variant, start, lead = _single_start(task, cfg, rng, stats)
+    elif cfg.kind == "dual":
+        task = tasks.generate_task(2, (cfg.dual_min_difficulty, 1.0), rng, task_id)
+        conflict = _independent_plans_collide(task, cfg, rng, stats)
+        if not conflict and rng.uniform() >= cfg.dual_free_keep:
+            raise _Reject("no_conflict")
+        variant, start, lead = 0, task.start_config, np.zeros((0, 2, 6))
+    else:
+        n = int(rng.choice(cfg.multi_arms))
+        bucket = str(rng.choice(list(tasks.BUCKETS)))
+        task = tasks.generate_task(n, bucket, rng, task_id)
+        variant, start, lead = 0, task.start_config, np.zeros((0, n, 6))
+    lead_end = start + lead.sum(0)
+    actions = np.concatenate([lead, _expert_actions(task, lead_end, cfg, rng, stats)])
+    task = replace(task, start_config=start)
+    with World(task, cfg.world) as world:
+        if world.at_target().all():
+            raise _Reject("at_target")
+        roll = world.rollout(actions)
+    if roll.collision is not None or not roll.success or len(roll.executed) <= len(lead):
+        raise _Reject("replay")
+    return _record(task, variant, roll, len(lead), cfg)
+
+
+def _record(task, variant, roll, n_lead, cfg) -> dict:
+    """One stream per arm: observations, labels and the task, padded to the kind's max arms."""
+    states = roll.states[:-1]  # the state before each action
+    n, steps = task.n_arms, len(roll.executed)
+    others = cfg.max_arms - 1
+    streams = []
+    for i in range(n):
+        obs = observation.arm_observation(states[:, i], task.base_poses[i], task.target_eff_poses[i])
+        s = {
+            "obs": obs, "goal_delta": task.goal_config[i] - states[:, i],
+            "action": roll.executed[:, i], "reward": roll.reward[:, i],
+            "terminal": np.arange(steps) == steps - 1, "expert": np.arange(steps) >= n_lead,
+        }
+        if others:
+            o_obs = np.full((steps, others, observation.LAYOUTS["paper"]), np.nan)
+            o_goal = np.full((steps, others, 6), np.nan)
+            for k, j in enumerate(j for j in range(n) if j != i):
+                o_obs[:, k] = observation.arm_observation(states[:, j], task.base_poses[j],
+                                                          task.target_eff_poses[j], task.base_poses[i])
+                o_goal[:, k] = task.goal_config[j] - states[:, j]
+            s["others_obs"], s["others_goal_delta"] = o_obs, o_goal
+        pad = cfg.max_arms - n
+
+        def padded(a):
+            return np.concatenate([a, np.full((pad, a.shape[1]), np.nan)])
+
+        s["meta"] = {"ego": i, "n_arms": n, "variant": variant, "difficulty": task.difficulty,
+                     "base_poses": padded(task.base_poses), "start_config": padded(task.start_config),
+                     "goal_config": padded(task.goal_config),
+                     "target_eff_poses": padded(task.target_eff_poses)}
+        streams.append(s)
+    return {"streams": streams, "steps": steps}
+
+
+def run_slot(cfg: CollectConfig, slot: int) -> tuple[dict | None, dict]:
+    """The demonstration of one slot (or None) and its statistics."""
+    stats = {"slot": slot, "attempts": 0, "rejects": {}, "plan_seconds": 0.0, "plan_iterations": 0}
+    t0 = time.perf_counter()
+    for attempt in range(cfg.max_attempts):
+        stats["attempts"] += 1
+        rng = _rng(cfg, slot, attempt)
+        try:
+            rec = _attempt(cfg, slot, rng, stats)
+        except (_Reject, TaskError) as e:
+            reason = str(e) if isinstance(e, _Reject) else "task"
+            stats["rejects"][reason] = stats["rejects"].get(reason, 0) + 1
+            continue
+        stats.update(kept=True, steps=rec["steps"], seconds=time.perf_counter() - t0)
+        return rec, stats
+    stats.update(kept=False, steps=0, seconds=time.perf_counter() - t0)
+    return None, stats
+
+
+# --------------------------------------------------------------------------------------------
+# Shards
+
+
+def _shard_path(out: Path, shard: int) -> Path:
+    return out / "shards" / f"shard_{shard:06d}.npz"
+
+
+def run_shard(settings: dict, shard: int) -> dict:
+    """Every slot of one shard: arrays ready to write, plus per-slot statistics."""
+    _pin_threads()
+    cfg = CollectConfig.from_settings(settings)
+    slots = range(shard * cfg.shard_size, (shard + 1) * cfg.shard_size)
+    streams, stream_slot, stats = [], [], []
+    for slot in slots:
+        rec, st = run_slot(cfg, slot)
+        stats.append(st)
+        if rec is not None:
+            streams.extend(rec["streams"])
+            stream_slot.extend([slot] * len(rec["streams"]))
+    arrays = {"stream_slot": np.array(stream_slot, dtype=np.int64),
+              "stream_length": np.array([len(s["obs"]) for s in streams], dtype=np.int64)}
+    keys = [k for k in dataset.STEP_KEYS + dataset.OTHER_KEYS if streams and k in streams[0]]
+    for k in keys:
+        arrays[k] = np.concatenate([s[k] for s in streams])
+    for k in dataset.META_KEYS[1:]:
+        if streams:
+            arrays[f"meta_{k}"] = np.array([s["meta"][k] for s in streams])
+    arrays["stats_json"] = np.array(json.dumps(stats))
+    return arrays
+
+
+def _write_shard(out: Path, shard: int, arrays: dict) -> None:
+    path = _shard_path(out, shard)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _read_shard(out: Path, shard: int) -> dict | None:
+    path = _shard_path(out, shard)
+    if not path.exists():
+        return None
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _pin_threads() -> None:
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except (ImportError, ValueError):
+        pass
+
+
+# --------------------------------------------------------------------------------------------
+# The whole collection
+
+
+def _check_out(out: Path, cfg: CollectConfig) -> None:
+    """Refuse an output folder that holds data made with other settings."""
+    settings_file = out / "collect.json"
+    if settings_file.exists():
+        old = json.loads(settings_file.read_text())
+        if old != cfg.settings():
+            diff = sorted(k for k in set(old) | set(cfg.settings())
+                          if old.get(k) != cfg.settings().get(k))
+            raise CollectError(f"{out} holds a collection made with other settings "
+                               f"(differs in: {', '.join(diff)}); choose another --out or delete it")
+    elif out.exists() and any(out.iterdir()):
+        raise CollectError(f"{out} exists and is not a dgmap collection; choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(settings_file, cfg.settings())
+
+
+def _warm_kernels() -> None:
+    """Compile (or load from cache) the numba kernels once before workers start."""
+    task = next(tasks.generate_tasks(2, "easy", 1, seed=0, split="val"))
+    JointSpace(task.base_poses).first_hit(task.start_config[None])
+
+
+def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1,
+            backend: str = "process", manifest: str | Path | None = None,
+            command: str | None = None, progress: bool = True) -> Path:
+    """Collect until ``episodes`` demonstrations are kept; returns the dataset's path
+    (``out/dataset.zarr``). Finished shards in ``out/shards`` are reused on a rerun."""
+    if episodes < 1:
+        raise CollectError(f"--episodes must be at least 1, got {episodes}")
+    if workers < 1:
+        raise CollectError(f"--workers must be at least 1, got {workers}")
+    if backend not in BACKENDS:
+        raise CollectError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    out = Path(out)
+    _check_out(out, cfg)
+    _warm_kernels()
+    settings = cfg.settings()
+    done: dict[int, dict] = {}
+    shard = 0
+    while (s := _read_shard(out, shard)) is not None:
+        done[shard] = s
+        shard += 1
+    bar = _progress(progress, episodes)
+    _update_bar(bar, done, episodes)
+    runner = _Runner(backend, workers)
+    try:
+        while _kept(done) < episodes:
+            # Slots keep a demonstration nearly always (each has max_attempts tries).
+            rate = max(_kept(done) / (len(done) * cfg.shard_size), 0.2) if done else 1.0
+            missing = episodes - _kept(done)
+            wave = max(workers, int(np.ceil(missing / (rate * cfg.shard_size))))
+            todo = [k for k in range(wave + len(done) + 1) if k not in done][:wave]
+            for k, arrays in runner.map(settings, todo):
+                _write_shard(out, k, arrays)
+                done[k] = arrays
+                _update_bar(bar, done, episodes)
+    finally:
+        runner.close()
+        if bar is not None:
+            bar.close()
+    path = _merge(out, done, episodes, cfg)
+    if manifest:
+        from dgmap import manifest as mf
+
+        data = dataset.load_dataset(path)
+        mf.record(manifest, f"dataset-{cfg.kind}-s{cfg.seed}", "dataset", path,
+                  episodes=episodes, streams=data.n_streams, steps=data.n_steps,
+                  command=command, params={**settings, "episodes": episodes})
+    return path
+
+
+def _kept(done: dict[int, dict]) -> int:
+    """Kept demonstrations in the shards done so far, counting only the unbroken prefix."""
+    total, k = 0, 0
+    while k in done:
+        total += len(np.unique(done[k]["stream_slot"]))
+        k += 1
+    return total
+
+
+def _progress(enabled: bool, episodes: int):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=episodes, desc="demonstrations", unit="ep")
+
+
+def _update_bar(bar, done, episodes) -> None:
+    if bar is None:
+        return
+    stats = [s for d in done.values() for s in json.loads(str(d["stats_json"]))]
+    attempts = sum(s["attempts"] for s in stats)
+    kept = sum(s["kept"] for s in stats)
+    bar.n = min(_kept(done), episodes)
+    elapsed = bar.format_dict["elapsed"] or 1e-9
+    bar.set_postfix(expert_success=f"{kept / max(attempts, 1):.2f}", shards=len(done),
+                    rate=f"{kept / elapsed:.1f}/s")
+    bar.refresh()
+
+
+def _merge(out: Path, done: dict[int, dict], episodes: int, cfg: CollectConfig) -> Path:
+    """The first ``episodes`` kept demonstrations, in slot order, as one zarr store."""
+    parts, kept = [], 0
+    for k in sorted(done):
+        arrays = done[k]
+        slots = arrays["stream_slot"]
+        uniq = np.unique(slots)
+        take = uniq[: max(0, episodes - kept)]
+        n_streams = int(np.isin(slots, take).sum())  # streams of one slot are contiguous
+        parts.append((arrays, n_streams))
+        kept += len(take)
+        if kept >= episodes:
+            break
+    data: dict[str, list] = {}
+    meta: dict[str, list] = {k: [] for k in dataset.META_KEYS}
+    lengths = []
+    for arrays, n_streams in parts:
+        length = arrays["stream_length"][:n_streams]
+        steps = int(length.sum())
+        lengths.append(length)
+        for k in dataset.STEP_KEYS + dataset.OTHER_KEYS:
+            if k in arrays:
+                data.setdefault(k, []).append(arrays[k][:steps])
+        meta["source"].append(arrays["stream_slot"][:n_streams])
+        for k in dataset.META_KEYS[1:]:
+            if f"meta_{k}" in arrays:
+                meta[k].append(arrays[f"meta_{k}"][:n_streams])
+    cast = {"terminal": bool, "expert": bool}
+    data_out = {k: np.concatenate(v).astype(cast.get(k, np.float32)) for k, v in data.items()}
+    meta_out = {"episode_ends": np.cumsum(np.concatenate(lengths)).astype(np.int64)}
+    for k, v in meta.items():
+        arr = np.concatenate(v)
+        meta_out[k] = arr.astype(np.int64) if k in ("source", "ego", "n_arms", "variant") else arr
+    attrs = {"dgmap_dataset": 1, "kind": cfg.kind, "episodes": episodes,
+             "settings": cfg.settings(), "variants": list(dataset.VARIANTS),
+             "layout": "see dgmap/dataset.py"}
+    return dataset.write_dataset(out / "dataset.zarr", data_out, meta_out, attrs)
+
+
+def shard_stats(out: str | Path) -> list[dict]:
+    """Per-slot statistics of every finished shard (attempts, rejects, planning time, steps)."""
+    out, stats, k = Path(out), [], 0
+    while (s := _read_shard(out, k)) is not None:
+        stats.extend(json.loads(str(s["stats_json"])))
+        k += 1
+    return stats
+
+
+# --------------------------------------------------------------------------------------------
+# Backends
+
+
+class _Runner:
+    """Maps run_shard over shard indices on local processes or a Ray cluster; yields
+    (shard, arrays) as shards finish, in any order."""
+
+    def __init__(self, backend: str, workers: int):
+        self.backend, self.workers = backend, workers
+        self._pool = None
+        if backend == "ray":
+            import ray
+
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+            address = os.environ.get("RAY_ADDRESS")
+            env = {"env_vars": {v: "1" for v in _THREAD_VARS}}
+            if not ray.is_initialized():
+                if address:
+                    ray.init(address=address, runtime_env=env, log_to_driver=False)
+                else:
+                    ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env,
+                             log_to_driver=False)
+            self._remote = ray.remote(num_cpus=1)(run_shard)
+
+    def map(self, settings: dict, shards: list[int]):
+        if self.backend == "ray":
+            import ray
+
+            pending = {self._remote.remote(settings, k): k for k in shards}
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1)
+                k = pending.pop(ready[0])
+                yield k, ray.get(ready[0])
+        elif self.workers == 1:
+            for k in shards:
+                yield k, run_shard(settings, k)
+        else:
+            if self._pool is None:
+                import multiprocessing as mp
+
+                saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+                for v in _THREAD_VARS:
+                    os.environ[v] = "1"  # spawned workers start with one thread each
+                self._pool = mp.get_context("spawn").Pool(self.workers)
+                for v, old in saved.items():
+                    if old is None:
+                        os.environ.pop(v)
+                    else:
+                        os.environ[v] = old
+            results = {k: self._pool.apply_async(run_shard, (settings, k)) for k in shards}
+            remaining = dict(results)
+            while remaining:
+                for k, r in list(remaining.items()):
+                    if r.ready():
+                        remaining.pop(k)
+                        yield k, r.get()
+                time.sleep(0.02)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()

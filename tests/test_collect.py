@@ -1,0 +1,186 @@
+"""Expert demonstrations: correctness of every kept demonstration, determinism, resuming."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dgmap import collect, dataset, kinematics, manifest, sim
+from dgmap.collect import CollectConfig, CollectError
+
+SMALL = {"shard_size": 4}
+
+
+def _files(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    """Small datasets of every kind, made once for the module."""
+    root = tmp_path_factory.mktemp("collect")
+    out = {}
+    for kind, episodes in (("single", 12), ("dual", 6), ("multi", 3)):
+        out[kind] = collect.collect(CollectConfig(kind=kind, **SMALL), episodes, root / kind,
+                                    workers=1, progress=False)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["single", "dual", "multi"])
+def test_every_kept_demonstration_replays_collision_free_in_pybullet_and_ends_at_target(collected, kind):
+    data = dataset.load_dataset(collected[kind])
+    meta = data.meta
+    for source in np.unique(meta["source"]):
+        streams = np.nonzero(meta["source"] == source)[0]
+        n = int(meta["n_arms"][streams[0]])
+        base = meta["base_poses"][streams[0], :n]
+        start = meta["start_config"][streams[0], :n]
+        target = meta["target_eff_poses"][streams[0], :n]
+        actions = np.stack([data.stream(e)["action"] for e in streams], 1).astype(np.float64)
+        states = np.concatenate([start[None], start + np.cumsum(actions, 0)])
+        with sim.PyBulletChecker(base) as checker:
+            assert checker.first_collision_step(states) is None
+        ee = kinematics.ee_pose(states[-1], base)
+        assert np.linalg.norm(ee[:, :3] - target[:, :3], axis=-1).max() <= 0.03 + 1e-4
+        assert kinematics.rotation_distance(ee[:, 3:], target[:, 3:]).max() <= 0.1 + 1e-3
+        assert np.abs(actions).max() <= 0.025 + 1e-6
+        for e in streams:  # one stream per arm, the ego's own joint values first
+            s = data.stream(e)
+            assert s["terminal"][-1] and not s["terminal"][:-1].any()
+        if kind != "single":
+            assert data.data["others_obs"].shape[1] == (1 if kind == "dual" else 3)
+
+
+def test_single_arm_data_has_recovery_episodes(collected):
+    data = dataset.load_dataset(collected["single"])
+    variants = set(data.meta["variant"].tolist())
+    assert 0 in variants and len(variants) >= 3
+    lead = ~data.data["expert"]
+    assert lead.any() and (data.data["expert"].sum() > lead.sum())
+
+
+def test_dual_data_prefers_conflicting_tasks_and_overlapping_workspaces(collected):
+    data = dataset.load_dataset(collected["dual"])
+    assert (data.meta["difficulty"] >= 0.35).all()
+    assert data.n_streams == 2 * data.attrs["episodes"]
+
+
+def test_worker_counts_give_byte_identical_datasets(tmp_path):
+    cfg = CollectConfig(kind="single", seed=3, **SMALL)
+    a = collect.collect(cfg, 10, tmp_path / "w1", workers=1, progress=False)
+    b = collect.collect(cfg, 10, tmp_path / "w2", workers=2, progress=False)
+    assert _files(a) == _files(b)
+
+
+def test_ray_backend_gives_the_same_dataset(tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    cfg = CollectConfig(kind="dual", seed=4, **SMALL)
+    a = collect.collect(cfg, 4, tmp_path / "proc", workers=1, progress=False)
+    import ray
+
+    try:
+        b = collect.collect(cfg, 4, tmp_path / "ray", workers=2, backend="ray", progress=False)
+    finally:
+        ray.shutdown()
+    assert _files(a) == _files(b)
+
+
+def test_an_interrupted_collection_resumes_with_nothing_lost_or_duplicated(tmp_path):
+    args = [sys.executable, "-m", "dgmap.cli", "collect", "--kind", "single", "--episodes", "120",
+            "--seed", "5", "--workers", "1", "--manifest", "", "--quiet"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(args + ["--out", str(killed)], start_new_session=True)
+    deadline = time.time() + 120
+    while len(list((killed / "shards").glob("shard_*.npz"))) < 2 and time.time() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    shards_before = len(list((killed / "shards").glob("shard_*.npz")))
+    assert 2 <= shards_before and not (killed / "dataset.zarr").exists()
+    subprocess.run(args + ["--out", str(killed)], check=True, timeout=300)
+    whole = tmp_path / "whole"
+    subprocess.run(args + ["--out", str(whole)], check=True, timeout=300)
+    assert _files(killed / "dataset.zarr") == _files(whole / "dataset.zarr")
+    meta = dataset.load_dataset(killed / "dataset.zarr").meta
+    assert len(np.unique(meta["source"])) == 120 == len(meta["source"])
+    assert np.all(np.diff(meta["source"]) > 0)
+
+
+def test_dataset_round_trips(tmp_path):
+    rng = np.random.default_rng(0)
+    data = {"obs": rng.normal(size=(7, 57)).astype(np.float32), "terminal": np.arange(7) % 3 == 2}
+    meta = {"episode_ends": np.array([3, 7]), "ego": np.array([0, 1])}
+    path = dataset.write_dataset(tmp_path / "d.zarr", data, meta, {"kind": "test"})
+    back = dataset.load_dataset(path)
+    for k in data:
+        np.testing.assert_array_equal(back.data[k], data[k])
+        assert back.data[k].dtype == data[k].dtype
+    np.testing.assert_array_equal(back.meta["episode_ends"], [3, 7])
+    assert back.attrs["kind"] == "test" and back.n_streams == 2 and back.n_steps == 7
+    np.testing.assert_array_equal(back.stream(1)["obs"], data["obs"][3:])
+
+
+def test_manifest_verify_catches_a_changed_byte(tmp_path, collected):
+    target = tmp_path / "copy.zarr"
+    import shutil
+
+    shutil.copytree(collected["single"], target)
+    mf = tmp_path / "data_manifest.json"
+    manifest.record(mf, "single", "dataset", target, episodes=12)
+    assert manifest.verify(mf) == []
+    victim = sorted(p for p in target.rglob("*") if p.is_file() and p.stat().st_size > 100)[0]
+    raw = bytearray(victim.read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    victim.write_bytes(bytes(raw))
+    problems = manifest.verify(mf)
+    assert [name for name, _ in problems] == ["single"] and "sha256 differs" in problems[0][1]
+    proc = subprocess.run([sys.executable, "-m", "dgmap.cli", "manifest", "verify", "--manifest", str(mf)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 1 and "DIFFERS single" in proc.stdout
+
+
+def test_an_output_folder_with_other_settings_is_refused_and_left_alone(tmp_path):
+    out = tmp_path / "c"
+    collect.collect(CollectConfig(kind="single", seed=1, **SMALL), 4, out, progress=False)
+    before = _files(out)
+    with pytest.raises(CollectError, match="other settings.*seed"):
+        collect.collect(CollectConfig(kind="single", seed=2, **SMALL), 4, out, progress=False)
+    with pytest.raises(CollectError, match="other settings.*kind"):
+        collect.collect(CollectConfig(kind="dual", seed=1, **SMALL), 4, out, progress=False)
+    assert _files(out) == before
+    stranger = tmp_path / "stranger"
+    stranger.mkdir()
+    (stranger / "notes.txt").write_text("mine")
+    with pytest.raises(CollectError, match="not a dgmap collection"):
+        collect.collect(CollectConfig(kind="single", **SMALL), 4, stranger, progress=False)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"episodes": 0}, "episodes"), ({"episodes": 3, "workers": 0}, "workers"),
+    ({"episodes": 3, "backend": "slurm"}, "backend"),
+])
+def test_bad_collection_requests_are_named_errors(tmp_path, kwargs, message):
+    with pytest.raises(CollectError, match=message):
+        collect.collect(CollectConfig(kind="single"), out=tmp_path / "x", progress=False, **kwargs)
+
+
+def test_unknown_kind_is_a_named_error():
+    with pytest.raises(CollectError, match="unknown kind 'triple'"):
+        CollectConfig(kind="triple")
+
+
+@pytest.mark.parametrize("argv", [["--kind", "triple"], ["--kind", "single", "--episodes", "-3"],
+                                  ["--kind", "single", "--backend", "slurm"]])
+def test_cli_refuses_bad_input_without_a_traceback(tmp_path, argv):
+    base = ["--episodes", "2", "--out", str(tmp_path / "o")]
+    proc = subprocess.run([sys.executable, "-m", "dgmap.cli", "collect", *base, *argv],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr and "error" in proc.stderr

@@ -1,0 +1,88 @@
+"""Rerun logging: exact capsule placement, a saved recording read back, bad input."""
+
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from dgmap import collision, kinematics, tasks, ur5, viz
+
+
+def _ends_from_transforms(trans, quats, lengths):
+    """End points (..., 2, 3) that Rerun draws: a = translation, b = a + R(q) (0, 0, length)."""
+    z = np.zeros((*lengths.shape, 3))
+    z[..., 2] = lengths
+    b = trans + np.einsum("...ij,...j->...i", kinematics.quat_to_matrix(quats), z)
+    return np.stack([trans, b], -2)
+
+
+def test_capsule_transforms_reproduce_end_points(rng):
+    segs = rng.uniform(-1, 1, (4, 50, 2, 3))
+    a = np.array([0.3, -0.2, 0.5])
+    special = [(0, 0, -0.7), (0, 0, 0.4), (1e-9, 0, -0.2), (0, -1e-12, 1.0), (0.3, 0.1, 0.0)]
+    segs[0, : len(special), 0] = a
+    segs[0, : len(special), 1] = a + np.array(special)
+    trans, quats, lengths = viz.capsule_transforms(segs)
+    assert trans.shape == (4, 50, 3) and quats.shape == (4, 50, 4) and lengths.shape == (4, 50)
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(_ends_from_transforms(trans, quats, lengths), segs, atol=1e-9)
+
+
+def test_capsule_transforms_on_arm_segments_and_zero_length(rng):
+    q = ur5.HOME + rng.uniform(-2, 2, (20, 6))
+    segs = collision.arm_segments(q, kinematics.IDENTITY_POSE)
+    ends = _ends_from_transforms(*viz.capsule_transforms(segs))
+    np.testing.assert_allclose(ends, segs, atol=1e-9)
+    trans, quats, lengths = viz.capsule_transforms(np.ones((1, 2, 3)))
+    assert lengths[0] == 0 and np.allclose(quats[0], [0, 0, 0, 1])
+    with pytest.raises(ValueError, match=r"\(\.\.\., C, 2, 3\)"):
+        viz.capsule_transforms(np.ones((3, 3)))
+
+
+@pytest.fixture(scope="module")
+def episode():
+    task = next(tasks.generate_tasks(2, "hard", 1, seed=0))
+    s = np.linspace(0.0, 1.0, 10)[:, None, None]
+    return task, (1 - s) * task.start_config + s * task.goal_config
+
+
+def test_save_episode_writes_a_readable_recording(tmp_path, episode):
+    task, traj = episode
+    candidates = {"candidates": np.random.default_rng(0).uniform(-1, 1, (3, 7, 3))}
+    path = viz.save_episode(tmp_path / "sub" / "ep.rrd", task, traj, extra_paths=candidates)
+    assert path == tmp_path / "sub" / "ep.rrd" and path.stat().st_size > 0
+    assert path.read_bytes()[:4] == b"RRF2"  # Rerun's RRD stream header (0.2x+)
+    chunks = RrdReader(path).stream().to_chunks()
+    timed = {c.entity_path for c in chunks if not c.is_static and "step" in c.timeline_names}
+    static = {c.entity_path for c in chunks if c.is_static}
+    for i in range(task.n_arms):
+        assert f"/world/arm{i}/capsules" in timed and f"/world/arm{i}/ee_path" in timed
+    assert {"/world/targets", "/world/targets/axes", "/world/candidates"} <= static
+    rows = sum(c.num_rows for c in chunks if c.entity_path == "/world/arm0/capsules")
+    assert rows == len(traj)
+
+
+def test_log_markers_and_prefix(tmp_path, episode):
+    task, traj = episode
+    rec = rr.RecordingStream("dgmap-test")
+    rec.save(tmp_path / "m.rrd")
+    viz.log_episode(rec, task, traj[:3], prefix="ep7", step_offset=100, color_by_arm=False)
+    viz.log_markers(rec, "ep7/conflicts", np.zeros((2, 3)), step=101)
+    viz.log_markers(rec, "ep7/static_marks", np.ones((1, 3)))
+    with pytest.raises(ValueError, match=r"\(K, 3\)"):
+        viz.log_markers(rec, "ep7/bad", np.zeros((2, 2)))
+    rec.disconnect()
+    chunks = RrdReader(tmp_path / "m.rrd").stream().to_chunks()
+    by_path = {c.entity_path: c for c in chunks}
+    assert "/ep7/arm1/capsules" in by_path and "/ep7/conflicts" in by_path
+    assert by_path["/ep7/static_marks"].is_static and not by_path["/ep7/conflicts"].is_static
+
+
+def test_wrong_arm_count_raises_naming_the_shapes(tmp_path, episode):
+    task, traj = episode
+    bad = np.concatenate([traj, traj[:, :1]], axis=1)  # (10, 3, 6) for a 2-arm task
+    with pytest.raises(ValueError, match=r"\(T, 2, 6\).*\(10, 3, 6\)"):
+        viz.save_episode(tmp_path / "bad.rrd", task, bad)
+    with pytest.raises(ValueError, match=r"\(10, 6\)"):
+        viz.save_episode(tmp_path / "bad2.rrd", task, traj[:, 0])
+    assert not list(tmp_path.iterdir())  # no partial file left behind
