@@ -4,18 +4,21 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks clean
+.PHONY: help venv test bench reproduce tasks collect lab clean
 
 help:
-	@echo "make test       create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce  the main job (for now: the collision benchmark; PROFILE=$(PROFILE))"
-	@echo "make bench      the speed benchmarks in bench/"
-	@echo "make tasks      the 3-8 arm x easy/medium/hard test task set into data/tasks/test"
+	@echo "make test                  create .venv, install the kit, run the whole test suite"
+	@echo "make reproduce             the main job (for now: data collection and the collision benchmark)"
+	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
+	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
+	@echo "make bench                 the speed benchmarks in bench/"
+	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/tasks/test"
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m ipykernel install --sys-prefix --name dgmap --display-name "dgmap (.venv)" > /dev/null
 	touch $@
 
 venv: $(VENV)/.installed
@@ -25,11 +28,28 @@ test: venv
 
 bench: venv
 	$(PY) bench/collision.py
+	$(PY) bench/expert.py
 
-# The pipeline (data, training, planner, tables) lands with the later issues; until then the
-# main job is the collision benchmark the planner's speed stands on.
-reproduce: venv
+# Each notebook runs headless with papermill: notebooks/NN_name.ipynb -> runs/PROFILE/NN_name.ipynb,
+# its figures and recordings in runs/PROFILE/NN_name/, data in data/PROFILE/. Profiles other
+# than smoke record their artifacts in data_manifest.json.
+define notebook
+	mkdir -p runs/$(PROFILE)
+	$(PY) -m papermill notebooks/$(1).ipynb runs/$(PROFILE)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
+	  -p profile $(PROFILE) -p data_dir data/$(PROFILE) -p out_dir runs/$(PROFILE)/$(1) \
+	  $(if $(filter-out smoke,$(PROFILE)),-p manifest data_manifest.json)
+endef
+
+collect: venv
+	$(call notebook,01_collect_data)
+
+# The pipeline (training, planner, tables) lands with the later issues; until then the main
+# job is the data collection and the collision benchmark the planner's speed stands on.
+reproduce: collect
 	$(PY) bench/collision.py
+
+lab: venv
+	$(VENV)/bin/jupyter lab notebooks
 
 TASKS_PER_CELL ?= 100
 tasks: venv

@@ -406,7 +406,7 @@ def _update_bar(bar, done, episodes) -> None:
     if bar is None:
         return
     stats = [s for d in done.values() for s in json.loads(str(d["stats_json"]))]
-    attempts = sum(s["attempts"] for s in stats)
+    attempts = sum(s["attempts"] - s["rejects"].get("no_conflict", 0) for s in stats)
     kept = sum(s["kept"] for s in stats)
     bar.n = min(_kept(done), episodes)
     elapsed = bar.format_dict["elapsed"] or 1e-9
@@ -526,3 +526,24 @@ class _Runner:
         if self._pool is not None:
             self._pool.terminate()
             self._pool.join()
+
+
+def collect_all(profile: str, data_dir: str | Path, seed: int = 0, workers: int | None = None,
+                manifest: str | Path | None = None, progress: bool = True) -> dict[str, dict]:
+    """Collect the three datasets of a profile (:mod:`dgmap.profiles`) into ``data_dir/<kind>``.
+
+    Returns per kind: ``{"path", "seconds", "episodes"}``. Reruns resume.
+    """
+    from dgmap import profiles
+
+    prof = profiles.collect(profile)
+    out = {}
+    for kind in KINDS:
+        episodes = getattr(prof, kind)
+        t0 = time.perf_counter()
+        path = collect(CollectConfig(kind=kind, seed=seed), episodes, Path(data_dir) / kind,
+                       workers=workers or prof.workers, backend=prof.backend, manifest=manifest,
+                       command=f"dgmap.collect.collect_all(profile={profile!r}, seed={seed})",
+                       progress=progress)
+        out[kind] = {"path": path, "seconds": time.perf_counter() - t0, "episodes": episodes}
+    return out

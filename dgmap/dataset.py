@@ -68,6 +68,25 @@ class Dataset:
         lo = 0 if e == 0 else int(ends[e - 1])
         return {k: v[lo:int(ends[e])] for k, v in self.data.items()}
 
+    def demonstrations(self, limit: int | None = None):
+        """Yield ``(task, states)`` per demonstration (in slot order): the task as recorded
+        (start = the demonstration's first state) and the executed joint states
+        ``(T + 1, N, 6)``, rebuilt from the start and the executed actions."""
+        from dgmap.tasks import Task
+
+        sources = np.unique(self.meta["source"])
+        for source in sources[:limit]:
+            streams = np.nonzero(self.meta["source"] == source)[0]
+            e = streams[0]
+            n = int(self.meta["n_arms"][e])
+            task = Task(f"demo-{int(source)}", self.meta["base_poses"][e, :n],
+                        self.meta["start_config"][e, :n], self.meta["goal_config"][e, :n],
+                        self.meta["target_eff_poses"][e, :n], float(self.meta["difficulty"][e]))
+            actions = np.stack([self.stream(k)["action"] for k in streams], 1).astype(np.float64)
+            states = np.concatenate([task.start_config[None],
+                                     task.start_config + np.cumsum(actions, 0)])
+            yield task, states
+
     def stream_slices(self) -> list[slice]:
         ends = self.meta["episode_ends"]
         starts = np.concatenate([[0], ends[:-1]])

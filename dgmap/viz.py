@@ -137,3 +137,25 @@ def log_markers(rec: rr.RecordingStream, name: str, points: np.ndarray, step: in
     if step is not None:
         rec.set_time("step", sequence=step)
     rec.log(name, rr.Points3D(points, radii=0.02, colors=[color]), static=step is None)
+
+
+def save_episodes(path: str | Path, episodes: list, application_id: str = "dgmap") -> Path:
+    """Several episodes ``[(task, trajectory), ...]`` one after another on the ``"step"``
+    timeline, each under its own prefix ``episode{k}`` (cleared when the next one starts)."""
+    for task, traj in episodes:
+        _checked(task, traj)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(application_id)
+    rec.save(path)
+    try:
+        offset = 0
+        for k, (task, traj) in enumerate(episodes):
+            if k:
+                rec.set_time("step", sequence=offset)
+                rec.log(f"episode{k - 1}", rr.Clear(recursive=True))
+            log_episode(rec, task, traj, prefix=f"episode{k}", step_offset=offset)
+            offset += len(traj)
+    finally:
+        rec.disconnect()
+    return path

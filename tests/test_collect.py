@@ -35,26 +35,22 @@ def collected(tmp_path_factory):
 @pytest.mark.parametrize("kind", ["single", "dual", "multi"])
 def test_every_kept_demonstration_replays_collision_free_in_pybullet_and_ends_at_target(collected, kind):
     data = dataset.load_dataset(collected[kind])
-    meta = data.meta
-    for source in np.unique(meta["source"]):
-        streams = np.nonzero(meta["source"] == source)[0]
-        n = int(meta["n_arms"][streams[0]])
-        base = meta["base_poses"][streams[0], :n]
-        start = meta["start_config"][streams[0], :n]
-        target = meta["target_eff_poses"][streams[0], :n]
-        actions = np.stack([data.stream(e)["action"] for e in streams], 1).astype(np.float64)
-        states = np.concatenate([start[None], start + np.cumsum(actions, 0)])
-        with sim.PyBulletChecker(base) as checker:
+    count = 0
+    for task, states in data.demonstrations():
+        count += 1
+        with sim.PyBulletChecker(task.base_poses) as checker:
             assert checker.first_collision_step(states) is None
-        ee = kinematics.ee_pose(states[-1], base)
+        ee = kinematics.ee_pose(states[-1], task.base_poses)
+        target = task.target_eff_poses
         assert np.linalg.norm(ee[:, :3] - target[:, :3], axis=-1).max() <= 0.03 + 1e-4
         assert kinematics.rotation_distance(ee[:, 3:], target[:, 3:]).max() <= 0.1 + 1e-3
-        assert np.abs(actions).max() <= 0.025 + 1e-6
-        for e in streams:  # one stream per arm, the ego's own joint values first
-            s = data.stream(e)
-            assert s["terminal"][-1] and not s["terminal"][:-1].any()
-        if kind != "single":
-            assert data.data["others_obs"].shape[1] == (1 if kind == "dual" else 3)
+        assert np.abs(np.diff(states, axis=0)).max() <= 0.025 + 1e-6
+    assert count == data.attrs["episodes"]
+    for e in range(data.n_streams):
+        s = data.stream(e)
+        assert s["terminal"][-1] and not s["terminal"][:-1].any()
+    if kind != "single":
+        assert data.data["others_obs"].shape[1] == (1 if kind == "dual" else 3)
 
 
 def test_single_arm_data_has_recovery_episodes(collected):
