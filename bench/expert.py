@@ -17,8 +17,8 @@ Planners (every one with our collision model and margin, :meth:`dgmap.expert.Joi
   (iteration-capped, random shortcutting).
 * ``ompl``: OMPL's ``RRTConnect`` in a ``RealVectorStateSpace`` of dimension 6k bounded by the
   joint limits; its state validity checker calls ``first_hit`` on one state; the validity checking
-  resolution is ``resolution / maximum extent`` so that edges are checked every 0.025 rad
-  (Euclidean, hence at most 0.025 rad on every joint); range = our ``extend``; capped by time
+  resolution is ``resolution / maximum extent`` so that edges are checked every 0.02 rad
+  (Euclidean, hence at most 0.02 rad on every joint); range = our ``extend``; capped by time
   (``--ompl-time`` seconds per problem: OMPL has no iteration cap); then path simplification.
 * ``ompl-edge``: the same, but with a motion validator that checks each edge in one batched call
   of our checker (``JointSpace.edge_free``, our interpolation): what RRT-Connect itself costs

@@ -3,8 +3,8 @@
 Two dynamics modes:
 
 * ``kinematic`` (default): each joint moves by the action clipped to +-``max_joint_step``
-  (0.025 rad per step, 0.5 rad/s: a straight reach of a benchmark task takes a median of 48
-  steps, an expert's detours more, of the 400 allowed).
+  (0.02 rad per step, 0.4 rad/s: a straight reach of a benchmark task takes a median of 63
+  steps, 33 to 113 for the middle 80%, of the 400 allowed; ``python -m dgmap.tasks --reach``).
 * ``position_control`` (Ha et al.): the clipped action sets PyBullet POSITION_CONTROL targets,
   then 12 physics sub-steps at 240 Hz; collisions are checked at every sub-step.
 
@@ -37,7 +37,7 @@ class WorldConfig:
 
     dynamics: str = "kinematic"
     """'kinematic' (joints move by the clipped delta) or 'position_control' (PyBullet motors)."""
-    max_joint_step: float = 0.025
+    max_joint_step: float = 0.02
     """Radians per 20 Hz step and joint: the clip bound of every action (and its normaliser)."""
     pos_tolerance: float = 0.03
     """Metres between EE and target for an arm to count as at its target."""

@@ -28,7 +28,7 @@ class BiRRTConfig:
     """Chance that a sample is the other tree's root instead of a random configuration."""
     shortcut_iters: int = 60
     """Random shortcut attempts on the found path."""
-    resolution: float = 0.025
+    resolution: float = 0.02
     """Radians: edge checks every this much on every joint (= the world's max_joint_step)."""
     margin: float = 0.005
     """Metres of clearance the expert keeps (the world counts contact at 0)."""

@@ -399,6 +399,17 @@ def calibrate_step_scales(arm_counts=range(3, 9), scales=(0.75, 1.0, 1.25, 1.5, 
 if __name__ == "__main__":
     import sys
 
+    if "--reach" in sys.argv:
+        from dgmap.env import WorldConfig
+
+        step = WorldConfig().max_joint_step
+        for n, bucket in ((1, "easy"), (3, "medium"), (8, "hard")):
+            made = list(generate_tasks(n, bucket, 300 // n, seed=1, split="val"))
+            steps = np.concatenate([np.ceil(np.abs(t.goal_config - t.start_config).max(-1) / step)
+                                    for t in made])
+            lo, mid, hi = np.percentile(steps, [10, 50, 90])
+            print(f"{n} arms {bucket}: straight reach at {step} rad/step takes {mid:.0f} steps "
+                  f"(10%-90%: {lo:.0f}-{hi:.0f}) over {len(steps)} arms")
     if "--calibrate" in sys.argv:
         for key, (s, r) in calibrate_step_scales().items():
             print(f"    {key}: {s},  # acceptance {r:.3f}")

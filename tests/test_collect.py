@@ -44,7 +44,7 @@ def test_every_kept_demonstration_replays_collision_free_in_pybullet_and_ends_at
         target = task.target_eff_poses
         assert np.linalg.norm(ee[:, :3] - target[:, :3], axis=-1).max() <= 0.03 + 1e-4
         assert kinematics.rotation_distance(ee[:, 3:], target[:, 3:]).max() <= 0.1 + 1e-3
-        assert np.abs(np.diff(states, axis=0)).max() <= 0.025 + 1e-6
+        assert np.abs(np.diff(states, axis=0)).max() <= 0.02 + 1e-6
     assert count == data.attrs["episodes"]
     for e in range(data.n_streams):
         s = data.stream(e)

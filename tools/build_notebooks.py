@@ -64,7 +64,7 @@ print("goal  (rad)", task.goal_config.round(2))
 ## 2. The expert: BiRRT in the joint space of both arms
 
 RRT-Connect over the 12 joints: a straight edge is tried first; otherwise two trees grow from
-start and goal, each extension checked at the world's action bound (0.025 rad on every joint)
+start and goal, each extension checked at the world's action bound (0.02 rad on every joint)
 in one call of the compiled capsule checker, then random shortcuts smooth the path. The cap is
 an iteration count, so data never depends on how busy the machine is.
 """),

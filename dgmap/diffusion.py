@@ -1,0 +1,147 @@
+"""The conditional diffusion policy: normalisers, DDPM training loss, DDPM and DDIM sampling.
+
+Horizons (DESIGN.md section 4; one replanning call at step t)::
+
+    observations   |o(t-1)|o(t)|                       T_o = 2 frames (condition)
+    actions               |a(t) a(t+1) ...  a(t+15)|   T_p = 16 predicted
+    executed              |a(t) ... a(t + t* - 1)|     the planner executes t* <= T_p of them
+
+Schedules come from diffusers (a well-kept implementation): DDPM with K = 100 steps and the
+squared-cosine schedule (iDDPM), epsilon prediction, clipped samples; DDIM on the same trained
+model with *trailing* timestep spacing (10 of 100 steps start at t = 99, not 90).
+
+Normalisation: observations min-max to [-1, 1] per dimension, fitted on the training data
+(dimensions that never change map to 0); actions divided by the world's per-step clip bound
+``delta_max`` (so every motion the world allows is representable, DESIGN.md section 8).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from dgmap import observation
+from dgmap.unet import ConditionalUnet1D
+
+MODELS = ("single", "dual")
+SAMPLERS = ("ddpm", "ddim")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Shape of one diffusion model."""
+
+    model: str = "single"
+    """'single' (epsilon_theta1: own frames) or 'dual' (epsilon_theta2: paired frames)."""
+    layout: str = "goal"
+    """Observation layout per arm: 'paper' (57 numbers) or 'goal' (63: adds q_goal - q)."""
+    down_dims: tuple[int, ...] = (256, 512, 1024)
+    horizon: int = 16
+    obs_frames: int = 2
+    diffusion_steps: int = 100
+    action_dim: int = 6
+
+    def __post_init__(self):
+        if self.model not in MODELS:
+            raise ValueError(f"unknown model {self.model!r}: expected one of {MODELS}")
+        observation.frame_width(self.layout)
+        if self.horizon % 4:
+            raise ValueError(f"horizon must be divisible by 4 (two downsamplings), got {self.horizon}")
+        if len(self.down_dims) != 3:
+            raise ValueError(f"down_dims needs three levels, got {self.down_dims}")
+
+    @property
+    def arms(self) -> int:
+        return 1 if self.model == "single" else 2
+
+    @property
+    def frame_width(self) -> int:
+        """Numbers per observation frame: one arm's, or the pair's (other, then ego)."""
+        return self.arms * observation.LAYOUTS[self.layout]
+
+    @property
+    def cond_dim(self) -> int:
+        return self.obs_frames * self.frame_width
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["down_dims"] = list(d["down_dims"])
+        return d
+
+
+def make_schedulers(steps: int = 100):
+    """(DDPM, DDIM) schedulers of diffusers with the kit's settings."""
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    common = dict(num_train_timesteps=steps, beta_schedule="squaredcos_cap_v2", clip_sample=True,
+                  prediction_type="epsilon")
+    return DDPMScheduler(**common), DDIMScheduler(**common, timestep_spacing="trailing",
+                                                  set_alpha_to_one=True)
+
+
+class DiffusionPolicy(nn.Module):
+    """epsilon_theta with its normalisers. Tensors in and out are in world units.
+
+    obs: ``(B, cond_dim)`` the flattened frames (oldest first); actions: ``(B, T_p, 6)`` radians.
+    """
+
+    def __init__(self, config: ModelConfig, delta_max: float, obs_min: torch.Tensor | None = None,
+                 obs_max: torch.Tensor | None = None):
+        super().__init__()
+        self.config = config
+        self.net = ConditionalUnet1D(config.action_dim, config.cond_dim, config.down_dims)
+        self.register_buffer("delta_max", torch.tensor(float(delta_max)))
+        self.register_buffer("obs_min", torch.zeros(config.cond_dim) if obs_min is None else obs_min.float())
+        self.register_buffer("obs_max", torch.ones(config.cond_dim) if obs_max is None else obs_max.float())
+        self.train_scheduler, self.ddim_scheduler = make_schedulers(config.diffusion_steps)
+
+    # -- normalisation ---------------------------------------------------------------------
+
+    def fit_normaliser(self, obs: torch.Tensor) -> None:
+        """Min and max of every observation dimension of ``obs`` ``(N, cond_dim)``."""
+        self.obs_min.copy_(obs.min(0).values)
+        self.obs_max.copy_(obs.max(0).values)
+
+    def normalise_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        span = self.obs_max - self.obs_min
+        safe = torch.where(span > 1e-6, span, torch.ones_like(span))
+        out = 2 * (obs - self.obs_min) / safe - 1
+        return torch.where(span > 1e-6, out, torch.zeros_like(out)).clamp(-1.5, 1.5)
+
+    # -- training ----------------------------------------------------------------------------
+
+    def compute_loss(self, obs: torch.Tensor, actions: torch.Tensor,
+                     generator: torch.Generator | None = None) -> torch.Tensor:
+        """Mean squared error of the predicted noise, one random step per sample."""
+        x0 = (actions / self.delta_max).clamp(-1, 1)
+        noise = torch.randn(x0.shape, generator=generator, device=x0.device)
+        k = torch.randint(0, self.config.diffusion_steps, (x0.shape[0],), generator=generator,
+                          device=x0.device)
+        xk = self.train_scheduler.add_noise(x0, noise, k)
+        return nn.functional.mse_loss(self.net(xk, k, self.normalise_obs(obs)), noise)
+
+    # -- sampling ----------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def sample(self, obs: torch.Tensor, sampler: str = "ddim", steps: int = 10,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """Actions ``(B, T_p, 6)`` for observations ``(B, cond_dim)``: every row is an
+        independent sample (repeat a row B times for B candidates). ``steps`` is used by DDIM
+        only; DDPM runs the full chain."""
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}: expected one of {SAMPLERS}")
+        cond = self.normalise_obs(obs.to(self.obs_min.dtype))
+        shape = (obs.shape[0], self.config.horizon, self.config.action_dim)
+        x = torch.randn(shape, generator=generator, device=obs.device, dtype=cond.dtype)
+        if sampler == "ddpm":
+            scheduler = self.train_scheduler
+            scheduler.set_timesteps(self.config.diffusion_steps)
+        else:
+            scheduler = self.ddim_scheduler
+            scheduler.set_timesteps(steps)
+        for k in scheduler.timesteps:
+            eps = self.net(x, k.to(obs.device), cond)
+            x = scheduler.step(eps, k, x, generator=generator).prev_sample
+        return x.clamp(-1, 1) * self.delta_max

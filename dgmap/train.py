@@ -1,0 +1,227 @@
+"""Training the diffusion models, and their checkpoints.
+
+AdamW (lr 1e-4, weight decay 1e-6), cosine schedule with warm-up, an EMA of the weights (decay
+0.999; the EMA weights are the ones saved and sampled from), observation normalisers fitted on
+the training split, a held-out validation split by demonstration. Runs on CUDA when present,
+else on the CPU with all its cores.
+
+Checkpoints are safetensors files; their metadata holds the model config, ``delta_max``, the
+dataset's manifest id and sha256, the git revision and the kit's checkpoint version, and loading
+checks them and names what does not match.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dgmap import dataset as ds
+from dgmap.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.errors import DgmapError
+from dgmap.windows import Windows, split_streams
+
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(DgmapError):
+    pass
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    batch_size: int = 256
+    steps: int = 5000
+    """Optimiser steps (an epoch count converts to this: see :func:`steps_for_epochs`)."""
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 500
+    ema_decay: float = 0.999
+    val_fraction: float = 0.05
+    val_every: int = 250
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["model"] = self.model.to_dict()
+        return d
+
+
+def profile(name: str, model: str) -> TrainConfig:
+    """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
+    from dgmap.profiles import _check
+
+    _check(name)
+    if name == "smoke":
+        return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
+                           steps=40, warmup_steps=5, val_every=20)
+    if name == "cpu":
+        # The largest network and schedule that trains in under 30 minutes on 2 cores
+        # (DESIGN.md section 7: [64, 128, 256] forward at batch 80 in ~29 ms).
+        return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
+                           steps=6000, warmup_steps=300)
+    # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
+    return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
+                       batch_size=4096, steps=0, warmup_steps=500)
+
+
+def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
+    return max(1, int(math.ceil(epochs * windows / batch_size)))
+
+
+def device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max: float = None,
+          progress: bool = True, epochs: float | None = None) -> dict:
+    """Train one model on the dataset at ``data_path``; writes ``out`` (a .safetensors file)
+    and ``out``.history.json; returns the history (losses per step, validation losses)."""
+    from diffusers.optimization import get_cosine_schedule_with_warmup
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    torch.manual_seed(config.seed)
+    data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
+    if delta_max is None:
+        delta_max = float(data.attrs["settings"]["world"]["max_joint_step"])
+    train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
+    windows = Windows(data, config.model, train_streams)
+    val = Windows(data, config.model, val_streams) if len(val_streams) else None
+    if epochs is not None:
+        config = replace(config, steps=steps_for_epochs(epochs, len(windows), config.batch_size))
+    dev = device()
+    policy = DiffusionPolicy(config.model, delta_max).to(dev)
+    sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
+    policy.fit_normaliser(torch.from_numpy(windows.obs(sample_idx)).to(dev))
+    ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
+    opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
+    rng = np.random.default_rng(config.seed)
+    history = {"loss": [], "val": [], "config": config.to_dict(), "windows": len(windows)}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, desc=f"train {config.model.model}", unit="step")
+    t0 = time.perf_counter()
+    for step in range(config.steps):
+        idx = rng.integers(0, len(windows), config.batch_size)
+        obs = torch.from_numpy(windows.obs(idx)).to(dev)
+        act = torch.from_numpy(windows.actions(idx)).to(dev)
+        loss = policy.compute_loss(obs, act)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.update_parameters(policy)
+        history["loss"].append(float(loss))
+        if val is not None and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
+            history["val"].append((step + 1, validation_loss(ema.module, val, seed=config.seed)))
+        if bar is not None:
+            bar.update(1)
+            if step % 20 == 0:
+                bar.set_postfix(loss=f"{np.mean(history['loss'][-50:]):.4f}")
+    if bar is not None:
+        bar.close()
+    history["seconds"] = time.perf_counter() - t0
+    save_checkpoint(out, ema.module, data_path=data_path, extra={"train": config.to_dict()})
+    Path(f"{out}.history.json").write_text(json.dumps(history))
+    return history
+
+
+@torch.no_grad()
+def validation_loss(policy: DiffusionPolicy, windows: Windows, n: int = 2048, seed: int = 0) -> float:
+    """The diffusion loss on (up to) ``n`` validation windows, with fixed noise."""
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(windows), min(n, len(windows)), replace=False)
+    dev = policy.delta_max.device
+    g = torch.Generator(device=dev).manual_seed(seed)
+    obs = torch.from_numpy(windows.obs(idx)).to(dev)
+    act = torch.from_numpy(windows.actions(idx)).to(dev)
+    return float(policy.compute_loss(obs, act, generator=g))
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+
+
+def save_checkpoint(path: str | Path, policy: DiffusionPolicy, data_path: str | Path | None = None,
+                    half: bool = False, extra: dict | None = None) -> Path:
+    """The policy's weights (fp16 if ``half``; normalisers stay fp32) and metadata, atomically."""
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {}
+    for k, v in policy.state_dict().items():
+        v = v.detach().cpu().contiguous()
+        state[k] = v.half() if half and k.startswith("net.") and v.is_floating_point() else v
+    meta = {"dgmap_checkpoint": str(CHECKPOINT_VERSION), "config": json.dumps(policy.config.to_dict()),
+            "delta_max": str(float(policy.delta_max)), "git_revision": _git_revision(),
+            "dataset": "", "dataset_sha256": ""}
+    if data_path is not None:
+        meta["dataset"] = str(data_path)
+        try:
+            from dgmap.manifest import artifact_sha256
+
+            meta["dataset_sha256"] = artifact_sha256(data_path)[0]
+        except DgmapError:
+            pass
+    if extra:
+        meta["extra"] = json.dumps(extra)
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file(state, str(tmp), metadata=meta)
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | Path, model: str | None = None, layout: str | None = None,
+                    map_location: str | torch.device = "cpu") -> DiffusionPolicy:
+    """A policy from a checkpoint, in float32; ``model``/``layout``: what the caller needs."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file, safe_open
+
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+        state = load_file(str(path))
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{path}: not a readable safetensors file ({e})") from None
+    if meta.get("dgmap_checkpoint") != str(CHECKPOINT_VERSION):
+        raise CheckpointError(f"{path}: checkpoint version {meta.get('dgmap_checkpoint')!r}, this "
+                              f"kit reads version {CHECKPOINT_VERSION}")
+    cfg = json.loads(meta["config"])
+    cfg["down_dims"] = tuple(cfg["down_dims"])
+    config = ModelConfig(**cfg)
+    if model is not None and config.model != model:
+        raise CheckpointError(f"{path}: a {config.model!r} model, but a {model!r} model is needed")
+    if layout is not None and config.layout != layout:
+        raise CheckpointError(f"{path}: observation layout {config.layout!r}, but {layout!r} is needed")
+    policy = DiffusionPolicy(config, float(meta["delta_max"]))
+    try:
+        policy.load_state_dict({k: v.float() for k, v in state.items()})
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: weights do not fit the config ({str(e)[:200]})") from None
+    policy.metadata = meta
+    return policy.to(map_location).eval()

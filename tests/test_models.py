@@ -1,0 +1,148 @@
+"""The diffusion models: network shapes, training, sampling, EMA and checkpoints."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dgmap import train as tr
+from dgmap.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.unet import ConditionalUnet1D
+
+GOLDEN = Path(__file__).parent / "data" / "golden_unet.npz"
+SMALL = (16, 32, 64)
+
+
+@pytest.mark.parametrize("model, layout, width", [
+    ("single", "paper", 114), ("single", "goal", 126), ("dual", "paper", 228), ("dual", "goal", 252)])
+def test_shapes_for_every_model_and_layout(model, layout, width):
+    cfg = ModelConfig(model=model, layout=layout, down_dims=SMALL)
+    assert cfg.cond_dim == width
+    policy = DiffusionPolicy(cfg, delta_max=0.02)
+    obs = torch.randn(5, width)
+    out = policy.sample(obs, steps=3)
+    assert out.shape == (5, 16, 6)
+    assert out.abs().max() <= 0.02 + 1e-7
+    assert policy.compute_loss(obs, torch.zeros(5, 16, 6)).shape == ()
+
+
+def test_paper_network_has_about_67_million_parameters():
+    net = ConditionalUnet1D(6, 228, (256, 512, 1024))
+    n = sum(p.numel() for p in net.parameters())
+    assert 60e6 < n < 75e6
+
+
+def _toy(n=512, seed=0, obs_noise=1.0):
+    """One-mode toy data: whatever the observation, the actions are a fixed ramp."""
+    g = torch.Generator().manual_seed(seed)
+    obs = obs_noise * torch.randn(n, 126, generator=g)
+    mode = torch.linspace(-0.015, 0.015, 16)[:, None].expand(16, 6)
+    return obs, mode.expand(n, 16, 6).clone(), mode
+
+
+def _fit(policy, obs, act, steps, lr=1e-3, seed=0):
+    torch.manual_seed(seed)
+    opt = torch.optim.AdamW(policy.net.parameters(), lr=lr)
+    losses = []
+    for _ in range(steps):
+        idx = torch.randint(0, len(obs), (64,))
+        loss = policy.compute_loss(obs[idx], act[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return losses
+
+
+def test_loss_falls_when_overfitting_a_tiny_dataset():
+    obs, act, _ = _toy(64)
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    policy.fit_normaliser(obs)
+    losses = _fit(policy, obs, act, 150)
+    assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
+
+
+@pytest.fixture(scope="module")
+def toy_policy():
+    obs, act, mode = _toy()  # the observation varies but says nothing: one mode
+    policy = DiffusionPolicy(ModelConfig(down_dims=(32, 64, 128)), delta_max=0.02)
+    policy.fit_normaliser(obs)
+    _fit(policy, obs, act, 800)
+    return policy.eval(), obs, mode
+
+
+@pytest.mark.parametrize("sampler, steps", [("ddpm", 100), ("ddim", 10)])
+def test_ddpm_and_ddim_samples_land_on_the_one_mode(toy_policy, sampler, steps):
+    policy, obs, mode = toy_policy
+    g = torch.Generator().manual_seed(1)
+    out = policy.sample(obs[:32], sampler=sampler, steps=steps, generator=g)
+    err = (out - mode).abs()
+    assert err.mean() < 0.004  # the mode spans +-0.015 rad; untrained samples are ~0.01 off
+    assert (out.mean(0) - mode).abs().mean() < 0.002  # no bias: the samples centre on the mode
+
+
+def test_ddim_uses_trailing_timesteps():
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    policy.ddim_scheduler.set_timesteps(10)
+    assert int(policy.ddim_scheduler.timesteps[0]) == 99
+
+
+def test_checkpoint_round_trip_is_exact(tmp_path, toy_policy):
+    policy, _, _ = toy_policy
+    obs = torch.randn(3, 126)
+    path = tr.save_checkpoint(tmp_path / "m.safetensors", policy)
+    back = tr.load_checkpoint(path, model="single", layout="goal")
+    for (k, a), (_, b) in zip(policy.state_dict().items(), back.state_dict().items()):
+        assert torch.equal(a, b), k
+    x, k = torch.randn(3, 16, 6), torch.tensor([5, 50, 99])
+    assert torch.equal(policy.net(x, k, obs[:3]), back.net(x, k, obs[:3]))
+
+
+def test_half_precision_checkpoints_keep_normalisers_exact(tmp_path, toy_policy):
+    policy, _, _ = toy_policy
+    obs = torch.randn(3, 126)
+    path = tr.save_checkpoint(tmp_path / "h.safetensors", policy, half=True)
+    back = tr.load_checkpoint(path)
+    assert torch.equal(back.obs_min, policy.obs_min) and torch.equal(back.obs_max, policy.obs_max)
+    x, k = torch.randn(3, 16, 6), torch.tensor([5, 50, 99])
+    assert torch.allclose(policy.net(x, k, obs[:3]), back.net(x, k, obs[:3]), atol=5e-2)
+
+
+def test_golden_network_output_and_sample():
+    torch.manual_seed(0)
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    g = torch.Generator().manual_seed(0)
+    obs = torch.randn(2, 126, generator=g)
+    x = torch.randn(2, 16, 6, generator=g)
+    eps = policy.net(x, torch.tensor([3, 77]), obs).detach()
+    sample = policy.sample(obs, steps=5, generator=torch.Generator().manual_seed(0))
+    if not GOLDEN.exists():  # first run writes the pin; commit it
+        np.savez(GOLDEN, eps=eps.numpy(), sample=sample.numpy())
+    golden = np.load(GOLDEN)
+    np.testing.assert_allclose(eps.numpy(), golden["eps"], atol=1e-5)
+    np.testing.assert_allclose(sample.numpy(), golden["sample"], atol=1e-6)
+
+
+def test_bad_checkpoints_are_named_errors(tmp_path, toy_policy):
+    policy, _, _ = toy_policy
+    path = tr.save_checkpoint(tmp_path / "m.safetensors", policy)
+    with pytest.raises(tr.CheckpointError, match="'single' model, but a 'dual'"):
+        tr.load_checkpoint(path, model="dual")
+    with pytest.raises(tr.CheckpointError, match="layout 'goal', but 'paper'"):
+        tr.load_checkpoint(path, layout="paper")
+    broken = tmp_path / "broken.safetensors"
+    broken.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(tr.CheckpointError, match="not a readable"):
+        tr.load_checkpoint(broken)
+    with pytest.raises(tr.CheckpointError, match="no such checkpoint"):
+        tr.load_checkpoint(tmp_path / "none.safetensors")
+
+
+def test_bad_model_configs_are_named_errors():
+    with pytest.raises(ValueError, match="unknown model 'triple'"):
+        ModelConfig(model="triple")
+    with pytest.raises(ValueError, match="divisible by 4"):
+        ModelConfig(horizon=10)
+    with pytest.raises(ValueError, match="layout"):
+        ModelConfig(layout="images")
