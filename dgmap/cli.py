@@ -68,6 +68,28 @@ def _cmd_manifest(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    from dgmap import train
+
+    cfg = train.profile(args.profile, args.model)
+    overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
+                                   ("seed", args.seed)) if v is not None}
+    if args.layout is not None:
+        from dataclasses import replace
+
+        overrides["model"] = replace(cfg.model, layout=args.layout)
+    if overrides:
+        from dataclasses import replace
+
+        cfg = replace(cfg, **overrides)
+    history = train.train(args.data, args.out, cfg, progress=not args.quiet, epochs=args.epochs)
+    if not args.quiet:
+        val = history["val"][-1][1] if history["val"] else float("nan")
+        print(f"checkpoint: {args.out} ({history['seconds']:.0f} s, final train loss "
+              f"{sum(history['loss'][-100:]) / len(history['loss'][-100:]):.4f}, validation {val:.4f})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from dgmap import tasks
 
@@ -100,6 +122,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_collect)
+
+    p = sub.add_parser("train", help="train a diffusion model on a demonstration dataset")
+    p.add_argument("--model", choices=["single", "dual"], required=True)
+    p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu")
+    p.add_argument("--data", required=True, help="dataset.zarr (collect --kind single|dual)")
+    p.add_argument("--out", required=True, help="checkpoint path (.safetensors)")
+    p.add_argument("--layout", choices=["paper", "goal"], default=None,
+                   help="observation layout (default: the profile's)")
+    p.add_argument("--steps", type=_positive_int, default=None)
+    p.add_argument("--epochs", type=float, default=None, help="instead of --steps")
+    p.add_argument("--batch-size", type=_positive_int, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser("manifest", help="check or add artifacts of data_manifest.json")
     p.add_argument("action", choices=["verify", "add"])

@@ -42,7 +42,9 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     batch_size: int = 256
     steps: int = 5000
-    """Optimiser steps (an epoch count converts to this: see :func:`steps_for_epochs`)."""
+    """Optimiser steps; ignored when ``epochs`` is set."""
+    epochs: float | None = None
+    """Passes over the training windows (converted to steps once the data are loaded)."""
     lr: float = 1e-4
     weight_decay: float = 1e-6
     warmup_steps: int = 500
@@ -72,7 +74,7 @@ def profile(name: str, model: str) -> TrainConfig:
                            steps=6000, warmup_steps=300)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
-                       batch_size=4096, steps=0, warmup_steps=500)
+                       batch_size=4096, epochs=100, warmup_steps=500)
 
 
 def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
@@ -105,8 +107,10 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
     train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
     windows = Windows(data, config.model, train_streams)
     val = Windows(data, config.model, val_streams) if len(val_streams) else None
+    epochs = config.epochs if epochs is None else epochs
     if epochs is not None:
-        config = replace(config, steps=steps_for_epochs(epochs, len(windows), config.batch_size))
+        config = replace(config, epochs=epochs,
+                         steps=steps_for_epochs(epochs, len(windows), config.batch_size))
     dev = device()
     policy = DiffusionPolicy(config.model, delta_max).to(dev)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
