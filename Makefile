@@ -4,12 +4,13 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect lab clean
+.PHONY: help venv test bench reproduce tasks collect train lab clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
 	@echo "make reproduce             the main job (for now: data collection and the collision benchmark)"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
+	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/tasks/test"
@@ -29,6 +30,7 @@ test: venv
 bench: venv
 	$(PY) bench/collision.py
 	$(PY) bench/expert.py
+	$(PY) bench/sampling.py
 
 # Each notebook runs headless with papermill: notebooks/NN_name.ipynb -> runs/PROFILE/NN_name.ipynb,
 # its figures and recordings in runs/PROFILE/NN_name/, data in data/PROFILE/. Profiles other
@@ -37,15 +39,19 @@ define notebook
 	mkdir -p runs/$(PROFILE)
 	$(PY) -m papermill notebooks/$(1).ipynb runs/$(PROFILE)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
 	  -p profile $(PROFILE) -p data_dir data/$(PROFILE) -p out_dir runs/$(PROFILE)/$(1) \
-	  $(if $(filter-out smoke,$(PROFILE)),-p manifest data_manifest.json)
+	  $(if $(filter-out smoke,$(PROFILE)),-p manifest data_manifest.json $(2))
 endef
 
 collect: venv
 	$(call notebook,01_collect_data)
 
+# Full-size runs ship their checkpoints in checkpoints/ and evaluate on 200 held-out tasks.
+train: venv
+	$(call notebook,02_train_models,-p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100)
+
 # The pipeline (training, planner, tables) lands with the later issues; until then the main
 # job is the data collection and the collision benchmark the planner's speed stands on.
-reproduce: collect
+reproduce: collect train
 	$(PY) bench/collision.py
 
 lab: venv

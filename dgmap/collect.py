@@ -272,6 +272,7 @@ def run_shard(settings: dict, shard: int) -> dict:
             streams.extend(rec["streams"])
             stream_slot.extend([slot] * len(rec["streams"]))
     arrays = {"stream_slot": np.array(stream_slot, dtype=np.int64),
+              "n_kept": np.array(len(set(stream_slot))),
               "stream_length": np.array([len(s["obs"]) for s in streams], dtype=np.int64)}
     keys = [k for k in dataset.STEP_KEYS + dataset.OTHER_KEYS if streams and k in streams[0]]
     for k in keys:
@@ -357,7 +358,8 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
         done[shard] = s
         shard += 1
     bar = _progress(progress, episodes)
-    _update_bar(bar, done, episodes)
+    totals = np.sum([_shard_totals(a) for a in done.values()], axis=0).tolist() if done else [0, 0]
+    _update_bar(bar, done, episodes, totals)
     runner = _Runner(backend, workers)
     try:
         while _kept(done) < episodes:
@@ -369,7 +371,8 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
             for k, arrays in runner.map(settings, todo):
                 _write_shard(out, k, arrays)
                 done[k] = arrays
-                _update_bar(bar, done, episodes)
+                totals = [a + b for a, b in zip(totals, _shard_totals(arrays))]
+                _update_bar(bar, done, episodes, totals)
     finally:
         runner.close()
         if bar is not None:
@@ -389,7 +392,8 @@ def _kept(done: dict[int, dict]) -> int:
     """Kept demonstrations in the shards done so far, counting only the unbroken prefix."""
     total, k = 0, 0
     while k in done:
-        total += len(np.unique(done[k]["stream_slot"]))
+        shard = done[k]
+        total += int(shard["n_kept"]) if "n_kept" in shard else len(np.unique(shard["stream_slot"]))
         k += 1
     return total
 
@@ -402,12 +406,18 @@ def _progress(enabled: bool, episodes: int):
     return tqdm(total=episodes, desc="demonstrations", unit="ep")
 
 
-def _update_bar(bar, done, episodes) -> None:
+def _shard_totals(arrays: dict) -> tuple[int, int]:
+    """(planned attempts, kept slots) of one shard: dual tasks skipped for having no conflict
+    are choices, not expert failures."""
+    stats = json.loads(str(arrays["stats_json"]))
+    return (sum(s["attempts"] - s["rejects"].get("no_conflict", 0) for s in stats),
+            sum(s["kept"] for s in stats))
+
+
+def _update_bar(bar, done, episodes, totals) -> None:
     if bar is None:
         return
-    stats = [s for d in done.values() for s in json.loads(str(d["stats_json"]))]
-    attempts = sum(s["attempts"] - s["rejects"].get("no_conflict", 0) for s in stats)
-    kept = sum(s["kept"] for s in stats)
+    attempts, kept = totals
     bar.n = min(_kept(done), episodes)
     elapsed = bar.format_dict["elapsed"] or 1e-9
     bar.set_postfix(expert_success=f"{kept / max(attempts, 1):.2f}", shards=len(done),

@@ -126,10 +126,11 @@ class DiffusionPolicy(nn.Module):
 
     @torch.no_grad()
     def sample(self, obs: torch.Tensor, sampler: str = "ddim", steps: int = 10,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, trace: list | None = None) -> torch.Tensor:
         """Actions ``(B, T_p, 6)`` for observations ``(B, cond_dim)``: every row is an
         independent sample (repeat a row B times for B candidates). ``steps`` is used by DDIM
-        only; DDPM runs the full chain."""
+        only; DDPM runs the full chain. ``trace``, if given, receives ``(k, x_k)`` in world units
+        after every denoising step (to show the process)."""
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}: expected one of {SAMPLERS}")
         cond = self.normalise_obs(obs.to(self.obs_min.dtype))
@@ -144,4 +145,6 @@ class DiffusionPolicy(nn.Module):
         for k in scheduler.timesteps:
             eps = self.net(x, k.to(obs.device), cond)
             x = scheduler.step(eps, k, x, generator=generator).prev_sample
+            if trace is not None:
+                trace.append((int(k), (x.clamp(-1, 1) * self.delta_max).clone()))
         return x.clamp(-1, 1) * self.delta_max

@@ -72,3 +72,34 @@ def plot_collection(folders: dict[str, str | Path]):
         ax.legend()
     fig.tight_layout()
     return fig
+
+
+def plot_training(histories: dict[str, dict]):
+    """Training loss (smoothed) and validation loss per model."""
+    fig, axes = plt.subplots(1, len(histories), figsize=(6 * len(histories), 3.6), squeeze=False)
+    for ax, (name, h) in zip(axes[0], histories.items()):
+        loss = np.asarray(h["loss"])
+        k = max(1, len(loss) // 100)
+        smooth = np.convolve(loss, np.ones(k) / k, mode="valid")
+        ax.plot(np.arange(len(smooth)) + k, smooth, label="train (smoothed)")
+        if h["val"]:
+            steps, val = zip(*h["val"])
+            ax.plot(steps, val, "o-", label="validation")
+        ax.set(yscale="log", xlabel="step", ylabel="noise MSE", title=f"{name} model")
+        ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def plot_denoising(trace: list, joint: int = 0, every: int = 1):
+    """One joint's 16-step delta sequence across the denoising steps, noise to sample."""
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    shown = trace[::every] + ([trace[-1]] if (len(trace) - 1) % every else [])
+    cmap = plt.get_cmap("viridis")
+    for n, (k, x) in enumerate(shown):
+        ax.plot(np.asarray(x[0, :, joint]), color=cmap(n / max(1, len(shown) - 1)), label=f"k={k}")
+    ax.set(xlabel="action index in the segment", ylabel=f"delta q{joint + 1} (rad)",
+           title="denoising one candidate (dark: noisy, light: final)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return fig

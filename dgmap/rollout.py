@@ -135,3 +135,30 @@ def collision_rates(single, dual, picks, samples: int = 10, denoise_steps: int =
                 hits[name] += int((table[:, 0] != collision.NO_HIT).sum())
             total += samples
     return {name: h / max(total, 1) for name, h in hits.items()} | {"samples": total}
+
+
+def evaluate_single_arm(policy, count: int, seed: int = 0, samples: int = 10, execute: int = 16,
+                        denoise_steps: int = 10, progress: bool = True) -> dict:
+    """Closed-loop single-arm reaching on ``count`` held-out tasks (split 'test', a seed
+    namespace apart from the training data): success rate with its Wilson interval, median
+    steps, final errors."""
+    from dgmap import tasks as tk
+    from dgmap.stats import wilson
+
+    made = tk.generate_tasks(1, "easy", count, seed=seed, split="test")
+    if progress:
+        from tqdm import tqdm
+
+        made = tqdm(made, total=count, desc=f"single-arm reaches, best of {samples}")
+    results = [single_arm_episode(policy, t, samples=samples, execute=execute,
+                                  denoise_steps=denoise_steps, seed=seed + k)
+               for k, t in enumerate(made)]
+    wins = sum(r.success for r in results)
+    return {
+        "tasks": count, "samples": samples, "execute": execute, "success": wins / count,
+        "wilson95": wilson(wins, count), "collisions": sum(r.collision is not None for r in results),
+        "median_steps": float(np.median([r.steps for r in results if r.success])) if wins else None,
+        "final_pos_error_median": float(np.median([r.final_pos_error for r in results])),
+        "final_rot_error_median": float(np.median([r.final_rot_error for r in results])),
+        "results": results,
+    }

@@ -70,8 +70,10 @@ def profile(name: str, model: str) -> TrainConfig:
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
         # (DESIGN.md section 7: [64, 128, 256] forward at batch 80 in ~29 ms).
+        # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
+        # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=6000, warmup_steps=300)
+                           steps=4500, lr=5e-4, warmup_steps=300)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
                        batch_size=4096, epochs=100, warmup_steps=500)

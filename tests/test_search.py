@@ -1,0 +1,113 @@
+"""The DG-MAP search on hand-built candidate sets (no models): Rebranch, Repair, cost, t*."""
+
+import numpy as np
+import pytest
+
+from dgmap import kinematics, ur5
+from dgmap.search import Candidates, SearchConfig, dg_search
+
+T = 8
+LEAN = np.array(ur5.HOME)
+LEAN[1], LEAN[2] = -0.3, 0.3  # leaning forwards, arm stretched out
+
+
+def _plan(target):
+    """Straight to ``target`` from home over T steps: (T, 6) deltas."""
+    return np.broadcast_to((target - ur5.HOME) / T, (T, 6)).copy()
+
+
+HOLD, GO = np.zeros((T, 6)), _plan(LEAN)
+
+
+def _scene(xs, flip):
+    """Arms in a row along x; the arms in ``flip`` are turned to face -x (yaw pi)."""
+    n = len(xs)
+    bases = np.zeros((n, 7))
+    bases[:, 0], bases[:, 6] = xs, 1.0
+    for k in flip:
+        bases[k, 5:] = [1.0, 0.0]
+    q0 = np.broadcast_to(ur5.HOME, (n, 6)).copy()
+    targets = kinematics.ee_pose(q0, bases)
+    return q0, bases, targets
+
+
+def _cands(sets, xs=(0.0, 1.3, 4.0), flip=(1,)):
+    q0, bases, targets = _scene(xs, flip)
+    c = Candidates(q0, bases, targets, horizon=T, max_step=1.0)
+    for i, plans in enumerate(sets):
+        c.add(i, np.stack(plans))
+    return c
+
+
+def test_two_leaning_arms_collide_and_one_alone_does_not():
+    c = _cands([[GO], [GO], [HOLD]])
+    assert c.first_collision((0, 0, 0)).kind == "arm"
+    c2 = _cands([[GO], [HOLD], [HOLD]])
+    assert c2.first_collision((0, 0, 0)) is None
+
+
+def test_search_finds_the_solution_that_only_rebranch_reaches():
+    c = _cands([[GO, HOLD], [GO, HOLD], [HOLD]])
+    res = dg_search(c, repair=None)
+    assert res.collision_free and res.reason == "solution"
+    assert res.plan in {(0, 1, 0), (1, 0, 0), (1, 1, 0)}
+    assert res.safe_steps == T
+    no_rebranch = dg_search(_cands([[GO, HOLD], [GO, HOLD], [HOLD]]), repair=None,
+                            config=SearchConfig(rebranch=False))
+    assert not no_rebranch.collision_free
+
+
+def test_search_finds_the_solution_that_only_repair_reaches():
+    calls = []
+
+    def repair(ego, other, node):
+        calls.append((ego, other))
+        return np.stack([HOLD])
+
+    c = _cands([[GO], [GO], [HOLD]])
+    res = dg_search(c, repair=repair)
+    assert res.collision_free and res.stats["repairs"] >= 1
+    assert calls[0] in {(0, 1), (1, 0)}
+    assert len(c.unary[calls[0][0]]) == 2  # the repaired plan joined P_ego
+    none = dg_search(_cands([[GO], [GO], [HOLD]]), repair=None)
+    assert not none.collision_free and none.reason == "frontier"
+
+
+def test_conflicts_between_later_pairs_are_found_and_resolved():
+    # arms 1 and 2 are the close pair here: a checker of (0, 1) only would miss it
+    c = _cands([[HOLD], [GO, HOLD], [GO]], xs=(-5.0, 0.0, 1.3), flip=(2,))
+    assert c.first_collision((0, 0, 0)).i == 1 and c.first_collision((0, 0, 0)).j == 2
+    res = dg_search(c, repair=None)
+    assert res.collision_free and res.plan == (0, 1, 0)
+    assert (1, 0, 2, 0) in c.checker.cache
+
+
+def test_node_cost_is_the_appendix_formula():
+    c = _cands([[GO, HOLD], [GO, HOLD], [HOLD]])
+    q0, bases, targets = c.q0, c.base_poses, c.targets
+    b = (0, 0, 0)
+    expected = 0.0
+    for i, bi in enumerate(b):
+        acts = c.actions[i][bi]
+        end = q0[i] + acts.sum(0)
+        ee = kinematics.ee_pose(end, bases[i])
+        expected += (np.linalg.norm(acts[0]) + np.linalg.norm(ee[:3] - targets[i, :3])
+                     + kinematics.rotation_distance(ee[3:], targets[i, 3:]))
+    hit = c.first_collision(b)
+    assert hit is not None
+    assert c.cost(b, hit) == pytest.approx(expected + 10.0)
+    assert c.cost((1, 1, 0), None) == pytest.approx(0.0, abs=1e-6)  # holding at home = at target
+
+
+def test_t_star_is_the_earliest_conflict_seen():
+    c = _cands([[GO, GO * 1.2], [GO, GO * 1.2], [HOLD]])
+    res = dg_search(c, repair=None)
+    steps = [v for v in c.checker.cache.values() if v >= 0]
+    assert res.stats["t_star"] == min(steps)
+
+
+def test_timeout_returns_the_best_effort():
+    c = _cands([[GO], [GO], [HOLD]])
+    res = dg_search(c, repair=None, config=SearchConfig(timeout=0.0))
+    assert res.reason == "timeout" and not res.collision_free
+    assert res.plan == (0, 0, 0) and 0 < res.safe_steps < T
