@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap import collision, dataset, observation, tasks, ur5
+from dgmap import collision, dataset, observation, tasks
 from dgmap.env import World, WorldConfig
 from dgmap.errors import DgmapError, TaskError
 from dgmap.expert import BiRRTConfig, JointSpace, birrt, path_to_actions

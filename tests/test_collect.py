@@ -1,6 +1,5 @@
 """Expert demonstrations: correctness of every kept demonstration, determinism, resuming."""
 
-import json
 import os
 import signal
 import subprocess

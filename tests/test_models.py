@@ -146,3 +146,41 @@ def test_bad_model_configs_are_named_errors():
         ModelConfig(horizon=10)
     with pytest.raises(ValueError, match="layout"):
         ModelConfig(layout="images")
+
+
+@pytest.fixture(scope="module")
+def tiny_single(tmp_path_factory):
+    from dgmap import collect
+
+    out = tmp_path_factory.mktemp("tiny")
+    return collect.collect(collect.CollectConfig(kind="single", seed=2, shard_size=3), 3, out, progress=False)
+
+
+def _trained(tiny_single, tmp_path, decay, name):
+    from dataclasses import replace
+
+    cfg = replace(tr.profile("smoke", "single"), steps=8, ema_decay=decay, val_every=4)
+    path = tmp_path / name
+    tr.train(tiny_single, path, cfg, progress=False)
+    return cfg, tr.load_checkpoint(path)
+
+
+def test_the_checkpoint_holds_the_ema_weights(tiny_single, tmp_path):
+    cfg, frozen = _trained(tiny_single, tmp_path, 1.0, "frozen.safetensors")  # EMA never moves
+    torch.manual_seed(cfg.seed)
+    init = DiffusionPolicy(cfg.model, delta_max=0.02)
+    for (k, a), b in zip(init.net.state_dict().items(), frozen.net.state_dict().values()):
+        assert torch.equal(a, b), k  # the raw weights trained for 8 steps; the EMA stayed at init
+    _, moving = _trained(tiny_single, tmp_path, 0.0, "raw.safetensors")  # EMA = the raw weights
+    assert any(not torch.equal(a, b) for a, b in zip(init.net.state_dict().values(),
+                                                     moving.net.state_dict().values()))
+
+
+def test_training_on_data_of_the_wrong_kind_or_an_empty_dataset_is_a_named_error(tiny_single, tmp_path):
+    from dgmap import dataset
+
+    with pytest.raises(dataset.DatasetError, match="other arm"):
+        tr.train(tiny_single, tmp_path / "x.safetensors", tr.profile("smoke", "dual"), progress=False)
+    with pytest.raises(dataset.DatasetError, match="no dataset"):
+        tr.train(tmp_path / "nothing.zarr", tmp_path / "x.safetensors", tr.profile("smoke", "single"),
+                 progress=False)

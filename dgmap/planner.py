@@ -1,0 +1,136 @@
+"""DG-MAP in a receding-horizon loop: sample, search, execute t*, observe, repeat.
+
+Per replanning call: every arm's B candidates come from the single-arm model in ONE batched call
+(N x B rows), plus a zero "hold" plan per arm (an arm at its target can stay, and can still be
+moved out of another arm's way: the search chooses). Candidates that hit the arm itself or the
+floor are dropped before the search (the hold plan always stays). Repair asks the dual-arm model
+for B new plans of the ego arm, conditioned on the pair's observation. The search returns a plan
+per arm and t*; the world executes t* steps (all T_p when the plan is collision-free, at least 1).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from dgmap import collision
+from dgmap.env import World, WorldConfig
+from dgmap.search import Candidates, SearchConfig, SearchResult, dg_search
+from dgmap.tasks import Task
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    samples: int = 10
+    """B: candidates per arm from the single-arm model, and per Repair from the dual-arm one."""
+    sampler: str = "ddim"
+    denoise_steps: int = 10
+    hold_plan: bool = True
+    search: SearchConfig = field(default_factory=SearchConfig)
+    seed: int = 0
+
+
+@dataclass
+class CallRecord:
+    """Statistics of one replanning call."""
+
+    step: int
+    safe_steps: int
+    collision_free: bool
+    reason: str
+    sample_seconds: float
+    search_seconds: float
+    repair_seconds: float
+    check_seconds: float
+    expanded: int
+    repairs: int
+    checks: int
+    cache_hits: int
+
+
+class DGMAP:
+    """The planner: ``plan(world)`` -> (actions ``(N, T_p, 6)``, steps to execute, record)."""
+
+    def __init__(self, single, dual, config: PlannerConfig = PlannerConfig()):
+        if single.config.model != "single" or (dual is not None and dual.config.model != "dual"):
+            raise ValueError("DGMAP needs a single-arm model and a dual-arm model (or None)")
+        self.single, self.dual, self.config = single, dual, config
+        self.generator = torch.Generator().manual_seed(config.seed)
+
+    def _sample(self, policy, obs: np.ndarray) -> np.ndarray:
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        return policy.sample(obs, sampler=self.config.sampler, steps=self.config.denoise_steps,
+                             generator=self.generator).double().numpy()
+
+    def plan(self, world: World) -> tuple[np.ndarray, int, CallRecord]:
+        cfg, n, horizon = self.config, world.n_arms, self.single.config.horizon
+        t0 = time.perf_counter()
+        obs = world.observe(self.single.config.layout)                      # (N, cond)
+        acts = self._sample(self.single, np.repeat(obs, cfg.samples, axis=0))
+        acts = acts.reshape(n, cfg.samples, horizon, 6)
+        sample_seconds = time.perf_counter() - t0
+        cands = Candidates(world.q, world.base_poses, world.targets, horizon,
+                           world.config.max_joint_step, cfg.search.margin)
+        initial = []
+        for i in range(n):
+            plans = acts[i]
+            if cfg.hold_plan:
+                plans = np.concatenate([plans, np.zeros((1, horizon, 6))])
+            idx = cands.add(i, plans)
+            free = [b for b in idx if cands.checker.solo(i, b) is None]
+            initial.append(min(free or list(idx), key=lambda b: cands.unary[i][b]))
+        repair = None
+        if self.dual is not None and cfg.search.repair:
+            layout = self.dual.config.layout
+
+            def repair(ego, other, node):
+                pair = world.observe_pair(ego, other, layout)
+                return self._sample(self.dual, np.repeat(pair[None], cfg.samples, axis=0))
+
+        result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial))
+        chosen = np.stack([cands.actions[i][b] for i, b in enumerate(result.plan)])
+        s = result.stats
+        record = CallRecord(world.steps, result.safe_steps, result.collision_free, result.reason,
+                            sample_seconds, s["seconds"] - s["repair_seconds"] - s["check_seconds"],
+                            s["repair_seconds"], s["check_seconds"], s["expanded"], s["repairs"],
+                            s["checks"], s["cache_hits"])
+        return chosen, max(1, result.safe_steps), record
+
+
+@dataclass
+class Episode:
+    task_id: str
+    n_arms: int
+    success: bool
+    collision: collision.Collision | None
+    steps: int
+    calls: list[CallRecord]
+    trajectory: np.ndarray
+    error: str | None = None
+
+
+def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig()) -> Episode:
+    """Plan and execute until success, a collision or the step limit. A planner exception ends
+    the episode as a failure that carries its message."""
+    calls = []
+    with World(task, world_config) as world:
+        hit = world.in_collision()
+        if hit is not None:
+            return Episode(task.id, task.n_arms, False, hit, 0, calls, world.trajectory,
+                           "start in collision")
+        roll = None
+        try:
+            while True:
+                actions, safe, record = planner.plan(world)
+                calls.append(record)
+                roll = world.rollout(np.swapaxes(actions[:, :safe], 0, 1))
+                if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
+                    break
+        except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on
+            return Episode(task.id, task.n_arms, False, None, world.steps, calls, world.trajectory,
+                           f"{type(e).__name__}: {e}")
+        return Episode(task.id, task.n_arms, bool(roll.success), roll.collision, world.steps,
+                       calls, world.trajectory)
