@@ -138,7 +138,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
         opt.step()
         sched.step()
         ema.update_parameters(policy)
-        history["loss"].append(float(loss))
+        history["loss"].append(loss.item())
         if val is not None and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
             history["val"].append((step + 1, validation_loss(ema.module, val, seed=config.seed)))
         if bar is not None:
