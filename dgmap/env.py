@@ -145,10 +145,7 @@ class World:
 
     def at_target(self, q: np.ndarray | None = None) -> np.ndarray:
         """``(N,)`` whether each arm's EE is within tolerance of its target."""
-        ee = kinematics.ee_pose(self.q if q is None else q, self.base_poses)
-        pos = np.linalg.norm(ee[:, :3] - self.targets[:, :3], axis=-1)
-        rot = kinematics.rotation_distance(ee[:, 3:], self.targets[:, 3:])
-        return (pos <= self.config.pos_tolerance) & (rot <= self.config.rot_tolerance)
+        return self.at_target_batch((self.q if q is None else q)[None])[0]
 
     def in_collision(self, q: np.ndarray | None = None) -> collision.Collision | None:
         return collision.first_collision(self.segments(q)[:, None], self.config.margin)

@@ -37,14 +37,22 @@ def segment_states(q0: np.ndarray, actions: np.ndarray, max_step: float) -> np.n
     return out
 
 
-def single_arm_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,
-                    target: np.ndarray) -> np.ndarray:
-    """Cost ``(B,)`` of B candidate segments of one arm: states and actions ``(B, T, 6)``."""
+def unary_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,
+               target: np.ndarray) -> np.ndarray:
+    """The collision-free part of the cost ``(B,)`` of B segments of one arm (states and actions
+    ``(B, T, 6)``): first action's size + position and orientation residuals at the end."""
     ee = kinematics.ee_pose(states[:, -1], base_pose)
     pos = np.linalg.norm(ee[:, :3] - target[:3], axis=-1)
     rot = kinematics.rotation_distance(ee[:, 3:], target[3:])
+    return np.linalg.norm(actions[:, 0], axis=-1) + pos + rot
+
+
+def single_arm_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,
+                    target: np.ndarray) -> np.ndarray:
+    """Cost ``(B,)`` of B candidate segments of one arm alone: the unary cost plus the penalty
+    for segments that hit the arm itself or the floor."""
     solo = collision.solo_first_hit(collision.arm_segments(states, base_pose))[:, 0]
-    return (np.linalg.norm(actions[:, 0], axis=-1) + pos + rot
+    return (unary_cost(states, actions, base_pose, target)
             + COLLISION_PENALTY * (solo != collision.NO_HIT))
 
 

@@ -28,8 +28,8 @@ from typing import Callable
 
 import numpy as np
 
-from dgmap import collision, kinematics
-from dgmap.rollout import COLLISION_PENALTY, segment_states
+from dgmap import collision
+from dgmap.rollout import COLLISION_PENALTY, segment_states, unary_cost
 
 
 @dataclass(frozen=True)
@@ -70,10 +70,7 @@ class Candidates:
         """Append plans ``(B, T, 6)`` to arm i; returns their indices."""
         actions = np.asarray(actions, dtype=np.float64)
         states = segment_states(self.q0[i], actions, self.max_step)
-        ee = kinematics.ee_pose(states[:, -1], self.base_poses[i])
-        unary = (np.linalg.norm(actions[:, 0], axis=-1)
-                 + np.linalg.norm(ee[:, :3] - self.targets[i, :3], axis=-1)
-                 + kinematics.rotation_distance(ee[:, 3:], self.targets[i, 3:]))
+        unary = unary_cost(states, actions, self.base_poses[i], self.targets[i])
         self.actions[i] = np.concatenate([self.actions[i], actions])
         self.states[i] = np.concatenate([self.states[i], states])
         self.unary[i] = np.concatenate([self.unary[i], unary])
