@@ -69,18 +69,16 @@ def _cmd_manifest(args) -> int:
 
 
 def _cmd_train(args) -> int:
+    from dataclasses import replace
+
     from dgmap import train
 
     cfg = train.profile(args.profile, args.model)
     overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("seed", args.seed)) if v is not None}
     if args.layout is not None:
-        from dataclasses import replace
-
         overrides["model"] = replace(cfg.model, layout=args.layout)
     if overrides:
-        from dataclasses import replace
-
         cfg = replace(cfg, **overrides)
     history = train.train(args.data, args.out, cfg, progress=not args.quiet, epochs=args.epochs)
     if not args.quiet:

@@ -68,14 +68,15 @@ class Dataset:
         lo = 0 if e == 0 else int(ends[e - 1])
         return {k: v[lo:int(ends[e])] for k, v in self.data.items()}
 
-    def demonstrations(self, limit: int | None = None):
-        """Yield ``(task, states)`` per demonstration (in slot order): the task as recorded
-        (start = the demonstration's first state) and the executed joint states
-        ``(T + 1, N, 6)``, rebuilt from the start and the executed actions."""
+    def demonstrations(self, limit: int | None = None, sources=None):
+        """Yield ``(task, states)`` per demonstration (in slot order, or of the given
+        ``sources``): the task as recorded (start = the demonstration's first state) and the
+        executed joint states ``(T + 1, N, 6)``, rebuilt from the start and the actions."""
         from dgmap.tasks import Task
 
-        sources = np.unique(self.meta["source"])
-        for source in sources[:limit]:
+        if sources is None:
+            sources = np.unique(self.meta["source"])[:limit]
+        for source in sources:
             streams = np.nonzero(self.meta["source"] == source)[0]
             e = streams[0]
             n = int(self.meta["n_arms"][e])

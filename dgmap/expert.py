@@ -108,10 +108,6 @@ class JointSpace:
         return states[first - 1] if first > 0 else None
 
 
-def _sample(rng, lo, hi):
-    return rng.uniform(lo, hi)
-
-
 def birrt(start: np.ndarray, goal: np.ndarray, space: JointSpace, rng: np.random.Generator) -> Plan:
     """RRT-Connect from ``start`` to ``goal`` (both ``(k, 6)`` radians), then shortcutting.
 
@@ -132,7 +128,7 @@ def birrt(start: np.ndarray, goal: np.ndarray, space: JointSpace, rng: np.random
     for it in range(cfg.max_iters):
         stats.iterations = it + 1
         grow, other = trees[it % 2], trees[1 - it % 2]
-        target = other.nodes[0] if rng.uniform() < cfg.goal_bias else _sample(rng, lo, hi)
+        target = other.nodes[0] if rng.uniform() < cfg.goal_bias else rng.uniform(lo, hi)
         near = grow.nearest(target)
         step = target - grow.nodes[near]
         scale = np.abs(step).max()

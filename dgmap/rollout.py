@@ -102,10 +102,9 @@ def conflict_states(data, count: int, seed: int = 0):
     """Up to ``count`` states of dual-arm demonstrations where the two arms come closest:
     ``[(task, t, states)]`` with the demonstration's states ``(T + 1, 2, 6)``."""
     rng = np.random.default_rng(seed)
-    demos = list(data.demonstrations())
+    sources = np.unique(data.meta["source"])
     picks = []
-    for k in rng.permutation(len(demos))[:count]:
-        task, states = demos[k]
+    for task, states in data.demonstrations(sources=sources[rng.permutation(len(sources))[:count]]):
         segs = collision.arm_segments(states, task.base_poses)
         gaps = np.array([collision.arm_distance(s[0], s[1]) for s in segs])
         t = int(np.argmin(gaps[:-1]))
