@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -73,6 +74,18 @@ def _cmd_train(args) -> int:
 
     from dgmap import train
 
+    if args.model.startswith("baseline"):
+        from dgmap import baselines
+
+        cfg = baselines.bc_profile(args.profile, args.model)
+        overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
+                                       ("seed", args.seed)) if v is not None}
+        log = baselines.train_bc(args.data, args.out, replace(cfg, **overrides),
+                                 progress=not args.quiet)
+        if not args.quiet:
+            print(f"checkpoint: {args.out} ({log['seconds']:.0f} s, final loss {log['loss'][-1][1]:.4f})")
+        return 0
+
     cfg = train.profile(args.profile, args.model)
     overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("seed", args.seed)) if v is not None}
@@ -85,6 +98,36 @@ def _cmd_train(args) -> int:
         val = history["val"][-1][1] if history["val"] else float("nan")
         print(f"checkpoint: {args.out} ({history['seconds']:.0f} s, final train loss "
               f"{sum(history['loss'][-100:]) / len(history['loss'][-100:]):.4f}, validation {val:.4f})")
+    return 0
+
+
+def _cmd_benchmark(args) -> int:
+    from dgmap import benchmark
+
+    options = {}
+    for item in args.option or []:
+        key, _, value = item.partition("=")
+        if not _:
+            raise benchmark.BenchmarkError(f"--option {item!r}: expected KEY=VALUE")
+        options[key] = json.loads(value) if value[:1] in "0123456789-[{tf" else value
+    world = {"dynamics": args.dynamics} if args.dynamics else None
+    results = benchmark.run_benchmark(args.tasks, args.planner, args.out, args.workers,
+                                      args.backend, args.checkpoints, args.profile, options, world,
+                                      args.limit, not args.no_recheck, progress=not args.quiet)
+    records = benchmark.read_results(results)
+    if not args.quiet:
+        ok = sum(r["success"] for r in records)
+        print(f"{results}: {ok}/{len(records)} episodes succeeded")
+    return 0
+
+
+def _cmd_tables(args) -> int:
+    from dgmap import tables
+
+    written = tables.render(args.results, args.out)
+    if not args.quiet:
+        print(tables.markdown_tables(tables.load(args.results)))
+        print("\n".join(str(p) for p in written))
     return 0
 
 
@@ -121,11 +164,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_collect)
 
-    p = sub.add_parser("train", help="train a diffusion model on a demonstration dataset")
-    p.add_argument("--model", choices=["single", "dual"], required=True)
+    p = sub.add_parser("train", help="train a diffusion model (or a baseline) on expert data")
+    p.add_argument("--model", choices=["single", "dual", "baseline-ld", "baseline-ed"], required=True)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu")
-    p.add_argument("--data", required=True, help="dataset.zarr (collect --kind single|dual)")
-    p.add_argument("--out", required=True, help="checkpoint path (.safetensors)")
+    p.add_argument("--data", required=True,
+                   help="single|dual: dataset.zarr; baselines: the data folder holding "
+                        "single/, dual/ (and multi/ for baseline-ed)")
+    p.add_argument("--out", required=True, help="checkpoint path (.safetensors; baselines .pt)")
     p.add_argument("--layout", choices=["paper", "goal"], default=None,
                    help="observation layout (default: the profile's)")
     p.add_argument("--steps", type=_positive_int, default=None)
@@ -134,6 +179,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_train)
+
+    from dgmap.benchmark import BACKENDS, PLANNERS
+
+    p = sub.add_parser("benchmark", help="run a planner on every task of a folder (resumable)")
+    p.add_argument("--tasks", required=True, help="folder of task files (dgmap tasks)")
+    p.add_argument("--planner", choices=PLANNERS, required=True)
+    p.add_argument("--out", required=True, help="run folder: results.jsonl, trajectories/")
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--backend", choices=BACKENDS, default="process")
+    p.add_argument("--checkpoints", default="checkpoints", help="folder of the models")
+    p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
+                   help="which checkpoints: <model>_<profile>.safetensors")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="planner setting, e.g. samples=5, denoise_steps=20, sampler=ddpm, timeout=10")
+    p.add_argument("--dynamics", choices=["kinematic", "position_control"], default=None)
+    p.add_argument("--limit", type=_positive_int, default=None, help="only the first N tasks")
+    p.add_argument("--no-recheck", action="store_true",
+                   help="skip the PyBullet re-check of every executed trajectory")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_benchmark)
+
+    p = sub.add_parser("tables", help="the paper's Tables 1-2 and figures from benchmark results")
+    p.add_argument("results", nargs="+", help="results.jsonl files or run folders")
+    p.add_argument("--out", required=True, help="folder for tables.md, tables.tex and plots")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_tables)
 
     p = sub.add_parser("manifest", help="check or add artifacts of data_manifest.json")
     p.add_argument("action", choices=["verify", "add"])

@@ -11,6 +11,7 @@ per arm and t*; the world executes t* steps (all T_p when the plan is collision-
 from __future__ import annotations
 
 import time
+import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +31,23 @@ class PlannerConfig:
     denoise_steps: int = 10
     hold_plan: bool = True
     search: SearchConfig = field(default_factory=SearchConfig)
+    per_arm: bool = False
+    """Sample the arms one after another (the released code's way) instead of in one batch."""
+    checker: str = "compiled"
+    """'compiled' (the numba capsule kernels) or 'pybullet' (pair by pair, the released way)."""
     seed: int = 0
+
+    def __post_init__(self):
+        if self.samples < 1 or self.denoise_steps < 1:
+            raise ValueError(f"samples and denoise_steps must be at least 1, got "
+                             f"{self.samples} and {self.denoise_steps}")
+        if self.sampler not in ("ddim", "ddpm"):
+            raise ValueError(f"unknown sampler {self.sampler!r}: expected 'ddim' or 'ddpm'")
+
+
+REFERENCE = PlannerConfig(sampler="ddpm", denoise_steps=100, per_arm=True, checker="pybullet")
+"""The released code's way of planning with the same networks: DDPM 100, arms sampled one
+after another, PyBullet checks pair by pair. For the latency comparison (bench/planning.py)."""
 
 
 @dataclass
@@ -38,6 +55,7 @@ class CallRecord:
     """Statistics of one replanning call."""
 
     step: int
+    seconds: float
     safe_steps: int
     collision_free: bool
     reason: str
@@ -51,6 +69,17 @@ class CallRecord:
     cache_hits: int
 
 
+@dataclass
+class LastCall:
+    """What the latest ``plan`` call saw and chose, for notebooks and recordings."""
+
+    candidates: Candidates
+    root: tuple[int, ...]
+    root_hit: collision.Collision | None
+    """The first conflict of the root node (every arm's best solo-free sample), or None."""
+    result: SearchResult
+
+
 class DGMAP:
     """The planner: ``plan(world)`` -> (actions ``(N, T_p, 6)``, steps to execute, record)."""
 
@@ -59,6 +88,11 @@ class DGMAP:
             raise ValueError("DGMAP needs a single-arm model and a dual-arm model (or None)")
         self.single, self.dual, self.config = single, dual, config
         self.generator = torch.Generator().manual_seed(config.seed)
+        self.last: LastCall | None = None
+
+    def reset(self, seed: int) -> None:
+        """Reseed before an episode, so that its result does not depend on what ran before."""
+        self.generator.manual_seed(int(seed) ^ self.config.seed)
 
     def _sample(self, policy, obs: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(obs, dtype=torch.float32)
@@ -69,11 +103,15 @@ class DGMAP:
         cfg, n, horizon = self.config, world.n_arms, self.single.config.horizon
         t0 = time.perf_counter()
         obs = world.observe(self.single.config.layout)                      # (N, cond)
-        acts = self._sample(self.single, np.repeat(obs, cfg.samples, axis=0))
-        acts = acts.reshape(n, cfg.samples, horizon, 6)
+        if cfg.per_arm:
+            acts = np.stack([self._sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
+                             for i in range(n)])
+        else:
+            acts = self._sample(self.single, np.repeat(obs, cfg.samples, axis=0))
+            acts = acts.reshape(n, cfg.samples, horizon, 6)
         sample_seconds = time.perf_counter() - t0
         cands = Candidates(world.q, world.base_poses, world.targets, horizon,
-                           world.config.max_joint_step, cfg.search.margin)
+                           world.config.max_joint_step, cfg.search.margin, cfg.checker)
         initial = []
         for i in range(n):
             plans = acts[i]
@@ -86,18 +124,49 @@ class DGMAP:
         if self.dual is not None and cfg.search.repair:
             layout = self.dual.config.layout
 
-            def repair(ego, other, node):
-                pair = world.observe_pair(ego, other, layout)
-                return self._sample(self.dual, np.repeat(pair[None], cfg.samples, axis=0))
+            def repair(requests, node):
+                pairs = np.stack([world.observe_pair(ego, other, layout) for ego, other in requests])
+                if cfg.per_arm:
+                    return [self._sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
+                            for p in pairs]
+                plans = self._sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
+                return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
 
-        result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial))
+        try:
+            root_hit = cands.first_collision(tuple(initial))
+            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial))
+        finally:
+            cands.close()
+        self.last = LastCall(cands, tuple(initial), root_hit, result)
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(result.plan)])
         s = result.stats
-        record = CallRecord(world.steps, result.safe_steps, result.collision_free, result.reason,
+        record = CallRecord(world.steps, time.perf_counter() - t0, result.safe_steps, result.collision_free, result.reason,
                             sample_seconds, s["seconds"] - s["repair_seconds"] - s["check_seconds"],
                             s["repair_seconds"], s["check_seconds"], s["expanded"], s["repairs"],
                             s["checks"], s["cache_hits"])
         return chosen, max(1, result.safe_steps), record
+
+
+class NoSearch:
+    """The decentralised diffusion policy: every arm executes its first single-model sample for
+    the whole horizon, with no search and no knowledge of the other arms' plans."""
+
+    def __init__(self, single, config: PlannerConfig = PlannerConfig(samples=1)):
+        if single.config.model != "single":
+            raise ValueError("no-search needs a single-arm model")
+        self.single, self.config = single, config
+        self.generator = torch.Generator().manual_seed(config.seed)
+
+    reset = DGMAP.reset
+    _sample = DGMAP._sample
+
+    def plan(self, world: World):
+        t0 = time.perf_counter()
+        acts = self._sample(self.single, world.observe(self.single.config.layout))
+        seconds = time.perf_counter() - t0
+        horizon = acts.shape[1]
+        return acts, horizon, CallRecord(world.steps, seconds, horizon, False, "no-search",
+                                         seconds, 0.0, 0.0, 0.0, 0, 0, 0, 0)
 
 
 @dataclass
@@ -112,10 +181,14 @@ class Episode:
     error: str | None = None
 
 
-def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig()) -> Episode:
+def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
+                on_call=None) -> Episode:
     """Plan and execute until success, a collision or the step limit. A planner exception ends
-    the episode as a failure that carries its message."""
+    the episode as a failure that carries its message. ``on_call(world, planner, record)`` runs
+    after every planning call, before its steps are executed (notebooks log from it)."""
     calls = []
+    if hasattr(planner, "reset"):
+        planner.reset(zlib.crc32(task.id.encode()))
     with World(task, world_config) as world:
         hit = world.in_collision()
         if hit is not None:
@@ -125,7 +198,11 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig()) 
         try:
             while True:
                 actions, safe, record = planner.plan(world)
-                calls.append(record)
+                if record is not None:
+                    calls.append(record)
+                if on_call is not None:
+                    on_call(world, planner, record)
+                safe = min(safe, world_config.max_steps - world.steps)
                 roll = world.rollout(np.swapaxes(actions[:, :safe], 0, 1))
                 if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
                     break

@@ -48,3 +48,48 @@ COLLECT = {
 
 def collect(profile: str) -> CollectProfile:
     return COLLECT[_check(profile)]
+
+
+@dataclass(frozen=True)
+class BenchmarkProfile:
+    """The 3-8 arm benchmark (notebook 04) and the ablations (notebook 05)."""
+
+    arms: tuple[int, ...]
+    tasks_per_cell: int
+    """Tasks per (arm count, difficulty); 34 gives 102 per arm count."""
+    planners: tuple[str, ...]
+    workers: int
+    backend: str = "process"
+    birrt_arms: tuple[int, ...] = (3, 4)
+    birrt_tasks_per_cell: int = 1
+    ablation_arms: tuple[int, ...] = (6, 8)
+    ablation_tasks: int = 2
+    """Hard tasks per arm count for each ablation setting."""
+    max_steps: int = 400
+
+
+MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
+
+BENCHMARK = {
+    "smoke": BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
+                              birrt_arms=(3,), ablation_arms=(4,), ablation_tasks=1, max_steps=120),
+    # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
+    "cpu": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
+                            workers=2, birrt_arms=(3, 4, 5), birrt_tasks_per_cell=4,
+                            ablation_arms=(6, 8), ablation_tasks=20),
+    # The paper's 3000 tasks per arm count (1000 per bucket), on a Ray cluster.
+    "paper": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=1000, planners=MAIN_PLANNERS,
+                              workers=32, backend="ray", birrt_arms=(3, 4, 5, 6),
+                              birrt_tasks_per_cell=50, ablation_arms=(4, 6, 8), ablation_tasks=200),
+}
+
+
+def benchmark(profile: str) -> BenchmarkProfile:
+    return BENCHMARK[_check(profile)]
+
+
+def shipped_checkpoints() -> "Path":
+    """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[1] / "checkpoints"

@@ -52,15 +52,23 @@ class Candidates:
     """
 
     def __init__(self, q0: np.ndarray, base_poses: np.ndarray, targets: np.ndarray,
-                 horizon: int, max_step: float, margin: float = 0.0):
+                 horizon: int, max_step: float, margin: float = 0.0, checker: str = "compiled"):
         self.q0, self.base_poses, self.targets = q0, base_poses, targets
         self.horizon, self.max_step = horizon, max_step
         n = len(q0)
         self.actions: list[np.ndarray] = [np.empty((0, horizon, 6)) for _ in range(n)]
         self.states: list[np.ndarray] = [np.empty((0, horizon, 6)) for _ in range(n)]
         self.unary: list[np.ndarray] = [np.empty(0) for _ in range(n)]
-        empty = np.empty((0, horizon) + collision.arm_segments(q0[0], base_poses[0]).shape)
-        self.checker = collision.PairwiseChecker([empty] * n, margin)
+        if checker == "compiled":
+            empty = np.empty((0, horizon) + collision.arm_segments(q0[0], base_poses[0]).shape)
+            self.checker = collision.PairwiseChecker([empty] * n, margin)
+        elif checker == "pybullet":  # the reference configuration: the released code's way
+            from dgmap import sim
+
+            self.checker = sim.PyBulletPairChecker(base_poses, horizon, margin)
+        else:
+            raise ValueError(f"unknown collision checker {checker!r}: expected 'compiled' or 'pybullet'")
+        self.compiled = checker == "compiled"
 
     @property
     def n_arms(self) -> int:
@@ -74,7 +82,13 @@ class Candidates:
         self.actions[i] = np.concatenate([self.actions[i], actions])
         self.states[i] = np.concatenate([self.states[i], states])
         self.unary[i] = np.concatenate([self.unary[i], unary])
+        if not self.compiled:
+            return self.checker.add_plans(i, states)
         return self.checker.add_plans(i, collision.arm_segments(states, self.base_poses[i]))
+
+    def close(self) -> None:
+        if not self.compiled:
+            self.checker.close()
 
     def first_collision(self, b: tuple[int, ...]) -> collision.Collision | None:
         return self.checker.first_collision(b)
@@ -106,8 +120,9 @@ class SearchResult:
     stats: dict
 
 
-RepairFn = Callable[[int, int, Node], np.ndarray | None]
-"""repair(ego, other, node) -> new plans (B, T, 6) for the ego arm, or None."""
+RepairFn = Callable[[list[tuple[int, int]], Node], list[np.ndarray | None]]
+"""repair([(ego, other), ...], node) -> new plans (B, T, 6) per request (or None). The search
+asks for both arms of a conflict in one call, so that a model can sample them in one batch."""
 
 
 def dg_search(cands: Candidates, repair: RepairFn | None = None,
@@ -162,19 +177,20 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
         hit = node.hit
         t_star = min(t_star, hit.step)
         pair = (hit.i,) if hit.kind != "arm" else (hit.i, hit.j)
-        for ego in pair:
-            other = hit.j if ego == hit.i else hit.i
-            kappa = node.conflicts[ego] | {node.b[ego]}
-            if config.rebranch:
+        kappas = {ego: node.conflicts[ego] | {node.b[ego]} for ego in pair}
+        if config.rebranch:
+            for ego in pair:
                 stats["rebranches"] += 1
-                push(node, ego, [p for p in range(len(cands.unary[ego])) if p not in kappa], kappa)
-            if config.repair and repair is not None and hit.kind == "arm":
-                t = time.perf_counter()
-                new = repair(ego, other, node)
-                stats["repair_seconds"] += time.perf_counter() - t
+                push(node, ego, [p for p in range(len(cands.unary[ego])) if p not in kappas[ego]],
+                     kappas[ego])
+        if config.repair and repair is not None and hit.kind == "arm":
+            t = time.perf_counter()
+            news = repair([(hit.i, hit.j), (hit.j, hit.i)], node)  # both arms in one model call
+            stats["repair_seconds"] += time.perf_counter() - t
+            for ego, new in zip(pair, news):
                 if new is not None and len(new):
                     stats["repairs"] += 1
-                    push(node, ego, list(cands.add(ego, new)), kappa)
+                    push(node, ego, list(cands.add(ego, new)), kappas[ego])
     stats["seconds"] = time.perf_counter() - t0
     stats["checks"], stats["cache_hits"] = cands.checker.checks, cands.checker.hits
     stats["t_star"] = t_star

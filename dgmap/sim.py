@@ -106,3 +106,83 @@ class PyBulletChecker(BulletScene):
             if self.in_collision(q, margin):
                 return t
         return None
+
+
+class PyBulletPairChecker(PyBulletChecker):
+    """The released code's way of checking candidate plans: PyBullet, one arm pair at a time,
+    step by step. Same interface and cache key (i, b_i, j, b_j) as
+    :class:`dgmap.collision.PairwiseChecker`, but plans are joint trajectories ``(B, T, 6)``.
+    Only the ``reference`` planner configuration uses it, for the latency comparison."""
+
+    def __init__(self, base_poses: np.ndarray, horizon: int, margin: float = 0.0):
+        super().__init__(base_poses)
+        self.horizon, self.margin = horizon, float(margin)
+        self._states = [np.empty((0, horizon, ur5.N_JOINTS)) for _ in self.arms]
+        self._solo: list[list] = [[] for _ in self.arms]
+        self.cache: dict[tuple[int, int, int, int], int] = {}
+        self.checks = self.hits = 0
+
+    def n_plans(self, i: int) -> int:
+        return len(self._states[i])
+
+    def add_plans(self, i: int, states: np.ndarray) -> range:
+        start = self.n_plans(i)
+        self._states[i] = np.concatenate([self._states[i], np.asarray(states, np.float64)])
+        return range(start, self.n_plans(i))
+
+    def _set(self, i: int, q: np.ndarray) -> None:
+        for k in range(ur5.N_JOINTS):
+            pb.resetJointState(self.arms[i], k, float(q[k]), 0.0, physicsClientId=self.client)
+
+    def solo(self, i: int, b: int):
+        from dgmap.collision import Collision
+
+        while len(self._solo[i]) <= b:
+            plan, hit = self._states[i][len(self._solo[i])], None
+            arm, h = self.arms[i], self.margin + 1e-3
+            links = sorted({ur5.CAPSULES[c].link for c in ur5.GROUND_CAPSULES})
+            for t, q in enumerate(plan):
+                self._set(i, q)
+                if min(self._min_distance(arm, arm, h, a - 1, c - 1)
+                       for a, c in ur5.SELF_LINK_PAIRS) < self.margin:
+                    hit = Collision(t, i, i, "self")
+                elif min(self._min_distance(arm, self.floor, h, k - 1) for k in links) < self.margin:
+                    hit = Collision(t, i, -1, "ground")
+                if hit is not None:
+                    break
+            self._solo[i].append(hit)
+        return self._solo[i][b]
+
+    def pair(self, i: int, bi: int, j: int, bj: int) -> int:
+        if i > j:
+            i, bi, j, bj = j, bj, i, bi
+        key = (i, bi, j, bj)
+        if key in self.cache:
+            self.hits += 1
+            return self.cache[key]
+        self.checks += 1
+        hit = -1
+        for t in range(self.horizon):
+            self._set(i, self._states[i][bi, t])
+            self._set(j, self._states[j][bj, t])
+            if self._min_distance(self.arms[i], self.arms[j], self.margin + 1e-3) < self.margin:
+                hit = t
+                break
+        self.cache[key] = hit
+        return hit
+
+    def first_collision(self, plan_index: tuple[int, ...]):
+        """Earliest contact over all pairs, ties as in the compiled checker."""
+        from dgmap.collision import Collision
+
+        best = None
+        for i, b in enumerate(plan_index):
+            hit = self.solo(i, b)
+            if hit is not None and (best is None or hit.step < best.step):
+                best = hit
+        for i in range(self.n_arms):
+            for j in range(i + 1, self.n_arms):
+                t = self.pair(i, plan_index[i], j, plan_index[j])
+                if t != -1 and (best is None or t < best.step):
+                    best = Collision(t, i, j, "arm")
+        return best

@@ -159,3 +159,28 @@ def save_episodes(path: str | Path, episodes: list, application_id: str = "dgmap
     finally:
         rec.disconnect()
     return path
+
+
+def log_planning_call(rec: rr.RecordingStream, world, last, step: int, prefix: str = "plans") -> None:
+    """One DG-MAP replanning call at ``step``: every arm's candidate EE paths (the chosen one in
+    the arm's colour, the rest grey, repairs included), and the root node's first conflict as
+    red markers at the two arms' EE positions at the conflict step."""
+    cands = last.candidates
+    rec.set_time("step", sequence=step)
+    for i in range(cands.n_arms):
+        ee = kinematics.ee_pose(cands.states[i], cands.base_poses[i])[..., :3]   # (B, T, 3)
+        paths = np.concatenate([np.broadcast_to(kinematics.ee_pose(cands.q0[i], cands.base_poses[i])[:3],
+                                                (len(ee), 1, 3)), ee], 1)
+        chosen = last.result.plan[i]
+        colours = np.tile(GREY, (len(paths), 1))
+        colours[chosen] = _arm_colour(i, True)
+        radii = np.full(len(paths), 0.002)
+        radii[chosen] = 0.006
+        rec.log(f"{prefix}/arm{i}", rr.LineStrips3D(list(paths), colors=colours, radii=radii))
+    hit = last.root_hit
+    if hit is not None and hit.kind == "arm":
+        pts = [kinematics.ee_pose(cands.states[a][last.root[a], hit.step], cands.base_poses[a])[:3]
+               for a in (hit.i, hit.j)]
+        rec.log(f"{prefix}/conflict", rr.Points3D(np.array(pts), radii=0.03, colors=[(255, 0, 0)]))
+    else:
+        rec.log(f"{prefix}/conflict", rr.Clear(recursive=False))

@@ -60,15 +60,15 @@ def test_search_finds_the_solution_that_only_rebranch_reaches():
 def test_search_finds_the_solution_that_only_repair_reaches():
     calls = []
 
-    def repair(ego, other, node):
-        calls.append((ego, other))
-        return np.stack([HOLD])
+    def repair(requests, node):
+        calls.append(requests)
+        return [np.stack([HOLD]) for _ in requests]
 
     c = _cands([[GO], [GO], [HOLD]])
     res = dg_search(c, repair=repair)
     assert res.collision_free and res.stats["repairs"] >= 1
-    assert calls[0] in {(0, 1), (1, 0)}
-    assert len(c.unary[calls[0][0]]) == 2  # the repaired plan joined P_ego
+    assert calls[0] == [(0, 1), (1, 0)]  # both arms of the conflict, in one call
+    assert len(c.unary[0]) == 2 and len(c.unary[1]) == 2  # the repaired plans joined P_ego
     none = dg_search(_cands([[GO], [GO], [HOLD]]), repair=None)
     assert not none.collision_free and none.reason == "frontier"
 

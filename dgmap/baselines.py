@@ -1,0 +1,257 @@
+"""Baselines: Ha et al.'s decentralised policy (behaviour-cloned stand-in) and centralized BiRRT.
+
+**baseline-ld / baseline-ed.** The architecture of Ha et al. 2020: per arm, an LSTM reads the
+observations of the other arms, each seen from the ego's base and sorted far to near by base
+distance, then the ego's own observation last; an MLP on the LSTM's final output gives one
+delta action (tanh, scaled by the world's clip bound). Every element is a 2-frame observation in
+the kit's goal layout (``2 x 63``). Ha et al. train it with SAC over hundreds of millions of
+steps; here it is trained by behaviour cloning on the expert data (LD: single- and dual-arm
+demonstrations, ED: the 3-4 arm ones too), so these are *stand-ins* for the paper's baselines,
+not their reproduction. One action per call, executed one step at a time.
+
+**birrt-centralized.** RRT-Connect in the joint space of all arms (the expert of
+:mod:`dgmap.expert`) under an iteration cap, executed open-loop.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from dgmap import expert, observation
+from dgmap.dataset import Dataset, load_dataset
+from dgmap.errors import DgmapError
+
+W = observation.LAYOUTS["goal"]
+ELEMENT = observation.N_FRAMES * W
+"""Width of one LSTM input element: an arm's 2-frame goal-layout observation."""
+BASE_POS = slice(50, 53)
+"""Where the base position sits in a 57/63-number frame (seen from the ego's base)."""
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    model: str = "baseline-ld"
+    hidden: int = 256
+    mlp: int = 256
+    steps: int = 12000
+    batch_size: int = 512
+    lr: float = 1e-3
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.model not in ("baseline-ld", "baseline-ed"):
+            raise ValueError(f"unknown baseline {self.model!r}: expected baseline-ld or baseline-ed")
+
+
+def bc_profile(name: str, model: str) -> BCConfig:
+    from dgmap.profiles import _check
+
+    _check(name)
+    if name == "smoke":
+        return BCConfig(model, hidden=32, mlp=32, steps=30, batch_size=64)
+    if name == "cpu":
+        return BCConfig(model)
+    return BCConfig(model, steps=60000, batch_size=2048)
+
+
+class LSTMPolicy(nn.Module):
+    """Ha et al.'s per-arm network: LSTM over [neighbours far -> near | ego] -> MLP -> action."""
+
+    def __init__(self, config: BCConfig, delta_max: float, mean=None, std=None):
+        super().__init__()
+        self.config, self.delta_max = config, float(delta_max)
+        self.lstm = nn.LSTM(ELEMENT, config.hidden, batch_first=True)
+        self.head = nn.Sequential(nn.Linear(config.hidden, config.mlp), nn.ReLU(),
+                                  nn.Linear(config.mlp, config.mlp), nn.ReLU(),
+                                  nn.Linear(config.mlp, 6), nn.Tanh())
+        self.register_buffer("mean", torch.zeros(ELEMENT) if mean is None else torch.as_tensor(mean))
+        self.register_buffer("std", torch.ones(ELEMENT) if std is None else torch.as_tensor(std))
+
+    def forward(self, seq: torch.Tensor) -> torch.Tensor:
+        """seq ``(B, L, ELEMENT)``, ego last -> actions ``(B, 6)`` in radians."""
+        out, _ = self.lstm((seq - self.mean) / self.std)
+        return self.head(out[:, -1]) * self.delta_max
+
+
+# -- data ----------------------------------------------------------------------------------------
+
+def _with_history(frames: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """``(S, ..., W)`` frames -> ``(S, ..., 2 W)`` [previous | current], the first frame of each
+    stream repeated."""
+    prev = np.concatenate([frames[:1], frames[:-1]])
+    prev[starts] = frames[starts]
+    return np.concatenate([prev, frames], -1)
+
+
+def sequences(data: Dataset) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Training sequences grouped by length: ``{L: (seq (M, L, ELEMENT), action (M, 6))}``,
+    only at expert steps (recovery lead-ins are not labels)."""
+    d = data.data
+    starts = np.array([s.start for s in data.stream_slices()])
+    ego = _with_history(np.concatenate([d["obs"], d["goal_delta"]], -1), starts)
+    keep = d["expert"].astype(bool)
+    if "others_obs" not in d:
+        return {1: (ego[keep][:, None].astype(np.float32), d["action"][keep].astype(np.float32))}
+    others = _with_history(np.concatenate([d["others_obs"], d["others_goal_delta"]], -1), starts)
+    real = ~np.isnan(others[..., 0])                                    # (S, K)
+    dist = np.where(real, np.linalg.norm(others[..., W + BASE_POS.start:W + BASE_POS.stop], axis=-1),
+                    -np.inf)
+    order = np.argsort(-dist, axis=1, kind="stable")                    # far to near, padding last
+    groups = {}
+    count = real.sum(1)
+    for k in np.unique(count):
+        rows = np.nonzero(keep & (count == k))[0]
+        if not len(rows):
+            continue
+        picked = np.take_along_axis(others[rows], order[rows, :k, None], 1)
+        seq = np.concatenate([picked, ego[rows, None]], 1).astype(np.float32)
+        groups[int(k) + 1] = (seq, d["action"][rows].astype(np.float32))
+    return groups
+
+
+def _merge(groups: list[dict]) -> dict:
+    out: dict[int, list] = {}
+    for g in groups:
+        for k, v in g.items():
+            out.setdefault(k, []).append(v)
+    return {k: (np.concatenate([a for a, _ in v]), np.concatenate([b for _, b in v]))
+            for k, v in sorted(out.items())}
+
+
+def train_bc(data_dir: str | Path, out: str | Path, config: BCConfig, progress: bool = True) -> dict:
+    """Behaviour-clone the baseline on ``data_dir``/{single,dual[,multi]}; writes ``out``
+    (.pt: weights, config, normaliser) atomically. Returns the training log."""
+    data_dir, out = Path(data_dir), Path(out)
+    kinds = ["single", "dual"] + (["multi"] if config.model == "baseline-ed" else [])
+    loaded = [load_dataset(data_dir / k / "dataset.zarr", require=("obs", "goal_delta", "action"))
+              for k in kinds]
+    delta_max = float(loaded[0].attrs["settings"]["world"]["max_joint_step"])
+    groups = _merge([sequences(d) for d in loaded])
+    flat = np.concatenate([s.reshape(-1, ELEMENT) for s, _ in groups.values()])
+    mean, std = flat.mean(0), flat.std(0)
+    std[std < 1e-6] = 1.0
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    policy = LSTMPolicy(config, delta_max, mean.astype(np.float32), std.astype(np.float32))
+    opt = torch.optim.Adam(policy.parameters(), lr=config.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
+    lengths = list(groups)
+    sizes = np.array([len(groups[k][1]) for k in lengths], float)
+    log = {"loss": [], "sequences": {int(k): int(n) for k, n in zip(lengths, sizes)}, "kinds": kinds}
+    t0 = time.perf_counter()
+    for step in tqdm(range(config.steps), desc=config.model, disable=not progress, mininterval=2):
+        k = lengths[rng.choice(len(lengths), p=sizes / sizes.sum())]
+        seq, act = groups[k]
+        idx = rng.integers(0, len(act), config.batch_size)
+        loss = ((policy(torch.from_numpy(seq[idx])) - torch.from_numpy(act[idx])) / delta_max)
+        loss = loss.pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        if step % 50 == 0 or step == config.steps - 1:
+            log["loss"].append((step, loss.item()))
+    log["seconds"] = time.perf_counter() - t0
+    save_bc(out, policy)
+    return log
+
+
+def save_bc(path: str | Path, policy: LSTMPolicy) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save({"config": asdict(policy.config), "delta_max": policy.delta_max,
+                "state": policy.state_dict()}, tmp)
+    tmp.replace(path)
+    return path
+
+
+def load_bc(path: str | Path) -> LSTMPolicy:
+    path = Path(path)
+    if not path.exists():
+        raise DgmapError(f"{path}: no baseline checkpoint")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        policy = LSTMPolicy(BCConfig(**blob["config"]), blob["delta_max"])
+        policy.load_state_dict(blob["state"])
+    except (KeyError, TypeError, RuntimeError, ValueError) as e:
+        raise DgmapError(f"{path}: not a baseline checkpoint ({str(e)[:200]})") from None
+    return policy.eval()
+
+
+# -- planners --------------------------------------------------------------------------------------
+
+class BCPlanner:
+    """Runs an :class:`LSTMPolicy` on every arm: one action each, one step per call."""
+
+    def __init__(self, policy: LSTMPolicy):
+        self.policy = policy
+
+    def sequences(self, world) -> np.ndarray:
+        n = world.n_arms
+        hist = world._history[-observation.N_FRAMES:]
+        hist = [hist[0]] * (observation.N_FRAMES - len(hist)) + list(hist)
+        # frames[ref][i]: arm i seen from arm ref's base, over the 2 frames
+        elem = np.array([[np.concatenate([world._frame(q, i, ref, "goal") for q in hist])
+                          for i in range(n)] for ref in range(n)])
+        base = world.base_poses[:, :3]
+        seqs = []
+        for ego in range(n):
+            others = [j for j in range(n) if j != ego]
+            others.sort(key=lambda j: -np.linalg.norm(base[j] - base[ego]))
+            seqs.append(elem[ego, others + [ego]])
+        return np.stack(seqs).astype(np.float32)
+
+    @torch.no_grad()
+    def plan(self, world):
+        from dgmap.planner import CallRecord
+
+        t0 = time.perf_counter()
+        act = self.policy(torch.from_numpy(self.sequences(world))).double().numpy()
+        seconds = time.perf_counter() - t0
+        return act[:, None], 1, CallRecord(world.steps, seconds, 1, False, "policy", seconds,
+                                           0.0, 0.0, 0.0, 0, 0, 0, 0)
+
+
+class CentralizedBiRRT:
+    """BiRRT in the joint space of all arms, under an iteration cap, executed open-loop."""
+
+    def __init__(self, config: expert.BiRRTConfig = expert.BiRRTConfig(max_iters=1500), seed: int = 0):
+        self.config, self.seed = config, seed
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int) -> None:
+        self.rng = np.random.default_rng([self.seed, int(seed)])
+
+    def plan(self, world):
+        from dgmap.planner import CallRecord
+
+        t0 = time.perf_counter()
+        goal = world.goal_config
+        space = expert.JointSpace(world.base_poses, self.config)
+        found = expert.birrt(world.q, goal, space, self.rng)
+        seconds = time.perf_counter() - t0
+        if not found.ok:
+            raise PlanningFailed(f"BiRRT found no path in {self.config.max_iters} iterations "
+                                 f"({seconds:.1f} s)")
+        actions = np.swapaxes(expert.path_to_actions(found.path, self.config.resolution), 0, 1)
+        return actions, actions.shape[1], CallRecord(world.steps, seconds, actions.shape[1], True,
+                                                     "solution", 0.0, seconds, 0.0, 0.0,
+                                                     found.stats.iterations, 0,
+                                                     found.stats.edge_checks, 0)
+
+
+class PlanningFailed(DgmapError):
+    """A planner that gives up on an episode (recorded as that episode's failure)."""
+
+
+def describe(log: dict) -> str:
+    return json.dumps({k: v for k, v in log.items() if k != "loss"})

@@ -1,0 +1,278 @@
+"""The benchmark runner: every planner by name, one JSONL record per episode, resumable.
+
+``run_benchmark(tasks_dir, planner, out)`` plans and executes every task of a folder and writes
+
+    out/run.json                    the run's settings (a resumed run must match them)
+    out/results.jsonl               one record per finished episode (appended, flushed, fsynced)
+    out/trajectories/<task>.npz     executed joint trajectory (T+1, N, 6) and per-call statistics
+
+A trajectory is written (atomically) before its record, so a record always has its trajectory;
+an interrupted run resumes where it stopped (tasks with a record are skipped). Every episode is
+seeded from its task id, so the results do not depend on the worker count or the order.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+from dgmap import tasks as tasks_mod
+from dgmap.errors import DgmapError
+from dgmap.io import atomic_write_json
+
+PLANNERS = ("dgmap", "dgmap-rebranch", "dgmap-repair", "no-search", "baseline-ld", "baseline-ed",
+            "birrt-centralized", "reference")
+"""Names the runner knows. ``reference``: DG-MAP planned the released code's way (DDPM 100,
+arms one after another, PyBullet pair by pair) with the same networks."""
+BACKENDS = ("process", "ray")
+
+
+class BenchmarkError(DgmapError):
+    """Bad benchmark input: unknown planner, missing checkpoints, a mismatched resume."""
+
+
+def checkpoint_paths(checkpoints: str | Path, profile: str) -> dict[str, Path]:
+    d = Path(checkpoints)
+    return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
+            "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt"}
+
+
+def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: str = "cpu",
+                 options: dict | None = None):
+    """The planner called ``name``. ``options``: PlannerConfig fields (samples, sampler,
+    denoise_steps, hold_plan, seed) and SearchConfig fields (timeout, max_nodes, margin)."""
+    from dgmap import baselines, planner, search
+    from dgmap.train import load_checkpoint
+
+    if name not in PLANNERS:
+        raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}")
+    options = dict(options or {})
+    paths = checkpoint_paths(checkpoints, profile)
+    if name in ("baseline-ld", "baseline-ed"):
+        return baselines.BCPlanner(baselines.load_bc(paths[name]))
+    if name == "birrt-centralized":
+        from dgmap.expert import BiRRTConfig
+
+        return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500))),
+                                          seed=int(options.get("seed", 0)))
+    single = load_checkpoint(paths["single"], "single").eval()
+    search_names = {f.name for f in fields(search.SearchConfig)}
+    plan_names = {f.name for f in fields(planner.PlannerConfig)} - {"search"}
+    unknown = set(options) - search_names - plan_names - {"max_iters"}
+    if unknown:
+        raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
+    s_opts = {k: v for k, v in options.items() if k in search_names}
+    p_opts = {k: v for k, v in options.items() if k in plan_names}
+    if name == "no-search":
+        return planner.NoSearch(single, planner.PlannerConfig(**{"samples": 1, **p_opts}))
+    if name == "dgmap-rebranch":
+        s_opts["repair"] = False
+    if name == "dgmap-repair":
+        s_opts["rebranch"] = False
+    base = planner.REFERENCE if name == "reference" else planner.PlannerConfig()
+    from dataclasses import replace
+
+    cfg = replace(base, search=replace(base.search, **s_opts), **p_opts)
+    dual = None if not cfg.search.repair else load_checkpoint(paths["dual"], "dual",
+                                                              layout=single.config.layout).eval()
+    return planner.DGMAP(single, dual, cfg)
+
+
+# -- one episode ---------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _init_worker(threads: int = 1) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _planner_for(spec: dict):
+    key = json.dumps(spec, sort_keys=True)
+    if _WORKER.get("key") != key:
+        _WORKER["planner"] = make_planner(spec["planner"], spec["checkpoints"], spec["profile"],
+                                          spec["options"])
+        _WORKER["key"] = key
+    return _WORKER["planner"]
+
+
+def run_one(spec: dict, task_path: str) -> dict:
+    """Plan one task; writes its trajectory file and returns its record."""
+    from dgmap.env import WorldConfig
+    from dgmap.planner import run_episode
+
+    task = tasks_mod.load_task(task_path)
+    world = WorldConfig(**spec["world"])
+    t0 = time.perf_counter()
+    try:
+        ep = run_episode(_planner_for(spec), task, world)
+    except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
+        return _record(spec, task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
+    wall = time.perf_counter() - t0
+    recheck = None
+    if spec.get("recheck", True) and ep.steps:
+        from dgmap import sim
+
+        with sim.PyBulletChecker(task.base_poses) as checker:
+            recheck = checker.first_collision_step(ep.trajectory, world.margin)
+    out = Path(spec["out"]) / "trajectories"
+    out.mkdir(parents=True, exist_ok=True)
+    calls = {f"call_{k}": np.array([getattr(c, k) for c in ep.calls]) for k in
+             (ep.calls[0].__dataclass_fields__ if ep.calls else ())}
+    tmp = out / f".{task.id}.tmp.npz"
+    np.savez_compressed(tmp, trajectory=ep.trajectory, base_poses=task.base_poses,
+                        targets=task.target_eff_poses, **calls)
+    os.replace(tmp, out / f"{task.id}.npz")
+    return _record(spec, task, ep, wall, ep.error, recheck)
+
+
+def _record(spec, task, ep, wall, error, recheck=None) -> dict:
+    calls = ep.calls if ep is not None else []
+    secs = np.array([c.seconds for c in calls]) if calls else np.zeros(0)
+    total = lambda k: float(sum(getattr(c, k) for c in calls))  # noqa: E731
+    return {
+        "task_id": task.id, "planner": spec["planner"], "arms": task.n_arms,
+        "difficulty": task.bucket, "difficulty_value": round(float(task.difficulty), 4),
+        "success": bool(ep.success) if ep is not None else False,
+        "collision": None if ep is None or ep.collision is None else ep.collision._asdict(),
+        "steps": ep.steps if ep is not None else 0,
+        "calls": len(calls),
+        "plan_seconds_median": float(np.median(secs)) if len(secs) else None,
+        "plan_seconds_mean": float(secs.mean()) if len(secs) else None,
+        "plan_seconds_max": float(secs.max()) if len(secs) else None,
+        "plan_seconds_total": float(secs.sum()),
+        "sample_seconds": total("sample_seconds"), "repair_seconds": total("repair_seconds"),
+        "check_seconds": total("check_seconds"), "search_seconds": total("search_seconds"),
+        "expanded": int(total("expanded")), "repairs": int(total("repairs")),
+        "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
+        "collision_free_calls": int(sum(c.collision_free for c in calls)),
+        "recheck_first_collision": recheck,
+        "wall_seconds": round(wall, 3), "error": error,
+    }
+
+
+# -- the run --------------------------------------------------------------------------------------
+
+def read_results(*paths: str | Path) -> list[dict]:
+    """Records of one or more ``results.jsonl`` files (or run folders). A torn last line (a run
+    killed mid-write) is skipped."""
+    out = []
+    for p in paths:
+        p = Path(p)
+        p = p / "results.jsonl" if p.is_dir() else p
+        if not p.exists():
+            raise BenchmarkError(f"{p}: no results file")
+        for line in p.read_text().splitlines():
+            if not line.strip():
+                continue
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue
+    return out
+
+
+def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers: int = 1,
+                  backend: str = "process", checkpoints: str | Path = "checkpoints",
+                  profile: str = "cpu", options: dict | None = None, world: dict | None = None,
+                  limit: int | None = None, recheck: bool = True, progress: bool = True) -> Path:
+    """Run ``planner`` on every task in ``tasks_dir`` (the first ``limit``); returns the
+    results file. Resumes a run already in ``out``."""
+    from tqdm import tqdm
+
+    from dgmap.env import WorldConfig
+
+    if planner not in PLANNERS:
+        raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
+    if backend not in BACKENDS:
+        raise BenchmarkError(f"unknown backend {backend!r}: expected process or ray")
+    if workers < 1:
+        raise BenchmarkError(f"workers must be at least 1, got {workers}")
+    files = sorted(Path(tasks_dir).glob("*.json"))
+    if not files:
+        raise BenchmarkError(f"{tasks_dir}: no task files (*.json)")
+    files = files[:limit]
+    world = asdict(WorldConfig(**(world or {})))
+    out = Path(out)
+    spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
+            "options": dict(options or {}), "world": world, "recheck": recheck,
+            "out": str(out.resolve())}
+    make_planner(planner, checkpoints, profile, options)  # bad names and checkpoints fail here, once
+    settings = {k: v for k, v in spec.items() if k != "out"}
+    out.mkdir(parents=True, exist_ok=True)
+    run_file = out / "run.json"
+    if run_file.exists():
+        before = json.loads(run_file.read_text())
+        if before.get("settings") != json.loads(json.dumps(settings)):
+            raise BenchmarkError(f"{out} holds a run with other settings ({before.get('settings')}); "
+                                 f"use another --out")
+    else:
+        atomic_write_json(run_file, {"settings": settings, "tasks": str(tasks_dir)})
+    results = out / "results.jsonl"
+    _drop_torn_tail(results)
+    done = {r["task_id"] for r in read_results(results)} if results.exists() else set()
+    todo = [f for f in files if f.stem not in done]
+    # a file whose id differs from its name still resumes right: check by loaded id
+    if todo and done:
+        todo = [f for f in todo if tasks_mod.load_task(f).id not in done]
+    bar = tqdm(total=len(files), initial=len(files) - len(todo), desc=planner, unit="episode",
+               disable=not progress)
+    with open(results, "a") as sink:
+        for rec in _execute(spec, [str(f) for f in todo], workers, backend):
+            sink.write(json.dumps(rec) + "\n")
+            sink.flush()
+            os.fsync(sink.fileno())
+            bar.update()
+            bar.set_postfix(success=rec["success"])
+    bar.close()
+    return results
+
+
+def _drop_torn_tail(path: Path) -> None:
+    """Cut a half-written last line (a run killed mid-write) so that appends start clean."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+def _execute(spec, paths, workers, backend):
+    if not paths:
+        return
+    if backend == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            ray.init(address=os.environ.get("RAY_ADDRESS"), include_dashboard=False,
+                     log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(_ray_one)
+        pending = [remote.remote(spec, p) for p in paths]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+        return
+    if workers == 1:
+        _init_worker(int(os.environ.get("OMP_NUM_THREADS", "0")) or 1)
+        for p in paths:
+            yield run_one(spec, p)
+        return
+    import multiprocessing as mp
+    from functools import partial
+
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
+        yield from pool.imap_unordered(partial(run_one, spec), paths)
+
+
+def _ray_one(spec, path):
+    _init_worker(1)
+    return run_one(spec, path)

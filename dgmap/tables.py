@@ -1,0 +1,235 @@
+"""The paper's Tables 1-2 and the benchmark figures, from ``results.jsonl`` records.
+
+Success per (planner, arm count, difficulty); the "average" is the unweighted mean of the three
+buckets, as in the paper (a bucket without episodes counts as missing, not as 0). Intervals are
+Wilson 95% intervals on the pooled episodes of an arm count (the buckets are equal-sized in the
+kit's task sets, so the pooled rate equals the average up to rounding).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dgmap.benchmark import read_results
+from dgmap.stats import wilson
+
+BUCKETS = ("easy", "medium", "hard")
+ARMS = (3, 4, 5, 6, 7, 8)
+
+# Tables 1 and 2 of the paper (success rates; None where the paper prints "-": no successes).
+PAPER = {
+    "dgmap": {3: (0.984, 0.975, 0.965), 4: (0.981, 0.969, 0.953), 5: (0.972, 0.958, 0.905),
+              6: (0.976, 0.921, 0.888), 7: (0.955, 0.918, 0.907), 8: (0.951, 0.933, 0.888)},
+    "baseline-ld": {3: (0.349, 0.426, 0.460), 4: (0.032, 0.024, 0.060), 5: (0.224, 0.0, 0.0),
+                    6: (0.145, 0.011, 0.008), 7: (0.113, 0.0, 0.0), 8: (0.067, 0.0, 0.0)},
+    "baseline-ed": {3: (0.980, 0.973, 0.943), 4: (0.973, 0.961, 0.950), 5: (0.963, 0.947, 0.891),
+                    6: (0.950, 0.887, 0.882), 7: (0.950, 0.913, 0.891), 8: (0.951, 0.911, 0.859)},
+}
+PAPER_AVERAGE = {
+    "dgmap": (0.975, 0.968, 0.945, 0.928, 0.926, 0.924),
+    "baseline-ld": (0.412, 0.039, 0.075, 0.055, 0.038, 0.022),
+    "baseline-ed": (0.965, 0.961, 0.934, 0.906, 0.917, 0.907),
+}
+LABELS = {"dgmap": "DG-MAP", "dgmap-rebranch": "DG-MAP (Rebranch only)",
+          "dgmap-repair": "DG-MAP (Repair only)", "no-search": "No search",
+          "baseline-ld": "Baseline-LD (BC)", "baseline-ed": "Baseline-ED (BC)",
+          "birrt-centralized": "BiRRT (centralized)", "reference": "DG-MAP (reference config)"}
+
+
+def load(paths) -> list[dict]:
+    """Records of all given results, the last record winning per (planner, task)."""
+    by_key = {}
+    for r in read_results(*([paths] if isinstance(paths, (str, Path)) else paths)):
+        by_key[(r["planner"], r["task_id"])] = r
+    return list(by_key.values())
+
+
+def summarise(records: list[dict]) -> dict:
+    """``{planner: {arms: {bucket|'all': (successes, episodes)}}}``."""
+    out: dict = {}
+    for r in records:
+        cell = out.setdefault(r["planner"], {}).setdefault(int(r["arms"]), {})
+        for key in (r["difficulty"], "all"):
+            k, n = cell.get(key, (0, 0))
+            cell[key] = (k + int(bool(r["success"])), n + 1)
+    return out
+
+
+def average(cell: dict) -> float | None:
+    rates = [cell[b][0] / cell[b][1] for b in BUCKETS if b in cell and cell[b][1]]
+    return float(np.mean(rates)) if rates else None
+
+
+def _fmt(x, digits=3) -> str:
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def paper_table(summary: dict, baseline: str, fmt: str = "md") -> str:
+    """Table 1 (baseline-ld) or 2 (baseline-ed): ours and the paper's per bucket and average."""
+    cols = ["Arms"]
+    for b in BUCKETS + ("average",):
+        cols += [f"{b} {LABELS[baseline].split(' ')[0]}", f"{b} DG-MAP"]
+    rows = []
+    for n in ARMS:
+        row = [str(n)]
+        for j, b in enumerate(BUCKETS + ("average",)):
+            for planner in (baseline, "dgmap"):
+                cell = summary.get(planner, {}).get(n, {})
+                ours = average(cell) if b == "average" else (
+                    cell[b][0] / cell[b][1] if b in cell and cell[b][1] else None)
+                paper = (PAPER_AVERAGE[planner][ARMS.index(n)] if b == "average"
+                         else PAPER[planner][n][j])
+                row.append(f"{_fmt(ours)} ({_fmt(paper)})")
+        rows.append(row)
+    return _render(cols, rows, fmt, f"Success, ours (paper), {LABELS[baseline]} vs DG-MAP")
+
+
+def methods_table(summary: dict, fmt: str = "md") -> str:
+    """Every planner's average success per arm count, with the Wilson interval and episodes."""
+    cols = ["Method"] + [f"{n} arms" for n in ARMS]
+    rows = []
+    for planner in [p for p in LABELS if p in summary]:
+        row = [LABELS[planner]]
+        for n in ARMS:
+            cell = summary[planner].get(n)
+            if not cell:
+                row.append("")
+                continue
+            k, m = cell["all"]
+            lo, hi = wilson(k, m)
+            row.append(f"{_fmt(average(cell))} [{lo:.2f}, {hi:.2f}] n={m}")
+        rows.append(row)
+    return _render(cols, rows, fmt, "Average success per arm count [Wilson 95%] (episodes)")
+
+
+def timing_table(records: list[dict], fmt: str = "md") -> str:
+    """Median steps of successful episodes and median planning time per replanning call."""
+    cols = ["Method", "Arms", "Episodes", "Median steps (success)", "Median s / call",
+            "Sampling %", "Repair %", "Checking %", "Search %"]
+    rows = []
+    groups: dict = {}
+    for r in records:
+        groups.setdefault((r["planner"], int(r["arms"])), []).append(r)
+    for planner in [p for p in LABELS if any(k[0] == p for k in groups)]:
+        for n in ARMS:
+            rs = groups.get((planner, n))
+            if not rs:
+                continue
+            steps = [r["steps"] for r in rs if r["success"]]
+            per_call = [r["plan_seconds_median"] for r in rs if r["plan_seconds_median"] is not None]
+            split = np.array([[r[k] for k in ("sample_seconds", "repair_seconds", "check_seconds",
+                                              "search_seconds")] for r in rs]).sum(0)
+            share = split / split.sum() * 100 if split.sum() > 0 else np.zeros(4)
+            rows.append([LABELS[planner], str(n), str(len(rs)),
+                         f"{np.median(steps):.0f}" if steps else "n/a",
+                         f"{np.median(per_call):.3f}" if per_call else "n/a",
+                         *(f"{s:.0f}" for s in share)])
+    return _render(cols, rows, fmt, "Steps and planning latency")
+
+
+def _render(cols, rows, fmt, caption) -> str:
+    if fmt == "md":
+        lines = [f"**{caption}**", "", "| " + " | ".join(cols) + " |",
+                 "|" + "|".join("---" for _ in cols) + "|"]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines) + "\n"
+    esc = lambda s: s.replace("%", r"\%").replace("_", r"\_")  # noqa: E731
+    lines = [r"\begin{table}[ht]", r"\centering", r"\resizebox{\textwidth}{!}{%",
+             r"\begin{tabular}{@{}" + "l" * len(cols) + "@{}}", r"\toprule",
+             " & ".join(esc(c) for c in cols) + r" \\ \midrule"]
+    lines += [" & ".join(esc(c) for c in r) + r" \\" for r in rows]
+    lines += [r"\bottomrule", r"\end{tabular}}", rf"\caption{{{esc(caption)}}}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def markdown_tables(records: list[dict]) -> str:
+    s = summarise(records)
+    parts = [methods_table(s)]
+    for baseline in ("baseline-ld", "baseline-ed"):
+        if "dgmap" in s or baseline in s:
+            parts.append(paper_table(s, baseline))
+    parts.append(timing_table(records))
+    return "\n".join(parts)
+
+
+def plot_success(summary: dict, ax=None):
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.gca()
+    for i, planner in enumerate(p for p in LABELS if p in summary):
+        arms = [n for n in ARMS if n in summary[planner]]
+        avg = [average(summary[planner][n]) for n in arms]
+        ci = np.array([wilson(*summary[planner][n]["all"]) for n in arms])
+        ax.errorbar(arms, avg, yerr=[np.array(avg) - ci[:, 0], ci[:, 1] - np.array(avg)],
+                    marker="o", capsize=3, color=f"C{i}", label=LABELS[planner])
+        if planner in PAPER_AVERAGE:
+            ax.plot(ARMS, PAPER_AVERAGE[planner], ls=":", color=f"C{i}",
+                    label=f"{LABELS[planner].split(' (')[0]} (paper)")
+    ax.set(xlabel="arms", ylabel="success (average over difficulties)", ylim=(-0.02, 1.02),
+           title="Success vs arm count")
+    ax.legend(fontsize=7)
+    return ax
+
+
+def plot_latency(records: list[dict], planner: str = "dgmap", ax=None):
+    """Mean planning time per replanning call vs arms, split into its parts (stacked)."""
+    import matplotlib.pyplot as plt
+
+    ax = ax or plt.gca()
+    parts = ("sample_seconds", "repair_seconds", "check_seconds", "search_seconds")
+    arms = sorted({int(r["arms"]) for r in records if r["planner"] == planner})
+    bottom = np.zeros(len(arms))
+    for k, part in enumerate(parts):
+        vals = []
+        for n in arms:
+            rs = [r for r in records if r["planner"] == planner and int(r["arms"]) == n]
+            calls = sum(r["calls"] for r in rs)
+            vals.append(sum(r[part] for r in rs) / max(calls, 1))
+        ax.bar(arms, vals, bottom=bottom, label=part.replace("_seconds", ""), color=f"C{k}")
+        bottom += np.array(vals)
+    ax.set(xlabel="arms", ylabel="seconds per replanning call (mean)",
+           title=f"{LABELS.get(planner, planner)}: planning time per call")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def render(results, out: str | Path) -> list[Path]:
+    """tables.md, tables.tex, summary.json, success_vs_arms.png, latency_vs_arms.png in ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dgmap.io import atomic_write_text
+
+    records = load(results)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    s = summarise(records)
+    written = []
+    atomic_write_text(out / "tables.md", markdown_tables(records))
+    tex = [methods_table(s, "tex")] + [paper_table(s, b, "tex") for b in ("baseline-ld", "baseline-ed")]
+    atomic_write_text(out / "tables.tex", "\n".join(tex + [timing_table(records, "tex")]))
+    atomic_write_text(out / "summary.json", json.dumps(
+        {p: {str(n): {b: list(v) for b, v in c.items()} | {"average": average(c)}
+             for n, c in arms.items()} for p, arms in s.items()}, indent=1))
+    written += [out / "tables.md", out / "tables.tex", out / "summary.json"]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    plot_success(s, ax)
+    fig.tight_layout()
+    fig.savefig(out / "success_vs_arms.png", dpi=120)
+    plt.close(fig)
+    written.append(out / "success_vs_arms.png")
+    planners = [p for p in ("dgmap", "reference") if p in s]
+    if planners:
+        fig, axes = plt.subplots(1, len(planners), figsize=(6 * len(planners), 4), squeeze=False)
+        for ax, p in zip(axes[0], planners):
+            plot_latency(records, p, ax)
+        fig.tight_layout()
+        fig.savefig(out / "latency_vs_arms.png", dpi=120)
+        plt.close(fig)
+        written.append(out / "latency_vs_arms.png")
+    return written

@@ -1,0 +1,159 @@
+"""The benchmark runner, the baselines and the tables, with small untrained (or tiny) models."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dgmap import baselines, benchmark, sim, tables, tasks
+from dgmap.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.train import save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def ckpts(tmp_path_factory):
+    """Untrained tiny diffusion models and a tiny baseline, as <model>_smoke checkpoints."""
+    d = tmp_path_factory.mktemp("ckpt")
+    torch.manual_seed(0)
+    for model in ("single", "dual"):
+        policy = DiffusionPolicy(ModelConfig(model, down_dims=(8, 16, 32)), delta_max=0.02)
+        save_checkpoint(d / f"{model}_smoke.safetensors", policy)
+    for name in ("ld", "ed"):
+        cfg = baselines.bc_profile("smoke", f"baseline-{name}")
+        baselines.save_bc(d / f"baseline_{name}_smoke.pt", baselines.LSTMPolicy(cfg, 0.02))
+    return d
+
+
+@pytest.fixture(scope="module")
+def task_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tasks")
+    for n, bucket, seed in ((3, "easy", 1), (3, "hard", 2), (4, "medium", 3)):
+        for t in tasks.generate_tasks(n, bucket, 1, seed=seed, split="test"):
+            tasks.save_task(t, d)
+    return d
+
+
+FAST = {"samples": 2, "denoise_steps": 2, "max_nodes": 20}
+SHORT = {"max_steps": 24}
+
+
+def _run(task_dir, out, ckpts, planner="dgmap", **kw):
+    kw.setdefault("options", FAST if planner.startswith(("dgmap", "no-")) else None)
+    kw.setdefault("world", SHORT)
+    return benchmark.run_benchmark(task_dir, planner, out, checkpoints=ckpts, profile="smoke",
+                                   progress=False, **kw)
+
+
+def test_an_interrupted_benchmark_resumes_without_repeating_an_episode(task_dir, ckpts, tmp_path):
+    out = tmp_path / "run"
+    _run(task_dir, out, ckpts, limit=2)
+    first = benchmark.read_results(out)
+    assert len(first) == 2
+    with open(out / "results.jsonl", "a") as f:
+        f.write('{"task_id": "torn')  # a run killed mid-write
+    _run(task_dir, out, ckpts)
+    records = benchmark.read_results(out)
+    assert sorted(r["task_id"] for r in records) == sorted(p.stem for p in task_dir.glob("*.json"))
+    assert records[:2] == first  # kept as they were
+    for r in records:
+        assert {"task_id", "planner", "arms", "difficulty", "success", "collision", "steps",
+                "plan_seconds_median"} <= set(r)
+        assert (out / "trajectories" / f"{r['task_id']}.npz").exists()
+
+
+def test_recorded_trajectories_recheck_collision_free_in_pybullet_where_the_record_says_so(
+        task_dir, ckpts, tmp_path):
+    out = tmp_path / "run"
+    _run(task_dir, out, ckpts)
+    for r in benchmark.read_results(out):
+        saved = np.load(out / "trajectories" / f"{r['task_id']}.npz")
+        with sim.PyBulletChecker(saved["base_poses"]) as checker:
+            first = checker.first_collision_step(saved["trajectory"])
+        assert saved["trajectory"].shape[0] == r["steps"] + 1
+        if r["collision"] is None:
+            assert first is None and r["recheck_first_collision"] is None
+        else:
+            assert first is not None
+
+
+def test_results_do_not_depend_on_the_worker_count(task_dir, ckpts, tmp_path):
+    one = benchmark.read_results(_run(task_dir, tmp_path / "w1", ckpts))
+    two = benchmark.read_results(_run(task_dir, tmp_path / "w2", ckpts, workers=2))
+    key = lambda r: (r["task_id"], r["success"], r["steps"], json.dumps(r["collision"]))  # noqa: E731
+    assert sorted(map(key, one)) == sorted(map(key, two))
+
+
+@pytest.mark.parametrize("planner", ["no-search", "dgmap-rebranch", "dgmap-repair", "baseline-ld",
+                                     "baseline-ed", "birrt-centralized", "reference"])
+def test_every_planner_runs_by_name(task_dir, ckpts, tmp_path, planner):
+    options = {"max_iters": 200} if planner == "birrt-centralized" else (
+        {"samples": 2, "denoise_steps": 2, "max_nodes": 5} if planner == "reference" else None)
+    out = _run(task_dir, tmp_path / planner, ckpts, planner, limit=1,
+               **({"options": options} if options else {}))
+    (rec,) = benchmark.read_results(out)
+    assert rec["planner"] == planner
+    assert rec["error"] is None or (planner == "birrt-centralized" and "BiRRT" in rec["error"])
+    assert rec["steps"] >= 0 and rec["calls"] >= 1
+
+
+def test_centralized_birrt_solves_an_easy_task_open_loop(task_dir, ckpts, tmp_path):
+    out = _run(task_dir, tmp_path / "rrt", ckpts, "birrt-centralized", limit=1,
+               world={"max_steps": 400})
+    (rec,) = benchmark.read_results(out)
+    assert rec["success"] and rec["calls"] == 1 and rec["collision"] is None
+
+
+def test_bad_benchmark_input_gets_one_named_error(task_dir, ckpts, tmp_path):
+    with pytest.raises(benchmark.BenchmarkError, match="unknown planner 'cbs'"):
+        _run(task_dir, tmp_path / "x", ckpts, "cbs")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(benchmark.BenchmarkError, match="no task files"):
+        _run(tmp_path / "empty", tmp_path / "x", ckpts)
+    with pytest.raises(Exception, match="no such checkpoint"):
+        benchmark.run_benchmark(task_dir, "dgmap", tmp_path / "y", checkpoints=tmp_path,
+                                progress=False)
+    with pytest.raises(benchmark.BenchmarkError, match="unknown planner options"):
+        _run(task_dir, tmp_path / "x", ckpts, options={"beam": 3})
+    _run(task_dir, tmp_path / "z", ckpts, limit=1)
+    with pytest.raises(benchmark.BenchmarkError, match="other settings"):
+        _run(task_dir, tmp_path / "z", ckpts, options={**FAST, "samples": 3}, limit=1)
+
+
+def test_a_checkpoint_of_the_wrong_layout_is_refused(ckpts, tmp_path):
+    for model in ("single", "dual"):
+        (tmp_path / f"{model}_smoke.safetensors").write_bytes(
+            (ckpts / f"{model}_smoke.safetensors").read_bytes())
+    paper = DiffusionPolicy(ModelConfig("dual", layout="paper", down_dims=(8, 16, 32)), 0.02)
+    save_checkpoint(tmp_path / "dual_smoke.safetensors", paper)
+    with pytest.raises(Exception, match="layout 'paper', but 'goal' is needed"):
+        benchmark.make_planner("dgmap", tmp_path, "smoke")
+
+
+def test_baseline_sequences_put_neighbours_far_to_near_and_the_ego_last(task_dir):
+    from dgmap.env import World
+
+    task = tasks.load_tasks(task_dir)[-1]  # 4 arms
+    with World(task) as world:
+        seqs = baselines.BCPlanner(None).sequences(world)
+        assert seqs.shape == (4, 4, baselines.ELEMENT)
+        for ego in range(4):
+            ego_obs = world.observe("goal")[ego]
+            assert np.allclose(seqs[ego, -1], ego_obs, atol=1e-5)
+            base = seqs[ego, :-1, baselines.W + 50:baselines.W + 53]  # neighbour bases, ego frame
+            d = np.linalg.norm(base, axis=-1)
+            assert np.all(np.diff(d) <= 1e-6)
+
+
+def test_tables_average_buckets_unweighted_and_print_the_papers_numbers():
+    recs = [{"planner": "dgmap", "task_id": f"t{i}", "arms": 3, "difficulty": b, "success": s,
+             "steps": 50, "plan_seconds_median": 0.1, "calls": 2, "sample_seconds": 0.1,
+             "repair_seconds": 0.0, "check_seconds": 0.0, "search_seconds": 0.0}
+            for i, (b, s) in enumerate([("easy", True), ("easy", True), ("medium", False),
+                                        ("hard", True)])]
+    s = tables.summarise(recs)
+    assert s["dgmap"][3]["easy"] == (2, 2) and s["dgmap"][3]["all"] == (3, 4)
+    assert tables.average(s["dgmap"][3]) == pytest.approx((1 + 0 + 1) / 3)
+    md = tables.paper_table(s, "baseline-ld")
+    assert "0.667 (0.975)" in md and "n/a (0.412)" in md
+    assert r"\begin{tabular}" in tables.paper_table(s, "baseline-ed", "tex")
