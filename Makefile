@@ -4,16 +4,17 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train lab clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables lab clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce             the main job (for now: data collection and the collision benchmark)"
+	@echo "make reproduce PROFILE=cpu notebooks 01-06 headless: data, models, benchmark, ablations, tables"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
 	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
+	@echo "make walkthrough|benchmark|ablations|tables   notebooks 03|04|05|06 alone"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
-	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/tasks/test"
+	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,37 +32,65 @@ bench: venv
 	$(PY) bench/collision.py
 	$(PY) bench/expert.py
 	$(PY) bench/sampling.py
+	$(PY) bench/planning.py
 
-# Each notebook runs headless with papermill: notebooks/NN_name.ipynb -> runs/PROFILE/NN_name.ipynb,
-# its figures and recordings in runs/PROFILE/NN_name/, data in data/PROFILE/. Profiles other
-# than smoke record their artifacts in data_manifest.json.
+# Each notebook runs headless with papermill: notebooks/NN_name.ipynb -> $(RUNS)/NN_name.ipynb,
+# its figures, tables and recordings in $(RUNS)/NN_name/, data in $(DATA)/. Profiles other than
+# smoke record their artifacts in data_manifest.json and train/read the models in checkpoints/
+# (smoke reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
+RUNS ?= runs/$(PROFILE)
+DATA ?= data/$(PROFILE)
+FULL := $(filter-out smoke,$(PROFILE))
+MODELS := $(if $(FULL),-p checkpoints_dir checkpoints -p checkpoints_profile $(PROFILE))
+
 define notebook
-	mkdir -p runs/$(PROFILE)
-	$(PY) -m papermill notebooks/$(1).ipynb runs/$(PROFILE)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
-	  -p profile $(PROFILE) -p data_dir data/$(PROFILE) -p out_dir runs/$(PROFILE)/$(1) \
-	  $(if $(filter-out smoke,$(PROFILE)),-p manifest data_manifest.json $(2))
+	mkdir -p $(RUNS)
+	start=$$(date +%s); \
+	$(PY) -m papermill notebooks/$(1).ipynb $(RUNS)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
+	  -p profile $(PROFILE) -p data_dir $(DATA) -p out_dir $(RUNS)/$(1) $(2) && \
+	printf '%s\t%s\n' $(1) $$(( $$(date +%s) - start )) >> $(RUNS)/stages.tsv
 endef
 
 collect: venv
-	$(call notebook,01_collect_data)
+	$(call notebook,01_collect_data,$(if $(FULL),-p manifest data_manifest.json))
 
 # Full-size runs ship their checkpoints in checkpoints/ and evaluate on 200 held-out tasks.
 train: venv
-	$(call notebook,02_train_models,-p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100)
+	$(call notebook,02_train_models,$(if $(FULL),-p manifest data_manifest.json -p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100))
 
-# The pipeline (training, planner, tables) lands with the later issues; until then the main
-# job is the data collection and the collision benchmark the planner's speed stands on.
-reproduce: collect train
-	$(PY) bench/collision.py
+walkthrough: venv
+	$(call notebook,03_planner_walkthrough,$(MODELS))
+
+# The benchmark and the ablations resume: rerunning after an interruption loses nothing.
+benchmark: venv
+	$(call notebook,04_benchmark,$(MODELS) $(if $(FULL),-p train_baselines True))
+
+ablations: venv
+	$(call notebook,05_ablations,$(MODELS))
+
+tables: venv
+	$(call notebook,06_tables)
+
+# The whole paper on this machine, 01-06 in order; ends with the tables and the time per stage.
+reproduce: venv
+	mkdir -p $(RUNS) && rm -f $(RUNS)/stages.tsv
+	$(call notebook,01_collect_data,$(if $(FULL),-p manifest data_manifest.json))
+	$(call notebook,02_train_models,$(if $(FULL),-p manifest data_manifest.json -p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100))
+	$(call notebook,03_planner_walkthrough,$(MODELS))
+	$(call notebook,04_benchmark,$(MODELS) $(if $(FULL),-p train_baselines True))
+	$(call notebook,05_ablations,$(MODELS))
+	$(call notebook,06_tables)
+	@cat $(RUNS)/06_tables/tables.md
+	@$(PY) -c "from dgmap import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 
 lab: venv
 	$(VENV)/bin/jupyter lab notebooks
 
-TASKS_PER_CELL ?= 100
+TASKS_PER_CELL ?= 34
 tasks: venv
 	for n in 3 4 5 6 7 8; do for d in easy medium hard; do \
 	  $(VENV)/bin/dgmap tasks --arms $$n --difficulty $$d --count $(TASKS_PER_CELL) --seed 0 \
-	    --split test --out data/tasks/test || exit 1; done; done
+	    --split test --out $(DATA)/tasks/test || exit 1; done; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -83,6 +83,24 @@ def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: st
     return planner.DGMAP(single, dual, cfg)
 
 
+def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split: str = "test",
+                  buckets=("easy", "medium", "hard"), progress: bool = False) -> Path:
+    """``per_cell`` tasks per (arm count, bucket) into ``folder`` (as ``dgmap tasks`` makes them:
+    the same seed gives the same files; files already there are kept)."""
+    folder = Path(folder)
+    for n in arms:
+        for bucket in buckets:
+            names = [folder / f"{split}-{n}arm-{bucket}-s{seed}-{k:05d}.json" for k in range(per_cell)]
+            if all(p.exists() for p in names):
+                continue
+            for task in tasks_mod.generate_tasks(n, bucket, per_cell, seed, split):
+                if not (folder / f"{task.id}.json").exists():
+                    tasks_mod.save_task(task, folder)
+            if progress:
+                print(f"tasks: {n} arms, {bucket}: {per_cell}")
+    return folder
+
+
 # -- one episode ---------------------------------------------------------------------------------
 
 _WORKER: dict = {}

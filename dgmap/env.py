@@ -132,6 +132,13 @@ class World:
         self._history = [self.q.copy()]
         self.last: StepResult | None = None
 
+    def set_history(self, states: np.ndarray) -> None:
+        """Put the world at ``states[-1]`` with ``states`` ``(K, N, 6)`` as its observation
+        history (to replay a recorded replanning call)."""
+        states = np.asarray(states, dtype=np.float64)
+        self.reset(states[-1])
+        self._history = [s.copy() for s in states[-observation.N_FRAMES:]]
+
     @property
     def trajectory(self) -> np.ndarray:
         return np.array(self._history)

@@ -89,10 +89,13 @@ class DGMAP:
         self.single, self.dual, self.config = single, dual, config
         self.generator = torch.Generator().manual_seed(config.seed)
         self.last: LastCall | None = None
+        self._held: set[int] = set()
+        self._last_step = -1
 
     def reset(self, seed: int) -> None:
         """Reseed before an episode, so that its result does not depend on what ran before."""
         self.generator.manual_seed(int(seed) ^ self.config.seed)
+        self._held, self._last_step = set(), -1
 
     def _sample(self, policy, obs: np.ndarray) -> np.ndarray:
         obs = torch.as_tensor(obs, dtype=torch.float32)
@@ -112,14 +115,20 @@ class DGMAP:
         sample_seconds = time.perf_counter() - t0
         cands = Candidates(world.q, world.base_poses, world.targets, horizon,
                            world.config.max_joint_step, cfg.search.margin, cfg.checker)
-        initial = []
+        initial, hold = [], {}
         for i in range(n):
             plans = acts[i]
             if cfg.hold_plan:
                 plans = np.concatenate([plans, np.zeros((1, horizon, 6))])
             idx = cands.add(i, plans)
-            free = [b for b in idx if cands.checker.solo(i, b) is None]
-            initial.append(min(free or list(idx), key=lambda b: cands.unary[i][b]))
+            if cfg.hold_plan:
+                hold[i] = idx[-1]
+            # The root: each arm's cheapest SAMPLE that hits neither itself nor the floor. The
+            # hold plan is not a root choice (the end-of-segment cost would prefer standing
+            # still whenever the way to the goal first leads away from it); the search reaches
+            # it through Rebranch when an arm has to give way. No free sample: hold.
+            free = [b for b in idx[:cfg.samples] if cands.checker.solo(i, b) is None]
+            initial.append(min(free, key=lambda b: cands.unary[i][b]) if free else idx[-1])
         repair = None
         if self.dual is not None and cfg.search.repair:
             layout = self.dual.config.layout
@@ -132,12 +141,27 @@ class DGMAP:
                 plans = self._sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
                 return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
 
+        # Deadlock breaker: an arm short of its target that held still in the previous call may
+        # not hold again unless no collision-free plan exists without it (then the search runs
+        # again with every hold plan allowed). Without this, an arm parked at its target in
+        # another's way stays there for good: holding the other arm is always the cheaper child.
+        if world.steps == 0 or world.steps != self._last_step:
+            self._held = set()
+        at_target = world.at_target()
+        blocked = {i: {hold[i]} for i in self._held if i in hold and not at_target[i]}
         try:
             root_hit = cands.first_collision(tuple(initial))
-            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial))
+            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial), blocked)
+            if blocked and not result.collision_free:
+                again = dg_search(cands, repair, cfg.search, tuple(initial))
+                for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
+                    again.stats[k] += result.stats[k]
+                result = again
         finally:
             cands.close()
         self.last = LastCall(cands, tuple(initial), root_hit, result)
+        self._held = {i for i, b in enumerate(result.plan) if hold.get(i) == b}
+        self._last_step = world.steps + max(1, result.safe_steps)
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(result.plan)])
         s = result.stats
         record = CallRecord(world.steps, time.perf_counter() - t0, result.safe_steps, result.collision_free, result.reason,

@@ -103,3 +103,26 @@ def plot_denoising(trace: list, joint: int = 0, every: int = 1):
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     return fig
+
+
+def plot_candidates(task: Task, last, ax=None):
+    """Top view of one replanning call: every arm's candidate EE paths (grey; the chosen plan in
+    the arm's colour; repaired plans included) and the root node's first conflict (red cross)."""
+    from dgmap import kinematics
+
+    ax = ax or plt.gca()
+    plot_layout(task, ax)
+    cands = last.candidates
+    for i in range(cands.n_arms):
+        ee = kinematics.ee_pose(cands.states[i], cands.base_poses[i])[..., :3]
+        for b, path in enumerate(ee):
+            chosen = last.result is not None and b == last.result.plan[i]
+            ax.plot(path[:, 0], path[:, 1], color=f"C{i}" if chosen else "0.6",
+                    lw=2.5 if chosen else 0.8, zorder=3 if chosen else 2)
+    hit = last.root_hit
+    if hit is not None and hit.kind == "arm":
+        for a in (hit.i, hit.j):
+            p = kinematics.ee_pose(cands.states[a][last.root[a], hit.step], cands.base_poses[a])
+            ax.plot(p[0], p[1], "x", color="red", ms=12, mew=3, zorder=4)
+    ax.set_title(f"{task.id}: candidates (chosen in colour), first conflict x")
+    return ax

@@ -65,6 +65,8 @@ class BenchmarkProfile:
     ablation_arms: tuple[int, ...] = (6, 8)
     ablation_tasks: int = 2
     """Hard tasks per arm count for each ablation setting."""
+    ablations: tuple[str, ...] | None = None
+    """Names of the ablation settings to run (notebook 05); None: all of them."""
     max_steps: int = 400
 
 
@@ -72,7 +74,9 @@ MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
 
 BENCHMARK = {
     "smoke": BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
-                              birrt_arms=(3,), ablation_arms=(4,), ablation_tasks=1, max_steps=120),
+                              birrt_arms=(3,), ablation_arms=(4,), ablation_tasks=1, max_steps=120,
+                              ablations=("default (B=10, DDIM-10)", "B=5", "DDIM-5",
+                                         "Rebranch only", "Repair only", "position control")),
     # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
     "cpu": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
                             workers=2, birrt_arms=(3, 4, 5), birrt_tasks_per_cell=4,

@@ -126,8 +126,11 @@ asks for both arms of a conflict in one call, so that a model can sample them in
 
 
 def dg_search(cands: Candidates, repair: RepairFn | None = None,
-              config: SearchConfig = SearchConfig(), initial: tuple[int, ...] | None = None) -> SearchResult:
-    """Algorithm 1. ``initial``: the root's plan per arm (the first candidate of each if None)."""
+              config: SearchConfig = SearchConfig(), initial: tuple[int, ...] | None = None,
+              excluded: dict[int, set] | None = None) -> SearchResult:
+    """Algorithm 1. ``initial``: the root's plan per arm (the first candidate of each if None).
+    ``excluded``: plan indices per arm that start in the root's conflict sets K (so no node
+    of the search uses them)."""
     t0 = time.perf_counter()
     n = cands.n_arms
     stats = {"expanded": 0, "pushed": 0, "repairs": 0, "rebranches": 0, "repair_seconds": 0.0,
@@ -143,7 +146,8 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
         return Node(cands.cost(b, hit), counter, b, conflicts, hit)
 
     root_b = tuple(initial) if initial is not None else (0,) * n
-    frontier = [make(root_b, tuple(frozenset() for _ in range(n)))]
+    excluded = excluded or {}
+    frontier = [make(root_b, tuple(frozenset(excluded.get(i, ())) for i in range(n)))]
     seen = {root_b}
     best = frontier[0]
     t_star = cands.horizon

@@ -155,6 +155,19 @@ def markdown_tables(records: list[dict]) -> str:
     return "\n".join(parts)
 
 
+def stage_table(path: str | Path) -> str:
+    """The time per stage of ``make reproduce`` from its ``stages.tsv`` (stage, seconds)."""
+    rows, total = [], 0.0
+    for line in Path(path).read_text().splitlines():
+        if not line.strip():
+            continue
+        stage, seconds = line.split("\t")[:2]
+        total += float(seconds)
+        rows.append([stage, f"{float(seconds) / 60:.1f}"])
+    rows.append(["total", f"{total / 60:.1f}"])
+    return _render(["Stage", "Minutes"], rows, "md", "Time per stage")
+
+
 def plot_success(summary: dict, ax=None):
     import matplotlib.pyplot as plt
 

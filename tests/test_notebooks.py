@@ -33,11 +33,18 @@ def test_notebook_is_committed_clean_with_a_parameters_cell(path):
     assert len(tagged) == 1 and 'profile = "smoke"' in "".join(tagged[0]["source"])
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs_with_its_defaults(path, tmp_path, kernel):
-    import papermill as pm
-
-    out = tmp_path / path.name
-    pm.execute_notebook(str(path), str(out), kernel_name=kernel, cwd=str(tmp_path), progress_bar=False,
-                        parameters={"out_dir": str(tmp_path / "out"), "data_dir": str(tmp_path / "data")})
-    assert any((tmp_path / "out").iterdir())
+def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
+    """The chain 01-06 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
+    notebook), into a temporary runs/ and data/ folder."""
+    root = Path(__file__).resolve().parents[1]
+    runs, data = tmp_path / "runs", tmp_path / "data"
+    done = subprocess.run(["make", "-C", str(root), "reproduce", "PROFILE=smoke", f"RUNS={runs}",
+                           f"DATA={data}", f"PY={sys.executable}"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    for path in NOTEBOOKS:
+        assert (runs / path.name).exists() and any((runs / path.stem).iterdir()), path.stem
+    stages = (runs / "stages.tsv").read_text().splitlines()
+    assert [s.split("\t")[0] for s in stages] == [p.stem for p in NOTEBOOKS]
+    assert (runs / "06_tables" / "tables.md").exists()
+    assert "DG-MAP" in (runs / "06_tables" / "tables.md").read_text()
+    assert (runs / "03_planner_walkthrough" / "walkthrough.rrd").stat().st_size > 0

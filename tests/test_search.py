@@ -111,3 +111,21 @@ def test_timeout_returns_the_best_effort():
     res = dg_search(c, repair=None, config=SearchConfig(timeout=0.0))
     assert res.reason == "timeout" and not res.collision_free
     assert res.plan == (0, 0, 0) and 0 < res.safe_steps < T
+
+
+def test_the_reference_pybullet_checker_finds_the_same_first_collisions(rng):
+    """The `reference` configuration checks pair by pair in PyBullet; on random candidate sets
+    it must agree with the compiled checker (same step, same pair), so the latency comparison
+    compares equal searches."""
+    q0, bases, targets = _scene((0.0, 1.3, 2.6), flip=(1,))
+    plans = [np.stack([_plan(LEAN) * s + rng.normal(0, 0.01, (T, 6)) for s in (0.0, 0.5, 1.0)])
+             for _ in range(3)]
+    sets = {}
+    for name in ("compiled", "pybullet"):
+        c = Candidates(q0, bases, targets, horizon=T, max_step=1.0, checker=name)
+        for i, p in enumerate(plans):
+            c.add(i, p)
+        sets[name] = [c.first_collision(b) for b in np.ndindex(3, 3, 3)]
+        c.close()
+    assert sets["compiled"] == sets["pybullet"]
+    assert any(h is not None for h in sets["compiled"]) and any(h is None for h in sets["compiled"])

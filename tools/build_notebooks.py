@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+from build_notebooks_planner import NB03, NB04, NB05, NB06
 from nb import write
 
 ROOT = Path(__file__).resolve().parents[1] / "notebooks"
@@ -293,6 +294,8 @@ for m, p in policies.items():
 ]
 
 if __name__ == "__main__":
-    write(ROOT / "01_collect_data.ipynb", NB01)
-    write(ROOT / "02_train_models.ipynb", NB02)
-    print("wrote", ROOT / "01_collect_data.ipynb", ROOT / "02_train_models.ipynb")
+    books = {"01_collect_data": NB01, "02_train_models": NB02, "03_planner_walkthrough": NB03,
+             "04_benchmark": NB04, "05_ablations": NB05, "06_tables": NB06}
+    for name, cells in books.items():
+        write(ROOT / f"{name}.ipynb", cells)
+        print("wrote", ROOT / f"{name}.ipynb")
