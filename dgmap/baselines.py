@@ -194,14 +194,19 @@ class BCPlanner:
 
     def __init__(self, policy: LSTMPolicy):
         self.policy = policy
+        self._cache: dict = {}
+        self._last = None
+
+    def reset(self, seed: int) -> None:
+        self._cache, self._last = {}, None
 
     def sequences(self, world) -> np.ndarray:
+        """``(N, N, ELEMENT)``: per ego, the other arms far to near, then the ego itself."""
         n = world.n_arms
         hist = world._history[-observation.N_FRAMES:]
         hist = [hist[0]] * (observation.N_FRAMES - len(hist)) + list(hist)
-        # frames[ref][i]: arm i seen from arm ref's base, over the 2 frames
-        elem = np.array([[np.concatenate([world._frame(q, i, ref, "goal") for q in hist])
-                          for i in range(n)] for ref in range(n)])
+        frames = [self._frames(world, q) for q in hist]          # each (ref, arm, W)
+        elem = np.concatenate(frames, -1)                         # (ref, arm, 2 W)
         base = world.base_poses[:, :3]
         seqs = []
         for ego in range(n):
@@ -209,6 +214,15 @@ class BCPlanner:
             others.sort(key=lambda j: -np.linalg.norm(base[j] - base[ego]))
             seqs.append(elem[ego, others + [ego]])
         return np.stack(seqs).astype(np.float32)
+
+    def _frames(self, world, q: np.ndarray) -> np.ndarray:
+        key = q.tobytes()
+        if key not in self._cache:  # the previous step's frame is this step's older one
+            self._cache = {k: v for k, v in self._cache.items() if k == self._last} | {}
+            self._cache[key] = observation.all_frames(q, world.base_poses, world.targets,
+                                                      world.goal_config, "goal")
+        self._last = key
+        return self._cache[key]
 
     @torch.no_grad()
     def plan(self, world):

@@ -74,3 +74,30 @@ def stack_history(frames: list[np.ndarray]) -> np.ndarray:
     recent = list(frames[-N_FRAMES:])
     recent = [recent[0]] * (N_FRAMES - len(recent)) + recent
     return np.concatenate(recent, -1)
+
+
+def all_frames(q: np.ndarray, base_poses: np.ndarray, targets: np.ndarray,
+               q_goal: np.ndarray | None = None, layout: str = "paper") -> np.ndarray:
+    """Every arm seen from every arm's base at once: ``(N_ref, N, W)``, entry ``[r, i]`` equal to
+    ``arm_observation(q[i], base_poses[i], targets[i], frame_pose=base_poses[r], q_goal[i])``
+    (one forward kinematics per arm; the Ha et al. baselines read all of them every step)."""
+    width = frame_width(layout)
+    q = np.asarray(q, dtype=np.float64)
+    n = len(q)
+    frames = kinematics.link_frames(q, base_poses)                                 # (N, 9, 4, 4)
+    ee = kinematics.matrix_to_pose(frames[:, ur5.EE_LINK])                         # (N, 7)
+    points = kinematics.link_points(frames)                                        # (N, 10, 3)
+    to_frame = kinematics.invert_pose(np.asarray(base_poses, np.float64))[:, None]  # (R, 1, 7)
+    parts = [np.broadcast_to(q, (n, n, 6)),
+             kinematics.compose_poses(to_frame, np.broadcast_to(ee, (n, n, 7))),
+             kinematics.compose_poses(to_frame, np.broadcast_to(targets, (n, n, 7))),
+             kinematics.transform_points(to_frame, np.broadcast_to(points, (n, n, ur5.OBS_POINTS, 3))
+                                         ).reshape(n, n, 3 * ur5.OBS_POINTS),
+             kinematics.compose_poses(to_frame, np.broadcast_to(base_poses, (n, n, 7)))]
+    if layout == "goal":
+        if q_goal is None:
+            raise ValueError("layout 'goal' needs the arms' goal configurations q_goal")
+        parts.append(np.broadcast_to(np.asarray(q_goal, np.float64) - q, (n, n, 6)))
+    out = np.concatenate(parts, -1)
+    assert out.shape[-1] == width
+    return out

@@ -157,3 +157,35 @@ def test_tables_average_buckets_unweighted_and_print_the_papers_numbers():
     md = tables.paper_table(s, "baseline-ld")
     assert "0.667 (0.975)" in md and "n/a (0.412)" in md
     assert r"\begin{tabular}" in tables.paper_table(s, "baseline-ed", "tex")
+
+
+def test_a_task_given_only_by_target_poses_gets_its_goals_from_ik_and_plans(task_dir, ckpts, tmp_path):
+    from dataclasses import replace
+
+    from dgmap import kinematics
+    from dgmap.env import World
+
+    task = tasks.load_tasks(task_dir)[0]
+    bare = replace(task, goal_config=None, id="no-goals")
+    with World(bare) as world:
+        reached = kinematics.ee_pose(world.goal_config, task.base_poses)
+    assert np.allclose(reached[:, :3], task.target_eff_poses[:, :3], atol=1e-3)
+    (tmp_path / "t").mkdir()
+    tasks.save_task(bare, tmp_path / "t")
+    (rec,) = benchmark.read_results(_run(tmp_path / "t", tmp_path / "run", ckpts))
+    assert rec["error"] is None and rec["task_id"] == "no-goals"
+
+
+def test_all_frames_equals_one_arm_observation_per_reference_and_arm(task_dir):
+    from dgmap import observation
+    from dgmap.env import World
+
+    task = tasks.load_tasks(task_dir)[-1]
+    with World(task) as world:
+        q = world.q + 0.1
+        allf = observation.all_frames(q, world.base_poses, world.targets, world.goal_config, "goal")
+        for r in range(task.n_arms):
+            for i in range(task.n_arms):
+                one = observation.arm_observation(q[i], world.base_poses[i], world.targets[i],
+                                                  world.base_poses[r], world.goal_config[i], "goal")
+                assert np.allclose(allf[r, i], one, atol=1e-9)
