@@ -238,7 +238,10 @@ class BCPlanner:
 class CentralizedBiRRT:
     """BiRRT in the joint space of all arms, under an iteration cap, executed open-loop."""
 
-    def __init__(self, config: expert.BiRRTConfig = expert.BiRRTConfig(max_iters=1500), seed: int = 0):
+    def __init__(self, config: expert.BiRRTConfig = expert.BiRRTConfig(max_iters=1500, margin=0.0),
+                 seed: int = 0):
+        # margin 0, as the world counts contact: the expert's 5 mm would refuse the tasks whose
+        # start or goal lies within 5 mm of contact (about 1 in 6 at 3-5 arms).
         self.config, self.seed = config, seed
         self.rng = np.random.default_rng(seed)
 
@@ -253,6 +256,8 @@ class CentralizedBiRRT:
         space = expert.JointSpace(world.base_poses, self.config)
         found = expert.birrt(world.q, goal, space, self.rng)
         seconds = time.perf_counter() - t0
+        if not found.ok and found.stats.iterations == 0:
+            raise PlanningFailed("BiRRT: the start or the goal is in collision")
         if not found.ok:
             raise PlanningFailed(f"BiRRT found no path in {self.config.max_iters} iterations "
                                  f"({seconds:.1f} s)")

@@ -58,7 +58,8 @@ def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: st
     if name == "birrt-centralized":
         from dgmap.expert import BiRRTConfig
 
-        return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500))),
+        return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500)),
+                                                      margin=0.0),
                                           seed=int(options.get("seed", 0)))
     single = load_checkpoint(paths["single"], "single").eval()
     search_names = {f.name for f in fields(search.SearchConfig)}

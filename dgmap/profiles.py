@@ -79,7 +79,7 @@ BENCHMARK = {
                                          "Rebranch only", "Repair only", "position control")),
     # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
     "cpu": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
-                            workers=2, birrt_arms=(3, 4, 5), birrt_tasks_per_cell=4,
+                            workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4,
                             ablation_arms=(6, 8), ablation_tasks=20),
     # The paper's 3000 tasks per arm count (1000 per bucket), on a Ray cluster.
     "paper": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=1000, planners=MAIN_PLANNERS,
