@@ -536,14 +536,21 @@ class PairwiseChecker:
         """
         if len(plan_index) != self.n_arms:
             raise ValueError(f"plan_index has {len(plan_index)} entries for {self.n_arms} arms")
-        best: Collision | None = None
-        for i, b in enumerate(plan_index):
-            hit = self.solo(i, b)
-            if hit is not None and (best is None or hit.step < best.step):
-                best = hit
-        for i in range(self.n_arms):
-            for j in range(i + 1, self.n_arms):
-                t = self.pair(i, plan_index[i], j, plan_index[j])
-                if t != NO_HIT and (best is None or t < best.step):
-                    best = Collision(t, i, j, "arm")
-        return best
+        return earliest_contact(self, plan_index)
+
+
+def earliest_contact(checker, plan_index: tuple[int, ...]) -> Collision | None:
+    """FindFirstCollision over a checker's ``solo(i, b)`` and cached ``pair(i, bi, j, bj)``:
+    the earliest contact of the joint plan, ties to self/ground first, then the lower (i, j)."""
+    best: Collision | None = None
+    for i, b in enumerate(plan_index):
+        hit = checker.solo(i, b)
+        if hit is not None and (best is None or hit.step < best.step):
+            best = hit
+    n = len(plan_index)
+    for i in range(n):
+        for j in range(i + 1, n):
+            t = checker.pair(i, plan_index[i], j, plan_index[j])
+            if t != NO_HIT and (best is None or t < best.step):
+                best = Collision(t, i, j, "arm")
+    return best

@@ -164,8 +164,8 @@ class DGMAP:
         self._last_step = world.steps + max(1, result.safe_steps)
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(result.plan)])
         s = result.stats
-        record = CallRecord(world.steps, time.perf_counter() - t0, result.safe_steps, result.collision_free, result.reason,
-                            sample_seconds, s["seconds"] - s["repair_seconds"] - s["check_seconds"],
+        record = CallRecord(world.steps, time.perf_counter() - t0, result.safe_steps,
+                            result.collision_free, result.reason, sample_seconds, s["seconds"] - s["repair_seconds"] - s["check_seconds"],
                             s["repair_seconds"], s["check_seconds"], s["expanded"], s["repairs"],
                             s["checks"], s["cache_hits"])
         return chosen, max(1, result.safe_steps), record

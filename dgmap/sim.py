@@ -173,16 +173,6 @@ class PyBulletPairChecker(PyBulletChecker):
 
     def first_collision(self, plan_index: tuple[int, ...]):
         """Earliest contact over all pairs, ties as in the compiled checker."""
-        from dgmap.collision import Collision
+        from dgmap.collision import earliest_contact
 
-        best = None
-        for i, b in enumerate(plan_index):
-            hit = self.solo(i, b)
-            if hit is not None and (best is None or hit.step < best.step):
-                best = hit
-        for i in range(self.n_arms):
-            for j in range(i + 1, self.n_arms):
-                t = self.pair(i, plan_index[i], j, plan_index[j])
-                if t != -1 and (best is None or t < best.step):
-                    best = Collision(t, i, j, "arm")
-        return best
+        return earliest_contact(self, plan_index)
