@@ -2,7 +2,7 @@
 configuration (the released code's way with the same networks: DDPM 100, arms sampled one
 after another, PyBullet checks pair by pair), on the SAME recorded planning states, in one run.
 
-    python bench/planning.py                 # 3..8 arms, 3 states each, plus 12 episodes each way
+    python bench/planning.py                 # 3..8 arms, 3 states each, plus 6 episodes each way
     python bench/planning.py --episodes 0    # latency only
 
 Planning states are recorded by running DG-MAP on hard test-namespace tasks and keeping the
@@ -18,7 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+THREADS = next((a.split("=")[1] for a in sys.argv if a.startswith("--threads=")), "2")
+os.environ.setdefault("OMP_NUM_THREADS", THREADS)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
@@ -45,8 +46,7 @@ def record_states(planner, n_arms: int, count: int, seed: int) -> list[tuple]:
 
 def time_call(planner, task, hist, seed: int) -> float:
     with World(task) as world:
-        world.reset(hist[-1])
-        world._history = [h.copy() for h in hist]
+        world.set_history(hist)
         planner.reset(seed)
         t0 = time.perf_counter()
         planner.plan(world)
@@ -59,7 +59,9 @@ def main() -> None:
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--states", type=int, default=3, help="recorded planning states per arm count")
     ap.add_argument("--arms", type=int, nargs="+", default=[3, 4, 5, 6, 7, 8])
-    ap.add_argument("--episodes", type=int, default=12, help="tasks for the success comparison")
+    ap.add_argument("--episodes", type=int, default=6,
+                    help="hard tasks for the success comparison (spread over the arm counts)")
+    ap.add_argument("--threads", default=THREADS, help="torch threads for both (--threads=N)")
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
