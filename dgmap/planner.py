@@ -205,6 +205,18 @@ class Episode:
     error: str | None = None
 
 
+def _execute(world: World, actions: np.ndarray):
+    """Execute ``(T, N, 6)`` actions, stopping at a collision or success: in one vectorised
+    rollout in the kinematic world, step by step (physics sub-steps) in position control."""
+    if world.config.dynamics == "kinematic":
+        return world.rollout(actions)
+    for a in actions:
+        result = world.step(a)
+        if result.done:
+            break
+    return result
+
+
 def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                 on_call=None) -> Episode:
     """Plan and execute until success, a collision or the step limit. A planner exception ends
@@ -227,7 +239,7 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                 if on_call is not None:
                     on_call(world, planner, record)
                 safe = min(safe, world_config.max_steps - world.steps)
-                roll = world.rollout(np.swapaxes(actions[:, :safe], 0, 1))
+                roll = _execute(world, np.swapaxes(actions[:, :safe], 0, 1))
                 if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
                     break
         except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on

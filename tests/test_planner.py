@@ -53,3 +53,13 @@ def test_the_planner_refuses_swapped_models(models):
     single, dual = models
     with pytest.raises(ValueError, match="single-arm model"):
         DGMAP(dual, single)
+
+
+def test_an_episode_runs_in_position_control_too(models):
+    task = next(tasks.generate_tasks(3, "easy", 1, seed=7))
+    planner = DGMAP(*models, PlannerConfig(samples=2, denoise_steps=2,
+                                           search=SearchConfig(max_nodes=10)))
+    ep = run_episode(planner, task, WorldConfig(dynamics="position_control", max_steps=20))
+    assert ep.error is None
+    assert ep.steps == 20 or ep.collision is not None or ep.success
+    assert ep.trajectory.shape[0] == ep.steps + 1
