@@ -194,18 +194,17 @@ class BCPlanner:
 
     def __init__(self, policy: LSTMPolicy):
         self.policy = policy
-        self._cache: dict = {}
         self._last = None
 
     def reset(self, seed: int) -> None:
-        self._cache, self._last = {}, None
+        self._last = None
 
     def sequences(self, world) -> np.ndarray:
         """``(N, N, ELEMENT)``: per ego, the other arms far to near, then the ego itself."""
         n = world.n_arms
         hist = world._history[-observation.N_FRAMES:]
         hist = [hist[0]] * (observation.N_FRAMES - len(hist)) + list(hist)
-        frames = [self._frames(world, q) for q in hist]          # each (ref, arm, W)
+        frames = [self._frames(world, q) for q in hist]          # each (ref, arm, W), oldest first
         elem = np.concatenate(frames, -1)                         # (ref, arm, 2 W)
         base = world.base_poses[:, :3]
         seqs = []
@@ -216,13 +215,13 @@ class BCPlanner:
         return np.stack(seqs).astype(np.float32)
 
     def _frames(self, world, q: np.ndarray) -> np.ndarray:
+        """All frames of state ``q``; the previous step's state is this step's older frame, so
+        the frames of the last state are kept (one FK per arm and step instead of two)."""
         key = q.tobytes()
-        if key not in self._cache:  # the previous step's frame is this step's older one
-            self._cache = {k: v for k, v in self._cache.items() if k == self._last} | {}
-            self._cache[key] = observation.all_frames(q, world.base_poses, world.targets,
-                                                      world.goal_config, "goal")
-        self._last = key
-        return self._cache[key]
+        if self._last is None or self._last[0] != key:
+            self._last = (key, observation.all_frames(q, world.base_poses, world.targets,
+                                                      world.goal_config, "goal"))
+        return self._last[1]
 
     @torch.no_grad()
     def plan(self, world):
@@ -231,8 +230,8 @@ class BCPlanner:
         t0 = time.perf_counter()
         act = self.policy(torch.from_numpy(self.sequences(world))).double().numpy()
         seconds = time.perf_counter() - t0
-        return act[:, None], 1, CallRecord(world.steps, seconds, 1, False, "policy", seconds,
-                                           0.0, 0.0, 0.0, 0, 0, 0, 0)
+        return act[:, None], 1, CallRecord(world.steps, seconds, 1, False, "policy",
+                                           sample_seconds=seconds)
 
 
 class CentralizedBiRRT:
@@ -262,10 +261,9 @@ class CentralizedBiRRT:
             raise PlanningFailed(f"BiRRT found no path in {self.config.max_iters} iterations "
                                  f"({seconds:.1f} s)")
         actions = np.swapaxes(expert.path_to_actions(found.path, self.config.resolution), 0, 1)
-        return actions, actions.shape[1], CallRecord(world.steps, seconds, actions.shape[1], True,
-                                                     "solution", 0.0, seconds, 0.0, 0.0,
-                                                     found.stats.iterations, 0,
-                                                     found.stats.edge_checks, 0)
+        return actions, actions.shape[1], CallRecord(
+            world.steps, seconds, actions.shape[1], True, "solution", search_seconds=seconds,
+            expanded=found.stats.iterations, checks=found.stats.edge_checks)
 
 
 class PlanningFailed(DgmapError):

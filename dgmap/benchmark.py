@@ -189,6 +189,8 @@ def read_results(*paths: str | Path) -> list[dict]:
         p = p / "results.jsonl" if p.is_dir() else p
         if not p.exists():
             raise BenchmarkError(f"{p}: no results file")
+        if p.suffix != ".jsonl":
+            raise BenchmarkError(f"{p}: not a results file (results.jsonl or a run folder)")
         for line in p.read_text().splitlines():
             if not line.strip():
                 continue

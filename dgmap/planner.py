@@ -59,14 +59,14 @@ class CallRecord:
     safe_steps: int
     collision_free: bool
     reason: str
-    sample_seconds: float
-    search_seconds: float
-    repair_seconds: float
-    check_seconds: float
-    expanded: int
-    repairs: int
-    checks: int
-    cache_hits: int
+    sample_seconds: float = 0.0
+    search_seconds: float = 0.0
+    repair_seconds: float = 0.0
+    check_seconds: float = 0.0
+    expanded: int = 0
+    repairs: int = 0
+    checks: int = 0
+    cache_hits: int = 0
 
 
 @dataclass
@@ -147,8 +147,10 @@ class DGMAP:
         # another's way stays there for good: holding the other arm is always the cheaper child.
         if world.steps == 0 or world.steps != self._last_step:
             self._held = set()
-        at_target = world.at_target()
-        blocked = {i: {hold[i]} for i in self._held if i in hold and not at_target[i]}
+        blocked = {}
+        if self._held:
+            at_target = world.at_target()
+            blocked = {i: {hold[i]} for i in self._held if i in hold and not at_target[i]}
         try:
             root_hit = cands.first_collision(tuple(initial))
             result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial), blocked)
@@ -181,7 +183,9 @@ class NoSearch:
         self.single, self.config = single, config
         self.generator = torch.Generator().manual_seed(config.seed)
 
-    reset = DGMAP.reset
+    def reset(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed) ^ self.config.seed)
+
     _sample = DGMAP._sample
 
     def plan(self, world: World):
@@ -190,7 +194,7 @@ class NoSearch:
         seconds = time.perf_counter() - t0
         horizon = acts.shape[1]
         return acts, horizon, CallRecord(world.steps, seconds, horizon, False, "no-search",
-                                         seconds, 0.0, 0.0, 0.0, 0, 0, 0, 0)
+                                         sample_seconds=seconds)
 
 
 @dataclass

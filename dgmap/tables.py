@@ -108,7 +108,8 @@ def methods_table(summary: dict, fmt: str = "md") -> str:
 def timing_table(records: list[dict], fmt: str = "md") -> str:
     """Median steps of successful episodes and median planning time per replanning call."""
     cols = ["Method", "Arms", "Episodes", "Median steps (success)", "Median s / call",
-            "Sampling %", "Repair %", "Checking %", "Search %"]
+            "Sampling %", "Repair %", "Checking %", "Search %", "Episodes with a conflict",
+            "Failures: collision / step limit / error"]
     rows = []
     groups: dict = {}
     for r in records:
@@ -126,8 +127,17 @@ def timing_table(records: list[dict], fmt: str = "md") -> str:
             rows.append([LABELS[planner], str(n), str(len(rs)),
                          f"{np.median(steps):.0f}" if steps else "n/a",
                          f"{np.median(per_call):.3f}" if per_call else "n/a",
-                         *(f"{s:.0f}" for s in share)])
+                         *(f"{s:.0f}" for s in share),
+                         str(sum(r.get("expanded", 0) > r["calls"] for r in rs)),
+                         " / ".join(str(sum(_failure(r) == k for r in rs))
+                                    for k in ("collision", "step limit", "error"))])
     return _render(cols, rows, fmt, "Steps and planning latency")
+
+
+def _failure(r: dict) -> str | None:
+    if r["success"]:
+        return None
+    return "error" if r.get("error") else "collision" if r.get("collision") else "step limit"
 
 
 def _render(cols, rows, fmt, caption) -> str:
