@@ -202,12 +202,10 @@ def capsule_segments(frames):
 
 
 def link_points(frames):
-    """The 10 observation points ``(..., 10, 3)``: moving capsules' centres, flange, EE."""
-    xp = _xp(frames)
-    seg = capsule_segments(frames)[..., 1:, :, :]
-    centres = seg.mean(-2)
-    extra = [frames[..., ur5.FLANGE_LINK, :3, 3], frames[..., ur5.EE_LINK, :3, 3]]
-    return xp.concatenate([centres, xp.stack(extra, -2)], -2)
+    """The 10 observation points ``(..., 10, 3)`` (:data:`dgmap.ur5.OBS_POINT_OFFSETS`)."""
+    f = frames[..., ur5.OBS_POINT_LINKS, :, :]  # (..., 10, 4, 4)
+    offsets = _const(ur5.OBS_POINT_OFFSETS, frames)
+    return (f[..., :3, :3] @ offsets[..., None])[..., 0] + f[..., :3, 3]
 
 
 # --------------------------------------------------------------------------------------------

@@ -113,8 +113,19 @@ it by design, and the upper arm's shoulder end lies on the shoulder axis, 0.034 
 floor in every pose (checking it would make any margin above that a permanent collision); its
 elbow end is inside link 3's elbow capsule, which is checked."""
 
-OBS_POINTS = 10
-"""Observation link points: the centres of the eight moving capsules, the flange and the EE."""
+# The observation's 10 link points (Ha et al. use link centres of mass; any fixed points along
+# the chain serve). Frozen here, apart from the collision model, so that refitting the capsules
+# does not change what the models see: the centres of the first collision model's eight moving
+# capsules (link, point in the link frame), then the flange and the EE.
+OBS_POINT_LINKS = np.array([1, 2, 3, 3, 4, 5, 6, 7, FLANGE_LINK, EE_LINK], dtype=np.int64)
+OBS_POINT_OFFSETS = np.array([
+    (0.0, -0.06, D1), (A2 / 2, 0.0, _UPPER_Z), (0.0, 0.0, (_FORE_Z + _UPPER_Z) / 2),
+    (A3 / 2, 0.0, _FORE_Z), (0.0, 0.0, (_FORE_Z + D4) / 2), (0.0, 0.0, D5 / 2),
+    (0.0, 0.0, (D6 - 0.02) / 2), (0.0, 0.0, (TOOL_LENGTH - 0.035) / 2),
+    (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+])
+OBS_POINTS = len(OBS_POINT_LINKS)
+"""Observation link points: fixed points on links 1..7, the flange and the EE (10)."""
 
 
 # --------------------------------------------------------------------------------------------
