@@ -13,22 +13,46 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from dgmap import ur5
+from dgmap import kinematics, ur5, ur5_mesh
+
+
+MODELS = ("capsules", "meshes")
+"""Arm models a scene can load: the kit's capsules (``dgmap/assets/ur5.urdf``) or the real UR5's
+collision meshes (:mod:`dgmap.ur5_mesh`, one convex piece per capsule, plus the kit's tool)."""
+
+_TURN_Z = np.array([0.0, 0.0, 1.0, 0.0])  # quaternion of a half turn about z
+
+
+def mesh_base_pose(base_pose: np.ndarray) -> np.ndarray:
+    """Pose ``(7,)`` at which to load the mesh URDF so that its arm stands where the kit's arm at
+    ``base_pose`` stands: ur_description's base_link is the kit's base turned by pi about z."""
+    base_pose = np.asarray(base_pose, dtype=np.float64)
+    return np.concatenate([base_pose[:3], kinematics.quat_multiply(base_pose[3:7], _TURN_Z)])
 
 
 class BulletScene:
-    """A PyBullet DIRECT client holding a floor plane and N UR5 arms at ``base_poses`` (N, 7)."""
+    """A PyBullet DIRECT client holding a floor plane and N UR5 arms at ``base_poses`` (N, 7).
 
-    def __init__(self, base_poses: np.ndarray, gravity: bool = False):
+    ``model`` is one of :data:`MODELS`. Both load with the kit's link numbering: PyBullet link
+    index = kit link - 1 (the base is -1)."""
+
+    def __init__(self, base_poses: np.ndarray, gravity: bool = False, model: str = "capsules"):
+        if model not in MODELS:
+            raise ValueError(f"unknown arm model {model!r}: expected one of {MODELS}")
+        self.model = model
         self.client = pb.connect(pb.DIRECT)
         self.base_poses = np.asarray(base_poses, dtype=np.float64)
         c = self.client
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
         self.floor = pb.createMultiBody(0, plane, physicsClientId=c)
+        if model == "capsules":
+            urdf, poses = ur5.urdf_path(), self.base_poses
+        else:
+            urdf, poses = ur5_mesh.mesh_urdf_path(), [mesh_base_pose(p) for p in self.base_poses]
         self.arms = [
-            pb.loadURDF(ur5.urdf_path(), p[:3].tolist(), p[3:].tolist(), useFixedBase=True,
+            pb.loadURDF(urdf, p[:3].tolist(), p[3:].tolist(), useFixedBase=True,
                         physicsClientId=c)
-            for p in self.base_poses
+            for p in poses
         ]
         if gravity:
             pb.setGravity(0, 0, -9.81, physicsClientId=c)
@@ -68,7 +92,10 @@ class BulletScene:
 
 
 class PyBulletChecker(BulletScene):
-    """Reference collision checks by PyBullet's closest-point queries on the same capsules."""
+    """Reference collision checks by PyBullet's closest-point queries: on the same capsules as
+    the compiled checker (``model="capsules"``, to test the kernels), or on the real UR5's
+    meshes (``model="meshes"``, the independent reference the capsules must be conservative
+    against). Self-collision is checked on :data:`dgmap.ur5.SELF_LINK_PAIRS` in both."""
 
     def _min_distance(self, body_a, body_b, horizon, link_a=None, link_b=None) -> float:
         kwargs = {} if link_a is None else {"linkIndexA": link_a}

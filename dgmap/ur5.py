@@ -58,19 +58,27 @@ class Capsule(NamedTuple):
     radius: float
 
 
-# Offsets along the joint-2/3/4 axes (the link frames' z): the upper arm runs 0.136 m out from
-# the shoulder axis, the forearm 0.016 m; wrist 1 ends at d4. They follow the real UR5's layout
-# (shoulder offset 0.13585, elbow offset -0.1197) closely enough for a benchmark.
-_UPPER_Z, _FORE_Z = 0.136, 0.016
+# The collision model: capsules that hold the real UR5. Fitted by ``tools/fit_capsules.py`` to the
+# collision meshes of ROS ur_description (dgmap/assets/ur5_description, BSD), in the kit link's
+# frame: every mesh triangle lies inside a capsule of its own link (radii include a 1 mm pad;
+# ``tests/test_mesh.py`` checks the committed numbers against the meshes). Two or three capsules
+# where a link is a tube between joint housings at right angles, one where it is compact. The
+# tool is the kit's own stand-in for a gripper (0.13 m past the flange), not part of the UR5.
 CAPSULES: tuple[Capsule, ...] = (
-    Capsule("base", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.05), 0.075),
-    Capsule("shoulder", 1, (0.0, 0.0, D1), (0.0, -0.12, D1), 0.065),
-    Capsule("upper_arm", 2, (0.0, 0.0, _UPPER_Z), (A2, 0.0, _UPPER_Z), 0.055),
-    Capsule("elbow", 3, (0.0, 0.0, _FORE_Z), (0.0, 0.0, _UPPER_Z), 0.055),
-    Capsule("forearm", 3, (0.0, 0.0, _FORE_Z), (A3, 0.0, _FORE_Z), 0.045),
-    Capsule("wrist_1", 4, (0.0, 0.0, _FORE_Z), (0.0, 0.0, D4), 0.042),
-    Capsule("wrist_2", 5, (0.0, 0.0, 0.0), (0.0, 0.0, D5), 0.042),
-    Capsule("wrist_3", 6, (0.0, 0.0, 0.0), (0.0, 0.0, D6 - 0.02), 0.042),
+    Capsule("base", 0, (-0.0000, -0.0001, 0.0055), (-0.0000, 0.0361, 0.0055), 0.0752),
+    Capsule("shoulder", 1, (0.0000, 0.0000, 0.0469), (0.0005, 0.0017, 0.0968), 0.0639),
+    Capsule("shoulder_lift", 1, (-0.0001, -0.0434, 0.0890), (0.0001, -0.0009, 0.1185), 0.0654),
+    Capsule("shoulder_housing", 2, (0.0002, 0.0001, 0.0924), (-0.0045, -0.0001, 0.1709), 0.0637),
+    Capsule("upper_arm", 2, (-0.0142, 0.0000, 0.1359), (-0.4073, 0.0001, 0.1358), 0.0597),
+    Capsule("elbow_housing", 2, (-0.4249, 0.0001, 0.0925), (-0.4204, -0.0002, 0.1703), 0.0639),
+    Capsule("elbow", 3, (-0.0170, -0.0009, 0.0381), (0.0001, -0.0001, 0.0585), 0.0608),
+    Capsule("forearm", 3, (-0.0284, 0.0001, 0.0132), (-0.3659, 0.0017, 0.0165), 0.0436),
+    Capsule("forearm_wrist", 3, (-0.3908, -0.0001, -0.0175), (-0.3924, -0.0002, 0.0511), 0.0412),
+    Capsule("wrist_1", 4, (0.0000, -0.0000, 0.0777), (-0.0000, 0.0049, 0.1092), 0.0413),
+    Capsule("wrist_1_housing", 4, (0.0001, -0.0343, 0.1091), (-0.0002, 0.0339, 0.1081), 0.0410),
+    Capsule("wrist_2", 5, (-0.0000, 0.0000, 0.0615), (0.0003, -0.0066, 0.0946), 0.0408),
+    Capsule("wrist_2_housing", 5, (0.0002, -0.0344, 0.0931), (-0.0000, 0.0352, 0.0946), 0.0408),
+    Capsule("wrist_3", 6, (-0.0000, 0.0001, 0.0610), (0.0001, -0.0032, 0.0614), 0.0411),
     Capsule("tool", 7, (0.0, 0.0, 0.0), (0.0, 0.0, TOOL_LENGTH - 0.035), 0.035),
 )
 N_CAPSULES = len(CAPSULES)
@@ -79,25 +87,39 @@ CAPSULE_RADII = np.array([c.radius for c in CAPSULES])
 CAPSULE_A = np.array([c.a for c in CAPSULES])
 CAPSULE_B = np.array([c.b for c in CAPSULES])
 
-# The wrist chain (links 4..7) is built so that its parts cannot reach each other except where
-# they are joined (their capsules sit in planes d5 and d6 apart), so only pairs outside it count.
-_WRIST = {4, 5, 6, 7}
-# Link pairs whose capsules lie in parallel planes a fixed distance apart and so never touch,
-# but come within 6 mm of it: checking them would turn any safety margin above 6 mm into a
-# permanent self-collision. Base / upper arm: 0.136 m apart along the shoulder axis (radii
-# 0.13); forearm / wrist 2: d4 - 0.016 = 0.093 m along the wrist-1 axis (radii 0.087; the
-# elbow capsule of link 3 stays over 0.2 m from wrist 2).
-_NEVER = {(0, 2), (3, 5)}
+DESCRIPTION_LINKS = ("base_link", "shoulder_link", "upper_arm_link", "forearm_link",
+                     "wrist_1_link", "wrist_2_link", "wrist_3_link")
+"""ur_description's link names of the kit's links 0..6 (the tool, link 7, is the kit's own)."""
+
+
+def srdf_disabled_pairs() -> set[tuple[int, int]]:
+    """Kit link pairs ``(a, b)``, a < b, that ur_description's ``ur5.srdf`` disables for
+    self-collision (adjacent links and those its authors found can never touch)."""
+    import xml.etree.ElementTree as ET
+    from importlib.resources import files
+
+    index = {name: k for k, name in enumerate(DESCRIPTION_LINKS)}
+    root = ET.parse(str(files("dgmap") / "assets" / "ur5_description" / "ur5.srdf")).getroot()
+    return {tuple(sorted((index[d.get("link1")], index[d.get("link2")])))
+            for d in root.iter("disable_collisions")}
+
+
+# The tool's pairs, which the SRDF cannot know. It rides on wrist 3 and turns about its own
+# axis, so its distance to wrist 2 never changes (and is below zero: the pair would always
+# collide); wrist 1 stays 26-53 mm away in every pose (its housing at a constant 26 mm, on
+# 3000 random configurations), so checking it would only turn any margin above 26 mm into a
+# permanent collision. It is checked against links 0..3.
+_TOOL_UNCHECKED = {(4, 7), (5, 7), (6, 7)}
 
 
 def _self_link_pairs() -> list[tuple[int, int]]:
-    return [(a, b) for a in range(N_LINKS) for b in range(a + 2, N_LINKS)
-            if not (a in _WRIST and b in _WRIST) and (a, b) not in _NEVER
-            and a in CAPSULE_LINKS and b in CAPSULE_LINKS]
+    off = srdf_disabled_pairs() | _TOOL_UNCHECKED
+    links = sorted(set(CAPSULE_LINKS.tolist()))
+    return [(a, b) for a in links for b in links if a < b and (a, b) not in off]
 
 
 SELF_LINK_PAIRS = _self_link_pairs()
-"""Link pairs checked for self-collision: at least two joints apart, outside the wrist chain."""
+"""Link pairs checked for self-collision: those the SRDF enables, and the tool against 0..4."""
 
 
 def _self_pairs() -> np.ndarray:
@@ -106,12 +128,14 @@ def _self_pairs() -> np.ndarray:
 
 
 SELF_PAIRS = _self_pairs()
-"""(P, 2) capsule index pairs checked for self-collision: links at least two joints apart."""
-GROUND_CAPSULES = np.array([i for i, c in enumerate(CAPSULES) if c.link >= 3], dtype=np.int64)
-"""Capsules checked against the floor (z = 0): links 3 and up. The base and shoulder stand on
-it by design, and the upper arm's shoulder end lies on the shoulder axis, 0.034 m above the
-floor in every pose (checking it would make any margin above that a permanent collision); its
-elbow end is inside link 3's elbow capsule, which is checked."""
+"""(P, 2) capsule index pairs checked for self-collision (:data:`SELF_LINK_PAIRS`)."""
+GROUND_CAPSULES = np.array([i for i, c in enumerate(CAPSULES) if c.link >= 2], dtype=np.int64)
+"""Capsules checked against the floor (z = 0): links 2 and up. The base and shoulder stand on
+it by design. (Link 2's shoulder housing lies along the shoulder axis, 0.089 m up, and stays
+21-26 mm above the floor in every pose: a floor margin above 21 mm would be a permanent
+collision. The world's margin is 0 and the expert's 5 mm.)"""
+
+_UPPER_Z, _FORE_Z = 0.136, 0.016  # the first model's link offsets (observation points)
 
 # The observation's 10 link points (Ha et al. use link centres of mass; any fixed points along
 # the chain serve). Frozen here, apart from the collision model, so that refitting the capsules

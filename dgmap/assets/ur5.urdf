@@ -3,40 +3,52 @@
 <robot name="ur5_capsules">
   <link name="base_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="4.0"/><inertia ixx="0.04" ixy="0" ixz="0" iyy="0.04" iyz="0" izz="0.04"/></inertial>
-    <collision name="base"><origin xyz="0 0 0.025" rpy="0 0 0"/><geometry><capsule radius="0.075" length="0.05"/></geometry></collision>
-    <visual name="base"><origin xyz="0 0 0.025" rpy="0 0 0"/><geometry><capsule radius="0.075" length="0.05"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="base"><origin xyz="-0 0.018 0.0055" rpy="0 1.57079633 1.57079633"/><geometry><capsule radius="0.0752" length="0.0362"/></geometry></collision>
+    <visual name="base"><origin xyz="-0 0.018 0.0055" rpy="0 1.57079633 1.57079633"/><geometry><capsule radius="0.0752" length="0.0362"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="shoulder_pan_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="3.7"/><inertia ixx="0.037" ixy="0" ixz="0" iyy="0.037" iyz="0" izz="0.037"/></inertial>
-    <collision name="shoulder"><origin xyz="0 -0.06 0.089159" rpy="0 1.57079633 -1.57079633"/><geometry><capsule radius="0.065" length="0.12"/></geometry></collision>
-    <visual name="shoulder"><origin xyz="0 -0.06 0.089159" rpy="0 1.57079633 -1.57079633"/><geometry><capsule radius="0.065" length="0.12"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="shoulder"><origin xyz="0.00025 0.00085 0.07185" rpy="0 0.0354961968 1.28474489"/><geometry><capsule radius="0.0639" length="0.049931453"/></geometry></collision>
+    <visual name="shoulder"><origin xyz="0.00025 0.00085 0.07185" rpy="0 0.0354961968 1.28474489"/><geometry><capsule radius="0.0639" length="0.049931453"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="shoulder_lift"><origin xyz="0 -0.02215 0.10375" rpy="0 0.964034357 1.56609048"/><geometry><capsule radius="0.0654" length="0.0517352878"/></geometry></collision>
+    <visual name="shoulder_lift"><origin xyz="0 -0.02215 0.10375" rpy="0 0.964034357 1.56609048"/><geometry><capsule radius="0.0654" length="0.0517352878"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="shoulder_lift_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="8.393"/><inertia ixx="0.08393" ixy="0" ixz="0" iyy="0.08393" iyz="0" izz="0.08393"/></inertial>
-    <collision name="upper_arm"><origin xyz="-0.2125 0 0.136" rpy="0 1.57079633 3.14159265"/><geometry><capsule radius="0.055" length="0.425"/></geometry></collision>
-    <visual name="upper_arm"><origin xyz="-0.2125 0 0.136" rpy="0 1.57079633 3.14159265"/><geometry><capsule radius="0.055" length="0.425"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="shoulder_housing"><origin xyz="-0.00215 0 0.13165" rpy="0 0.0598552122 -3.09906512"/><geometry><capsule radius="0.0637" length="0.0786408291"/></geometry></collision>
+    <visual name="shoulder_housing"><origin xyz="-0.00215 0 0.13165" rpy="0 0.0598552122 -3.09906512"/><geometry><capsule radius="0.0637" length="0.0786408291"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="upper_arm"><origin xyz="-0.21075 5e-05 0.13585" rpy="0 1.57105071 3.14133827"/><geometry><capsule radius="0.0597" length="0.393100025"/></geometry></collision>
+    <visual name="upper_arm"><origin xyz="-0.21075 5e-05 0.13585" rpy="0 1.57105071 3.14133827"/><geometry><capsule radius="0.0597" length="0.393100025"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="elbow_housing"><origin xyz="-0.42265 -5e-05 0.1314" rpy="0 0.0579042066 -0.0665681638"/><geometry><capsule radius="0.0639" length="0.0779306102"/></geometry></collision>
+    <visual name="elbow_housing"><origin xyz="-0.42265 -5e-05 0.1314" rpy="0 0.0579042066 -0.0665681638"/><geometry><capsule radius="0.0639" length="0.0779306102"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="elbow_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="2.275"/><inertia ixx="0.02275" ixy="0" ixz="0" iyy="0.02275" iyz="0" izz="0.02275"/></inertial>
-    <collision name="elbow"><origin xyz="0 0 0.076" rpy="0 0 0"/><geometry><capsule radius="0.055" length="0.12"/></geometry></collision>
-    <visual name="elbow"><origin xyz="0 0 0.076" rpy="0 0 0"/><geometry><capsule radius="0.055" length="0.12"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="forearm"><origin xyz="-0.196125 0 0.016" rpy="0 1.57079633 3.14159265"/><geometry><capsule radius="0.045" length="0.39225"/></geometry></collision>
-    <visual name="forearm"><origin xyz="-0.196125 0 0.016" rpy="0 1.57079633 3.14159265"/><geometry><capsule radius="0.045" length="0.39225"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="elbow"><origin xyz="-0.00845 -0.0005 0.0483" rpy="0 0.698162501 0.0467495386"/><geometry><capsule radius="0.0608" length="0.026630997"/></geometry></collision>
+    <visual name="elbow"><origin xyz="-0.00845 -0.0005 0.0483" rpy="0 0.698162501 0.0467495386"/><geometry><capsule radius="0.0608" length="0.026630997"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="forearm"><origin xyz="-0.19715 0.0009 0.01485" rpy="0 1.56101897 3.13685195"/><geometry><capsule radius="0.0436" length="0.337519925"/></geometry></collision>
+    <visual name="forearm"><origin xyz="-0.19715 0.0009 0.01485" rpy="0 1.56101897 3.13685195"/><geometry><capsule radius="0.0436" length="0.337519925"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="forearm_wrist"><origin xyz="-0.3916 -0.00015 0.0168" rpy="0 0.023364872 -3.07917384"/><geometry><capsule radius="0.0412" length="0.0686187292"/></geometry></collision>
+    <visual name="forearm_wrist"><origin xyz="-0.3916 -0.00015 0.0168" rpy="0 0.023364872 -3.07917384"/><geometry><capsule radius="0.0412" length="0.0686187292"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="wrist_1_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="1.219"/><inertia ixx="0.01219" ixy="0" ixz="0" iyy="0.01219" iyz="0" izz="0.01219"/></inertial>
-    <collision name="wrist_1"><origin xyz="0 0 0.062575" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.09315"/></geometry></collision>
-    <visual name="wrist_1"><origin xyz="0 0 0.062575" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.09315"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="wrist_1"><origin xyz="0 0.00245 0.09345" rpy="0 0.154318776 1.57079633"/><geometry><capsule radius="0.0413" length="0.0318788331"/></geometry></collision>
+    <visual name="wrist_1"><origin xyz="0 0.00245 0.09345" rpy="0 0.154318776 1.57079633"/><geometry><capsule radius="0.0413" length="0.0318788331"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="wrist_1_housing"><origin xyz="-5e-05 -0.0002 0.1086" rpy="0 1.58545789 1.57519513"/><geometry><capsule radius="0.041" length="0.0682079907"/></geometry></collision>
+    <visual name="wrist_1_housing"><origin xyz="-5e-05 -0.0002 0.1086" rpy="0 1.58545789 1.57519513"/><geometry><capsule radius="0.041" length="0.0682079907"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="wrist_2_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="1.219"/><inertia ixx="0.01219" ixy="0" ixz="0" iyy="0.01219" iyz="0" izz="0.01219"/></inertial>
-    <collision name="wrist_2"><origin xyz="0 0 0.047325" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.09465"/></geometry></collision>
-    <visual name="wrist_2"><origin xyz="0 0 0.047325" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.09465"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="wrist_2"><origin xyz="0.00015 -0.0033 0.07805" rpy="0 0.197012503 -1.52537305"/><geometry><capsule radius="0.0408" length="0.0337529258"/></geometry></collision>
+    <visual name="wrist_2"><origin xyz="0.00015 -0.0033 0.07805" rpy="0 0.197012503 -1.52537305"/><geometry><capsule radius="0.0408" length="0.0337529258"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="wrist_2_housing"><origin xyz="0.0001 0.0004 0.09385" rpy="0 1.54924803 1.57366988"/><geometry><capsule radius="0.0408" length="0.0696164492"/></geometry></collision>
+    <visual name="wrist_2_housing"><origin xyz="0.0001 0.0004 0.09385" rpy="0 1.54924803 1.57366988"/><geometry><capsule radius="0.0408" length="0.0696164492"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="wrist_3_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.1879"/><inertia ixx="0.001879" ixy="0" ixz="0" iyy="0.001879" iyz="0" izz="0.001879"/></inertial>
-    <collision name="wrist_3"><origin xyz="0 0 0.03115" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.0623"/></geometry></collision>
-    <visual name="wrist_3"><origin xyz="0 0 0.03115" rpy="0 0 0"/><geometry><capsule radius="0.042" length="0.0623"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="wrist_3"><origin xyz="5e-05 -0.00155 0.0612" rpy="0 1.45022747 -1.54050257"/><geometry><capsule radius="0.0411" length="0.00332565783"/></geometry></collision>
+    <visual name="wrist_3"><origin xyz="5e-05 -0.00155 0.0612" rpy="0 1.45022747 -1.54050257"/><geometry><capsule radius="0.0411" length="0.00332565783"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="flange">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/></inertial>

@@ -1,0 +1,215 @@
+"""The real UR5: the collision meshes of ROS ``ur_description``, the geometric truth of the kit.
+
+The kit checks collisions on capsules (:mod:`dgmap.ur5`, :mod:`dgmap.collision`) because they are
+fast; this module holds what those capsules must cover. The seven collision meshes of the UR5
+(``meshes/*.stl``) and its SRDF (``ur5.srdf``, the link pairs that need no self-collision check)
+are copied unchanged from ``ur_description`` (BSD; as shipped in the ``example-robot-data`` 6.0.0
+wheel on the package index, ``robots/ur_description``); see ``assets/ur5_description/LICENSE``.
+
+Frames. ``ur_description``'s ``base_link`` is the kit's base frame (the DH base) turned by pi
+about z; its joint origins below are copied from its ``ur5_robot.urdf``. With that, its
+``wrist_3_link`` carries the DH flange and the two chains agree to 1e-11 m for the same joint
+values (``tests/test_mesh.py``). Each mesh link is fixed to one kit link (``MESH_LINKS``) by a
+constant transform (:func:`mesh_to_kit`), which is how the capsule fit reads the vertices.
+
+:func:`mesh_urdf_text` writes ``assets/ur5_description/ur5_mesh.urdf``: that chain with the real
+meshes plus the kit's own tool (the capsule of :data:`dgmap.ur5.CAPSULES` on the flange; the
+tool is the kit's stand-in for a gripper, not part of the UR5). :class:`dgmap.sim.MeshChecker`
+loads it in PyBullet as an independent reference checker.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+from dgmap import ur5
+
+MESH_NAMES = ("base", "shoulder", "upperarm", "forearm", "wrist1", "wrist2", "wrist3")
+"""Collision meshes, one per link of ``ur_description`` (base_link .. wrist_3_link)."""
+LINK_NAMES = ur5.DESCRIPTION_LINKS
+MESH_LINKS = (0, 1, 2, 3, 4, 5, 6)
+"""The kit link (:mod:`dgmap.ur5` numbering) each mesh link moves with."""
+
+# ur_description's ur5_robot.urdf: origin (xyz, rpy) of the joint into each link 1..6, in the
+# parent link's frame; every joint turns about its child's y axis except pan and wrist 2 (z).
+_JOINTS = (
+    ((0.0, 0.0, 0.089159), (0.0, 0.0, 0.0), (0, 0, 1)),
+    ((0.0, 0.13585, 0.0), (0.0, math.pi / 2, 0.0), (0, 1, 0)),
+    ((0.0, -0.1197, 0.425), (0.0, 0.0, 0.0), (0, 1, 0)),
+    ((0.0, 0.0, 0.39225), (0.0, math.pi / 2, 0.0), (0, 1, 0)),
+    ((0.0, 0.093, 0.0), (0.0, 0.0, 0.0), (0, 0, 1)),
+    ((0.0, 0.0, 0.09465), (0.0, 0.0, 0.0), (0, 1, 0)),
+)
+# The DH flange in wrist_3_link's frame: 0.0823 m along its y axis, z (the tool axis) along y.
+_FLANGE_IN_WRIST3 = ((0.0, 0.0823, 0.0), (-math.pi / 2, 0.0, 0.0))
+
+
+def asset_dir() -> Path:
+    """``dgmap/assets/ur5_description``: meshes, SRDF, licence, the generated mesh URDF."""
+    return Path(str(files("dgmap") / "assets" / "ur5_description"))
+
+
+def mesh_urdf_path() -> str:
+    """Path of the committed mesh URDF (``dgmap/assets/ur5_description/ur5_mesh.urdf``)."""
+    return str(asset_dir() / "ur5_mesh.urdf")
+
+
+def read_stl(path: str | Path) -> np.ndarray:
+    """Triangles ``(F, 3, 3)`` (metres, the mesh's frame) of a binary or ASCII STL file."""
+    data = Path(path).read_bytes()
+    if len(data) >= 84:
+        count = int.from_bytes(data[80:84], "little")
+        if len(data) == 84 + 50 * count:
+            rec = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+            return np.frombuffer(data, rec, count, 84)["v"].astype(np.float64)
+    text = data.decode("ascii", errors="strict")
+    if not text.lstrip().startswith("solid"):
+        raise ValueError(f"{path}: neither a binary nor an ASCII STL file")
+    verts = [line.split()[1:4] for line in text.splitlines() if line.strip().startswith("vertex")]
+    if not verts or len(verts) % 3:
+        raise ValueError(f"{path}: ASCII STL without whole triangles")
+    return np.array(verts, dtype=np.float64).reshape(-1, 3, 3)
+
+
+@cache
+def mesh_vertices(name: str) -> np.ndarray:
+    """Unique vertices ``(V, 3)`` of collision mesh ``name`` (one of :data:`MESH_NAMES`), in its
+    ``ur_description`` link frame (metres)."""
+    if name not in MESH_NAMES:
+        raise ValueError(f"no UR5 collision mesh {name!r}; the meshes are {MESH_NAMES}")
+    tri = read_stl(asset_dir() / "meshes" / f"{name}.stl")
+    return np.unique(tri.reshape(-1, 3).round(9), axis=0)
+
+
+# --------------------------------------------------------------------------------------------
+# Frames
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _transform(xyz, rpy) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = _rpy_matrix(rpy)
+    t[:3, 3] = xyz
+    return t
+
+
+def _axis_rotation(axis, angle: float) -> np.ndarray:
+    x, y, z = axis
+    c, s, v = math.cos(angle), math.sin(angle), 1 - math.cos(angle)
+    t = np.eye(4)
+    t[:3, :3] = [[c + x * x * v, x * y * v - z * s, x * z * v + y * s],
+                 [y * x * v + z * s, c + y * y * v, y * z * v - x * s],
+                 [z * x * v - y * s, z * y * v + x * s, c + z * z * v]]
+    return t
+
+
+BASE_LINK_IN_KIT = _transform((0.0, 0.0, 0.0), (0.0, 0.0, math.pi))
+"""``(4, 4)`` pose of ``ur_description``'s ``base_link`` in the kit's base frame (DH base)."""
+
+
+def mesh_link_frames(q: np.ndarray) -> np.ndarray:
+    """Frames ``(7, 4, 4)`` of ``base_link .. wrist_3_link`` in the kit's base frame, for one
+    configuration ``q`` ``(6,)`` (radians), by ``ur_description``'s own joint chain."""
+    frames = [BASE_LINK_IN_KIT]
+    for k, (xyz, rpy, axis) in enumerate(_JOINTS):
+        frames.append(frames[-1] @ _transform(xyz, rpy) @ _axis_rotation(axis, float(q[k])))
+    return np.stack(frames)
+
+
+def flange_frame(q: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` flange (tool0) of ``ur_description``'s chain in the kit's base frame."""
+    return mesh_link_frames(q)[6] @ _transform(*_FLANGE_IN_WRIST3)
+
+
+@cache
+def mesh_to_kit() -> np.ndarray:
+    """``(7, 4, 4)``: each mesh link's frame in its kit link's frame (:data:`MESH_LINKS`); constant
+    in q because both chains turn the same joints (tested at random configurations)."""
+    from dgmap import kinematics
+
+    q = ur5.HOME
+    kit = kinematics.link_frames(q)
+    mesh = mesh_link_frames(q)
+    return np.stack([np.linalg.inv(kit[k]) @ mesh[m] for m, k in enumerate(MESH_LINKS)])
+
+
+def kit_frame_vertices() -> list[np.ndarray]:
+    """Each mesh's vertices ``(V, 3)`` in the frame of its kit link: what the capsules must cover."""
+    out = []
+    for m, name in enumerate(MESH_NAMES):
+        v = mesh_vertices(name)
+        t = mesh_to_kit()[m]
+        out.append(v @ t[:3, :3].T + t[:3, 3])
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The mesh URDF
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{x:.12g}" for x in v)
+
+
+def pieces(mesh: str) -> list[Path]:
+    """The convex pieces of collision mesh ``mesh`` (``pieces/<mesh>_<k>.stl``, one per capsule
+    of its link, written by ``tools/fit_capsules.py --write``)."""
+    return sorted((asset_dir() / "pieces").glob(f"{mesh}_*.stl"))
+
+
+def mesh_urdf_text() -> str:
+    """The real UR5 for PyBullet: ur_description's chain, its collision meshes as the fit's pieces
+    (paths relative to the URDF), the kit's joint limits and masses, and the kit's tool capsule.
+
+    PyBullet collides a mesh on a moving body as the convex hull of its vertices, so one hull per
+    link would make L-shaped links (a tube between two housings) much fatter than the real arm;
+    one hull per piece follows the mesh closely, and every piece lies inside its capsule.
+
+    Its root is ``base_link`` (turned by pi from the kit's base): load it with the kit's base
+    pose composed with :data:`BASE_LINK_IN_KIT` (:func:`dgmap.sim.mesh_base_pose`)."""
+    tool = next(c for c in ur5.CAPSULES if c.link == ur5.FLANGE_LINK)
+    out = ['<?xml version="1.0"?>',
+           "<!-- Generated by dgmap.ur5_mesh.mesh_urdf_text(); do not edit. Meshes: ROS",
+           "     ur_description (BSD), see LICENSE beside this file. -->",
+           '<robot name="ur5_meshes">']
+    for k, (link, mesh) in enumerate(zip(LINK_NAMES, MESH_NAMES)):
+        mass = ur5.LINK_MASSES[k]
+        out.append(f'  <link name="{link}"><inertial><origin xyz="0 0 0" rpy="0 0 0"/>'
+                   f'<mass value="{mass}"/><inertia ixx="{0.01 * mass:.6g}" ixy="0" ixz="0" '
+                   f'iyy="{0.01 * mass:.6g}" iyz="0" izz="{0.01 * mass:.6g}"/></inertial>'
+                   + "".join(f'<collision><geometry><mesh filename="pieces/{p.name}"/></geometry>'
+                             '</collision>' for p in pieces(mesh))
+                   + f'<visual><geometry><mesh filename="meshes/{mesh}.stl"/></geometry></visual>'
+                   '</link>')
+    for k, (xyz, rpy, axis) in enumerate(_JOINTS):
+        lim = ur5.JOINT_LIMITS[k]
+        out.append(f'  <joint name="{ur5.JOINT_NAMES[k]}_joint" type="revolute">'
+                   f'<parent link="{LINK_NAMES[k]}"/><child link="{LINK_NAMES[k + 1]}"/>'
+                   f'<origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><axis xyz="{_fmt(axis)}"/>'
+                   f'<limit lower="{-lim:.12g}" upper="{lim:.12g}" effort="{ur5.EFFORT_LIMITS[k]}" '
+                   f'velocity="{ur5.VELOCITY_LIMITS[k]}"/></joint>')
+    a, b = np.array(tool.a), np.array(tool.b)
+    shape = f'<capsule radius="{tool.radius}" length="{np.linalg.norm(b - a):.12g}"/>'
+    origin = f'<origin xyz="{_fmt((a + b) / 2)}" rpy="0 0 0"/>'
+    out.append(f'  <link name="tool"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/>'
+               '<inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>'
+               f'<collision>{origin}<geometry>{shape}</geometry></collision>'
+               f'<visual>{origin}<geometry>{shape}</geometry></visual></link>')
+    xyz, rpy = _FLANGE_IN_WRIST3
+    out.append(f'  <joint name="tool_joint" type="fixed"><parent link="wrist_3_link"/>'
+               f'<child link="tool"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/></joint>')
+    out.append("</robot>")
+    return "\n".join(out) + "\n"

@@ -1,0 +1,118 @@
+"""The capsules against the real UR5: ur_description's collision meshes, placed by PyBullet."""
+
+import numpy as np
+import pybullet as pb
+import pytest
+from conftest import random_base_poses
+
+from dgmap import collision, kinematics, sim, ur5, ur5_mesh
+
+
+def _link_frames_from_pybullet(scene, arm: int) -> np.ndarray:
+    """``(7, 4, 4)`` world frames of the mesh URDF's links base_link .. wrist_3_link."""
+    body, c = scene.arms[arm], scene.client
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+    poses = [np.array([*pos, *orn])]
+    for k in range(6):
+        s = pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=c)
+        poses.append(np.array([*s[4], *s[5]]))
+    return kinematics.pose_to_matrix(np.stack(poses))
+
+
+def test_the_mesh_chain_carries_the_dh_flange_at_every_configuration(rng):
+    for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (200, 6)):
+        np.testing.assert_allclose(ur5_mesh.flange_frame(q), kinematics.link_frames(q)[ur5.FLANGE_LINK],
+                                   atol=1e-11)
+        kit = kinematics.link_frames(q)
+        mesh = ur5_mesh.mesh_link_frames(q)
+        for m, k in enumerate(ur5_mesh.MESH_LINKS):
+            np.testing.assert_allclose(np.linalg.inv(kit[k]) @ mesh[m], ur5_mesh.mesh_to_kit()[m],
+                                       atol=1e-11)
+
+
+def test_pybullet_places_the_mesh_urdf_where_the_kit_places_its_arm(rng):
+    bases = random_base_poses(rng, 2)
+    with sim.BulletScene(bases, model="meshes") as scene:
+        for q in rng.uniform(-np.pi, np.pi, (20, 2, 6)):
+            scene.set_configs(q)
+            for i in range(2):
+                ours = kinematics.link_frames(q[i], bases[i])[list(ur5_mesh.MESH_LINKS)] @ ur5_mesh.mesh_to_kit()
+                np.testing.assert_allclose(_link_frames_from_pybullet(scene, i), ours, atol=1e-6)
+
+
+def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configurations(rng):
+    """Vertices placed by PyBullet's own forward kinematics of the mesh URDF; capsules by ours."""
+    bases = random_base_poses(rng, 1)
+    worst = -np.inf
+    with sim.BulletScene(bases, model="meshes") as scene:
+        for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (50, 1, 6)):
+            scene.set_configs(q)
+            frames = _link_frames_from_pybullet(scene, 0)
+            segs = collision.arm_segments(q[0], bases[0])
+            for m, name in enumerate(ur5_mesh.MESH_NAMES):
+                v = ur5_mesh.mesh_vertices(name)
+                world = v @ frames[m, :3, :3].T + frames[m, :3, 3]
+                caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5_mesh.MESH_LINKS[m])
+                outside = np.min([_point_segment(world, *segs[c]) - ur5.CAPSULE_RADII[c]
+                                  for c in caps], axis=0)
+                worst = max(worst, outside.max())
+    assert worst <= 0.0, f"a mesh vertex lies {worst * 1000:.2f} mm outside every capsule of its link"
+
+
+def _point_segment(p, a, b):
+    ab = b - a
+    t = np.clip((p - a) @ ab / (ab @ ab), 0, 1)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=-1)
+
+
+def test_every_piece_lies_inside_its_capsule_and_the_pieces_make_up_the_mesh():
+    tri = {name: ur5_mesh.read_stl(ur5_mesh.asset_dir() / "meshes" / f"{name}.stl")
+           for name in ur5_mesh.MESH_NAMES}
+    for m, name in enumerate(ur5_mesh.MESH_NAMES):
+        pieces = ur5_mesh.pieces(name)
+        caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5_mesh.MESH_LINKS[m])
+        assert len(pieces) == len(caps)
+        parts = [ur5_mesh.read_stl(p) for p in pieces]
+        assert sum(len(p) for p in parts) == len(tri[name])
+        t = ur5_mesh.mesh_to_kit()[m]
+        for part, c in zip(parts, caps):
+            v = part.reshape(-1, 3) @ t[:3, :3].T + t[:3, 3]
+            assert (_point_segment(v, ur5.CAPSULE_A[c], ur5.CAPSULE_B[c]) <= ur5.CAPSULE_RADII[c]).all()
+
+
+def test_the_committed_mesh_urdf_is_the_generated_one():
+    with open(ur5_mesh.mesh_urdf_path()) as f:
+        assert f.read() == ur5_mesh.mesh_urdf_text()
+
+
+def test_self_collision_pairs_follow_the_srdf():
+    off = ur5.srdf_disabled_pairs()
+    assert (1, 2) in off and (3, 5) in off and (0, 3) not in off
+    assert not off & set(ur5.SELF_LINK_PAIRS)
+    mesh_links = set(ur5_mesh.MESH_LINKS)
+    enabled = {(a, b) for a in mesh_links for b in mesh_links if a < b} - off
+    assert enabled <= set(ur5.SELF_LINK_PAIRS)
+
+
+@pytest.mark.parametrize("n_arms", [2, 3])
+def test_the_mesh_reference_never_finds_a_contact_the_capsules_missed(rng, n_arms):
+    """On many random states near contact, the capsules' distances are never above the meshes'
+    (so capsules free implies meshes free), and states with a mesh contact are capsule contacts."""
+    mesh_hits = capsule_hits = 0
+    for _ in range(10):
+        bases = random_base_poses(rng, n_arms, spread=0.45)
+        qs = ur5.HOME + rng.uniform(-1.5, 1.5, (60, n_arms, 6))
+        segs = collision.arm_segments(qs, bases)
+        with sim.PyBulletChecker(bases, model="meshes") as mesh:
+            for q, seg in zip(qs, segs):
+                cs, cg, ca = collision.state_distances(seg)
+                ms, mg, ma = mesh.distances(q, horizon=0.05)
+                for ours, theirs in ((cs, ms), (cg, mg), (ca, ma)):
+                    near = np.isfinite(theirs)
+                    assert (ours[near] <= theirs[near] + 1e-6).all()
+                mesh_hit = mesh.in_collision(q)
+                capsule_hit = collision.first_collision(seg[:, None]) is not None
+                assert capsule_hit or not mesh_hit
+                mesh_hits += mesh_hit
+                capsule_hits += capsule_hit
+    assert mesh_hits > 20  # the states do reach contact

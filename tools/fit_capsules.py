@@ -1,0 +1,198 @@
+"""Fit the kit's capsules to the real UR5's collision meshes (ROS ur_description).
+
+    python tools/fit_capsules.py            # fit, print the table and the coverage report
+    python tools/fit_capsules.py --write    # also write the mesh pieces and the mesh URDF
+
+Each link's mesh is split into as many pieces as it gets capsules (``PLAN`` below: a start
+segment per capsule, in the kit link's frame). Triangles, not vertices, are assigned: a
+triangle belongs to the capsule that covers its three corners with the least radius, so every
+triangle lies inside its capsule (a capsule is convex) and so does the convex hull of each piece.
+The fit alternates between assigning triangles and, per capsule, the smallest-volume capsule
+around its triangles' corners (Nelder-Mead over the two end points; the radius is the largest
+corner distance to the segment, plus ``PAD``). The result is printed as the Python table of
+``dgmap/ur5.py``; ``--write`` writes each piece as an STL beside the meshes
+(``dgmap/assets/ur5_description/pieces/``) and the mesh URDF that loads them in PyBullet (one
+convex collision shape per piece, as PyBullet makes of any mesh on a moving body).
+
+Deterministic: no randomness; the same meshes give the same table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from dgmap import ur5, ur5_mesh  # noqa: E402
+
+PAD = 0.001
+"""Metres added to every fitted radius: room for PyBullet's convex-shape margin and rounding."""
+
+# Per mesh: (capsule name, start segment a, b in the kit link's frame). Three pieces where a link
+# is a tube between two joint housings at right angles to it (one capsule around such an L or U
+# shape would be ~1.5x wider than the tube), two where a link holds two joint housings at right
+# angles (shoulder, wrists 1-2: radii 63-65 and 40 mm instead of 83 and 57 for one capsule).
+D1, A2, A3 = ur5.D1, ur5.A2, ur5.A3
+PLAN = {
+    "base": [("base", (0, 0, 0.0), (0, 0.04, 0.0))],
+    "shoulder": [("shoulder", (0, 0, 0.03), (0, 0, 0.1)),
+                 ("shoulder_lift", (0, -0.05, D1), (0, 0.05, D1))],
+    "upperarm": [("shoulder_housing", (0, 0, 0.08), (0, 0, 0.19)),
+                 ("upper_arm", (-0.05, 0, 0.136), (A2 + 0.05, 0, 0.136)),
+                 ("elbow_housing", (A2, 0, 0.08), (A2, 0, 0.19))],
+    "forearm": [("elbow", (0, 0, -0.03), (0, 0, 0.06)),
+                ("forearm", (-0.05, 0, 0.016), (A3 + 0.03, 0, 0.016)),
+                ("forearm_wrist", (A3, 0, -0.02), (A3, 0, 0.05))],
+    "wrist1": [("wrist_1", (0, 0, 0.07), (0, 0, 0.14)),
+               ("wrist_1_housing", (0, -0.04, 0.109), (0, 0.05, 0.109))],
+    "wrist2": [("wrist_2", (0, 0, 0.06), (0, 0, 0.12)),
+               ("wrist_2_housing", (0, -0.05, 0.0946), (0, 0.04, 0.0946))],
+    "wrist3": [("wrist_3", (0, 0, 0.05), (0, 0, 0.075))],
+}
+
+
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances ``(...)`` of points ``p`` ``(..., 3)`` to the segment a-b."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def capsule_volume(a, b, r) -> float:
+    return float(np.pi * r * r * np.linalg.norm(b - a) + 4.0 / 3.0 * np.pi * r ** 3)
+
+
+def nelder_mead(f, x0: np.ndarray, step: float, iters: int = 1500) -> np.ndarray:
+    """Minimise ``f`` from ``x0`` (standard coefficients 1, 2, 0.5, 0.5)."""
+    n = len(x0)
+    simplex = np.vstack([x0] + [x0 + step * e for e in np.eye(n)])
+    values = np.array([f(x) for x in simplex])
+    for _ in range(iters):
+        order = np.argsort(values)
+        simplex, values = simplex[order], values[order]
+        centre = simplex[:-1].mean(0)
+        xr = centre + (centre - simplex[-1])
+        fr = f(xr)
+        if fr < values[0]:
+            xe = centre + 2 * (centre - simplex[-1])
+            fe = f(xe)
+            simplex[-1], values[-1] = (xe, fe) if fe < fr else (xr, fr)
+        elif fr < values[-2]:
+            simplex[-1], values[-1] = xr, fr
+        else:
+            xc = centre + 0.5 * (simplex[-1] - centre)
+            fc = f(xc)
+            if fc < values[-1]:
+                simplex[-1], values[-1] = xc, fc
+            else:
+                simplex[1:] = simplex[0] + 0.5 * (simplex[1:] - simplex[0])
+                values[1:] = [f(x) for x in simplex[1:]]
+        if np.ptp(values) < 1e-12:
+            break
+    return simplex[np.argmin(values)]
+
+
+def fit_capsule(points: np.ndarray, a0, b0) -> tuple[np.ndarray, np.ndarray, float]:
+    """Smallest-volume capsule (a, b, r) holding ``points`` ``(P, 3)``, from segment a0-b0."""
+    def volume(x):
+        a, b = x[:3], x[3:]
+        return capsule_volume(a, b, point_segment_distance(points, a, b).max())
+
+    x = np.concatenate([a0, b0]).astype(np.float64)
+    for step in (0.02, 0.005, 0.001):  # restarts shake Nelder-Mead out of a collapsed simplex
+        x = nelder_mead(volume, x, step)
+    a, b = x[:3], x[3:]
+    return a, b, float(point_segment_distance(points, a, b).max())
+
+
+def fit_link(triangles: np.ndarray, plan) -> tuple[list, np.ndarray]:
+    """Capsules ``[(name, a, b, r)]`` and each triangle's capsule ``(F,)`` for one mesh."""
+    segs = [(np.array(a, float), np.array(b, float)) for _, a, b in plan]
+    corners = triangles  # (F, 3, 3)
+    if len(plan) == 1:
+        a, b, r = fit_capsule(corners.reshape(-1, 3), *segs[0])
+        return [(plan[0][0], a, b, r)], np.zeros(len(triangles), np.int64)
+    radii = np.zeros(len(plan))
+    owner = None
+    for _ in range(8):
+        # A triangle's need from a capsule: the radius that would take in all three corners.
+        need = np.stack([point_segment_distance(corners, a, b).max(-1) for a, b in segs], -1)
+        new_owner = np.argmin(need - radii, -1)
+        if owner is not None and np.array_equal(owner, new_owner):
+            break
+        owner = new_owner
+        fitted = []
+        for k, (a, b) in enumerate(segs):
+            pts = corners[owner == k].reshape(-1, 3)
+            fitted.append(fit_capsule(pts, a, b) if len(pts) else (a, b, 0.0))
+        segs = [(a, b) for a, b, _ in fitted]
+        radii = np.array([r for _, _, r in fitted])
+    # The final assignment defines the pieces; each capsule is refitted to hold exactly its own.
+    out = []
+    for k, (name, _, _) in enumerate(plan):
+        pts = corners[owner == k].reshape(-1, 3)
+        a, b, r = fit_capsule(pts, *segs[k])
+        out.append((name, a, b, r))
+    return out, owner
+
+
+def kit_frame_triangles() -> list[np.ndarray]:
+    """Each mesh's triangles ``(F, 3, 3)`` in its kit link's frame."""
+    out = []
+    for m, name in enumerate(ur5_mesh.MESH_NAMES):
+        tri = ur5_mesh.read_stl(ur5_mesh.asset_dir() / "meshes" / f"{name}.stl")
+        t = ur5_mesh.mesh_to_kit()[m]
+        out.append(tri @ t[:3, :3].T + t[:3, 3])
+    return out
+
+
+def write_stl(path: Path, triangles: np.ndarray) -> None:
+    """Binary STL of triangles ``(F, 3, 3)``; normals from the corners' order."""
+    tri = np.asarray(triangles, np.float32)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    rec = np.zeros(len(tri), np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")]))
+    rec["n"], rec["v"] = n, tri
+    header = b"dgmap mesh piece (ur_description, BSD)".ljust(80, b" ")
+    path.write_bytes(header + len(tri).to_bytes(4, "little") + rec.tobytes())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true", help="write the pieces and the mesh URDF")
+    args = ap.parse_args(argv)
+    rows, pieces = [], {}
+    for m, (name, tri) in enumerate(zip(ur5_mesh.MESH_NAMES, kit_frame_triangles())):
+        caps, owner = fit_link(tri, PLAN[name])
+        link = ur5_mesh.MESH_LINKS[m]
+        # Pieces are stored in the mesh's own frame, as the URDF's meshes are.
+        raw = ur5_mesh.read_stl(ur5_mesh.asset_dir() / "meshes" / f"{name}.stl")
+        for k, (cname, a, b, r) in enumerate(caps):
+            rows.append((cname, link, a, b, r + PAD))
+            pieces[f"{name}_{k}"] = raw[owner == k]
+            print(f"{cname:17s} link {link}  triangles {int((owner == k).sum()):4d}  "
+                  f"radius {r * 1000:6.1f} mm  length {np.linalg.norm(b - a) * 1000:6.1f} mm  "
+                  f"volume {capsule_volume(a, b, r) * 1e6:7.0f} cm^3")
+    print("\n# Fitted by tools/fit_capsules.py to ur_description's UR5 collision meshes "
+          f"(radii include a {PAD * 1000:.0f} mm pad).")
+    for cname, link, a, b, r in rows:
+        fa = ", ".join(f"{x:.4f}" for x in a)
+        fb = ", ".join(f"{x:.4f}" for x in b)
+        print(f'    Capsule("{cname}", {link}, ({fa}), ({fb}), {np.ceil(r * 1e4) / 1e4:.4f}),')
+    if args.write:
+        out = ur5_mesh.asset_dir() / "pieces"
+        out.mkdir(exist_ok=True)
+        for old in out.glob("*.stl"):
+            old.unlink()
+        for key, tri in pieces.items():
+            write_stl(out / f"{key}.stl", tri)
+        print(f"wrote {len(pieces)} pieces into {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
