@@ -7,7 +7,9 @@ delta action (tanh, scaled by the world's clip bound). Every element is a 2-fram
 the kit's goal layout (``2 x 63``). Ha et al. train it with SAC over hundreds of millions of
 steps; here it is trained by behaviour cloning on the expert data (LD: single- and dual-arm
 demonstrations, ED: the 3-4 arm ones too), so these are *stand-ins* for the paper's baselines,
-not their reproduction. One action per call, executed one step at a time.
+not their reproduction. One action per call, executed one step at a time. The checkpoint records
+the observation quaternions' sign it was trained with (``BCConfig.quat_convention``; none: the
+legacy w >= 0 one, as for the shipped ``checkpoints/``), and the policy re-signs its input to it.
 
 **birrt-centralized.** RRT-Connect in the joint space of all arms (the expert of
 :mod:`dgmap.expert`) under an iteration cap, executed open-loop.
@@ -45,10 +47,15 @@ class BCConfig:
     batch_size: int = 512
     lr: float = 1e-3
     seed: int = 0
+    quat_convention: str = observation.CONVENTION
+    """Sign of the observation's quaternions the policy was trained with."""
 
     def __post_init__(self):
         if self.model not in ("baseline-ld", "baseline-ed"):
             raise ValueError(f"unknown baseline {self.model!r}: expected baseline-ld or baseline-ed")
+        if self.quat_convention not in observation.QUAT_CONVENTIONS:
+            raise ValueError(f"unknown quaternion convention {self.quat_convention!r}: expected "
+                             f"one of {observation.QUAT_CONVENTIONS}")
 
 
 def bc_profile(name: str, model: str) -> BCConfig:
@@ -76,7 +83,10 @@ class LSTMPolicy(nn.Module):
         self.register_buffer("std", torch.ones(ELEMENT) if std is None else torch.as_tensor(std))
 
     def forward(self, seq: torch.Tensor) -> torch.Tensor:
-        """seq ``(B, L, ELEMENT)``, ego last -> actions ``(B, 6)`` in radians."""
+        """seq ``(B, L, ELEMENT)``, ego last, in the kit's quaternion convention -> actions
+        ``(B, 6)`` in radians."""
+        if self.config.quat_convention != observation.CONVENTION:
+            seq = observation.to_convention(seq, "goal", self.config.quat_convention)
         out, _ = self.lstm((seq - self.mean) / self.std)
         return self.head(out[:, -1]) * self.delta_max
 
@@ -93,14 +103,19 @@ def _with_history(frames: np.ndarray, starts: np.ndarray) -> np.ndarray:
 
 def sequences(data: Dataset) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """Training sequences grouped by length: ``{L: (seq (M, L, ELEMENT), action (M, 6))}``,
-    only at expert steps (recovery lead-ins are not labels)."""
+    only at expert steps (recovery lead-ins are not labels), in the kit's quaternion convention
+    (a dataset collected before it holds w >= 0 quaternions)."""
     d = data.data
     starts = np.array([s.start for s in data.stream_slices()])
-    ego = _with_history(np.concatenate([d["obs"], d["goal_delta"]], -1), starts)
+
+    def frames(obs, goal_delta):
+        return observation.to_convention(np.concatenate([obs, goal_delta], -1), "goal")
+
+    ego = _with_history(frames(d["obs"], d["goal_delta"]), starts)
     keep = d["expert"].astype(bool)
     if "others_obs" not in d:
         return {1: (ego[keep][:, None].astype(np.float32), d["action"][keep].astype(np.float32))}
-    others = _with_history(np.concatenate([d["others_obs"], d["others_goal_delta"]], -1), starts)
+    others = _with_history(frames(d["others_obs"], d["others_goal_delta"]), starts)
     real = ~np.isnan(others[..., 0])                                    # (S, K)
     dist = np.where(real, np.linalg.norm(others[..., W + BASE_POS.start:W + BASE_POS.stop], axis=-1),
                     -np.inf)
@@ -180,7 +195,9 @@ def load_bc(path: str | Path) -> LSTMPolicy:
         raise DgmapError(f"{path}: no baseline checkpoint")
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
-        policy = LSTMPolicy(BCConfig(**blob["config"]), blob["delta_max"])
+        # written before the convention was recorded: trained on w >= 0 quaternions
+        config = {"quat_convention": observation.LEGACY_CONVENTION, **blob["config"]}
+        policy = LSTMPolicy(BCConfig(**config), blob["delta_max"])
         policy.load_state_dict(blob["state"])
     except (KeyError, TypeError, RuntimeError, ValueError) as e:
         raise DgmapError(f"{path}: not a baseline checkpoint ({str(e)[:200]})") from None

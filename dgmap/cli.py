@@ -79,7 +79,8 @@ def _cmd_train(args) -> int:
 
         cfg = baselines.bc_profile(args.profile, args.model)
         overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
-                                       ("seed", args.seed)) if v is not None}
+                                       ("seed", args.seed), ("quat_convention", args.quat_convention))
+                     if v is not None}
         log = baselines.train_bc(args.data, args.out, replace(cfg, **overrides),
                                  progress=not args.quiet)
         if not args.quiet:
@@ -89,8 +90,10 @@ def _cmd_train(args) -> int:
     cfg = train.profile(args.profile, args.model)
     overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("seed", args.seed)) if v is not None}
-    if args.layout is not None:
-        overrides["model"] = replace(cfg.model, layout=args.layout)
+    model = {k: v for k, v in (("layout", args.layout), ("quat_convention", args.quat_convention))
+             if v is not None}
+    if model:
+        overrides["model"] = replace(cfg.model, **model)
     if overrides:
         cfg = replace(cfg, **overrides)
     history = train.train(args.data, args.out, cfg, progress=not args.quiet, epochs=args.epochs)
@@ -173,6 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="checkpoint path (.safetensors; baselines .pt)")
     p.add_argument("--layout", choices=["paper", "goal"], default=None,
                    help="observation layout (default: the profile's)")
+    from dgmap.observation import CONVENTION, QUAT_CONVENTIONS
+
+    p.add_argument("--quat-convention", choices=QUAT_CONVENTIONS, default=None,
+                   help=f"sign of the observation's quaternions (default {CONVENTION}; "
+                        "w-positive: the kit's first, that of the shipped checkpoints)")
     p.add_argument("--steps", type=_positive_int, default=None)
     p.add_argument("--epochs", type=float, default=None, help="instead of --steps")
     p.add_argument("--batch-size", type=_positive_int, default=None)

@@ -460,7 +460,7 @@ def _merge(out: Path, done: dict[int, dict], episodes: int, cfg: CollectConfig) 
         meta_out[k] = arr.astype(np.int64) if k in ("source", "ego", "n_arms", "variant") else arr
     attrs = {"dgmap_dataset": 1, "kind": cfg.kind, "episodes": episodes,
              "settings": cfg.settings(), "variants": list(dataset.VARIANTS),
-             "layout": "see dgmap/dataset.py"}
+             "layout": "see dgmap/dataset.py", "quat_convention": observation.CONVENTION}
     return dataset.write_dataset(out / "dataset.zarr", data_out, meta_out, attrs)
 
 

@@ -13,6 +13,10 @@ model with *trailing* timestep spacing (10 of 100 steps start at t = 99, not 90)
 Normalisation: observations min-max to [-1, 1] per dimension, fitted on the training data
 (dimensions that never change map to 0); actions divided by the world's per-step clip bound
 ``delta_max`` (so every motion the world allows is representable, DESIGN.md section 8).
+
+Quaternion sign: a model sees its observations' quaternions in the convention it was trained
+with (``ModelConfig.quat_convention``, see :mod:`dgmap.observation`). Observations come in the
+kit's :data:`dgmap.observation.CONVENTION`; a model of another convention re-signs them first.
 """
 
 from __future__ import annotations
@@ -42,11 +46,17 @@ class ModelConfig:
     obs_frames: int = 2
     diffusion_steps: int = 100
     action_dim: int = 6
+    quat_convention: str = observation.CONVENTION
+    """Sign of the observation's quaternions the model was trained with (a checkpoint that
+    records none: :data:`dgmap.observation.LEGACY_CONVENTION`)."""
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise ValueError(f"unknown model {self.model!r}: expected one of {MODELS}")
         observation.frame_width(self.layout)
+        if self.quat_convention not in observation.QUAT_CONVENTIONS:
+            raise ValueError(f"unknown quaternion convention {self.quat_convention!r}: expected "
+                             f"one of {observation.QUAT_CONVENTIONS}")
         if self.horizon % 4:
             raise ValueError(f"horizon must be divisible by 4 (two downsamplings), got {self.horizon}")
         if len(self.down_dims) != 3:
@@ -99,12 +109,22 @@ class DiffusionPolicy(nn.Module):
 
     # -- normalisation ---------------------------------------------------------------------
 
+    def in_convention(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations of the kit's convention re-signed to the model's (a no-op for a model
+        trained with the kit's own)."""
+        if self.config.quat_convention == observation.CONVENTION:
+            return obs
+        return observation.to_convention(obs, self.config.layout, self.config.quat_convention)
+
     def fit_normaliser(self, obs: torch.Tensor) -> None:
         """Min and max of every observation dimension of ``obs`` ``(N, cond_dim)``."""
+        obs = self.in_convention(obs)
         self.obs_min.copy_(obs.min(0).values)
         self.obs_max.copy_(obs.max(0).values)
 
     def normalise_obs(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs`` ``(B, cond_dim)`` in the kit's convention -> the network's condition."""
+        obs = self.in_convention(obs)
         span = self.obs_max - self.obs_min
         safe = torch.where(span > 1e-6, span, torch.ones_like(span))
         out = 2 * (obs - self.obs_min) / safe - 1

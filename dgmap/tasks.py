@@ -410,6 +410,33 @@ if __name__ == "__main__":
             lo, mid, hi = np.percentile(steps, [10, 50, 90])
             print(f"{n} arms {bucket}: straight reach at {step} rad/step takes {mid:.0f} steps "
                   f"(10%-90%: {lo:.0f}-{hi:.0f}) over {len(steps)} arms")
+    if "--quat-boundary" in sys.argv:
+        from dgmap import observation
+
+        # How close the observation's target quaternions come to each sign convention's boundary
+        # (dgmap/observation.py), on the cpu test task set (34 per cell, seed 0).
+        margins: dict[str, list] = {}
+        for n in range(3, 9):
+            for bucket in BUCKETS:
+                for t in generate_tasks(n, bucket, 34, seed=0, split="test"):
+                    f = observation.all_frames(t.goal_config, t.base_poses, t.target_eff_poses)
+                    own, other = np.eye(n, dtype=bool), ~np.eye(n, dtype=bool)
+                    tq, bq = f[..., observation.TARGET_QUAT], f[..., observation.BASE_QUAT]
+                    ref = kinematics.quat_multiply(bq, observation.HOME_EE_QUAT)
+                    for key, value in (
+                            ("own target, w-positive: |w|", np.abs(tq[own][:, 3])),
+                            ("own target, home-hemisphere: |<q, q_home>|", np.abs((tq[own] * ref[own]).sum(-1))),
+                            ("neighbour target, w-positive: |w|", np.abs(tq[other][:, 3])),
+                            ("neighbour target, home-hemisphere: |<q, b q_home>|",
+                             np.abs((tq[other] * ref[other]).sum(-1))),
+                            ("neighbour target, q_home's own hemisphere: |<q, q_home>|",
+                             np.abs(tq[other] @ observation.HOME_EE_QUAT)),
+                            ("neighbour base (w >= 0 in both): |w|", np.abs(bq[other][:, 3]))):
+                        margins.setdefault(key, []).append(value)
+        for key, parts in margins.items():
+            m = np.concatenate(parts)
+            print(f"{key:58s} within 0.1 of the boundary: {np.mean(m < 0.1):6.1%} of {len(m)} "
+                  f"(smallest {m.min():.3f})")
     if "--calibrate" in sys.argv:
         for key, (s, r) in calibrate_step_scales().items():
             print(f"    {key}: {s},  # acceptance {r:.3f}")

@@ -7,7 +7,10 @@ else on the CPU with all its cores.
 
 Checkpoints are safetensors files; their metadata holds the model config, ``delta_max``, the
 dataset's manifest id and sha256, the git revision and the kit's checkpoint version, and loading
-checks them and names what does not match.
+checks them and names what does not match. The config's ``quat_convention`` is the observation
+quaternions' sign the model was trained with; a checkpoint written before it existed (the shipped
+``checkpoints/``) loads as :data:`dgmap.observation.LEGACY_CONVENTION`, so it keeps seeing what
+it was trained on.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import numpy as np
 import torch
 
 from dgmap import dataset as ds
+from dgmap import observation
 from dgmap.diffusion import DiffusionPolicy, ModelConfig
 from dgmap.errors import DgmapError
 from dgmap.windows import Windows, split_streams
@@ -83,6 +87,12 @@ def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
     return max(1, int(math.ceil(epochs * windows / batch_size)))
 
 
+def _observations(windows: Windows, idx: np.ndarray) -> np.ndarray:
+    """Windows' observations in the kit's quaternion convention: a dataset collected before it
+    holds w >= 0 quaternions (the model then re-signs them to its own, see DiffusionPolicy)."""
+    return observation.to_convention(windows.obs(idx), windows.config.layout)
+
+
 def device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
@@ -116,7 +126,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
     dev = device()
     policy = DiffusionPolicy(config.model, delta_max).to(dev)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
-    policy.fit_normaliser(torch.from_numpy(windows.obs(sample_idx)).to(dev))
+    policy.fit_normaliser(torch.from_numpy(_observations(windows, sample_idx)).to(dev))
     ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
@@ -130,7 +140,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
     t0 = time.perf_counter()
     for step in range(config.steps):
         idx = rng.integers(0, len(windows), config.batch_size)
-        obs = torch.from_numpy(windows.obs(idx)).to(dev)
+        obs = torch.from_numpy(_observations(windows, idx)).to(dev)
         act = torch.from_numpy(windows.actions(idx)).to(dev)
         loss = policy.compute_loss(obs, act)
         opt.zero_grad(set_to_none=True)
@@ -160,7 +170,7 @@ def validation_loss(policy: DiffusionPolicy, windows: Windows, n: int = 2048, se
     idx = rng.choice(len(windows), min(n, len(windows)), replace=False)
     dev = policy.delta_max.device
     g = torch.Generator(device=dev).manual_seed(seed)
-    obs = torch.from_numpy(windows.obs(idx)).to(dev)
+    obs = torch.from_numpy(_observations(windows, idx)).to(dev)
     act = torch.from_numpy(windows.actions(idx)).to(dev)
     return float(policy.compute_loss(obs, act, generator=g))
 
@@ -219,7 +229,11 @@ def load_checkpoint(path: str | Path, model: str | None = None, layout: str | No
                               f"kit reads version {CHECKPOINT_VERSION}")
     cfg = json.loads(meta["config"])
     cfg["down_dims"] = tuple(cfg["down_dims"])
-    config = ModelConfig(**cfg)
+    cfg.setdefault("quat_convention", observation.LEGACY_CONVENTION)  # written before it existed
+    try:
+        config = ModelConfig(**cfg)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: bad model config in the metadata ({e})") from None
     if model is not None and config.model != model:
         raise CheckpointError(f"{path}: a {config.model!r} model, but a {model!r} model is needed")
     if layout is not None and config.layout != layout:

@@ -189,3 +189,27 @@ def test_all_frames_equals_one_arm_observation_per_reference_and_arm(task_dir):
                 one = observation.arm_observation(q[i], world.base_poses[i], world.targets[i],
                                                   world.base_poses[r], world.goal_config[i], "goal")
                 assert np.allclose(allf[r, i], one, atol=1e-9)
+
+
+def test_a_baseline_checkpoint_records_its_quaternion_convention(task_dir, tmp_path):
+    """New baselines record the new convention; a .pt without it (the shipped ones) is the
+    legacy one and sees, from the kit's new observations, what it was trained on."""
+    from dgmap import observation
+    from dgmap.env import World
+
+    cfg = baselines.bc_profile("smoke", "baseline-ld")
+    assert cfg.quat_convention == observation.CONVENTION
+    path = baselines.save_bc(tmp_path / "new.pt", baselines.LSTMPolicy(cfg, 0.02))
+    assert baselines.load_bc(path).config.quat_convention == observation.CONVENTION
+    blob = torch.load(path, weights_only=True)
+    del blob["config"]["quat_convention"]
+    torch.save(blob, tmp_path / "old.pt")
+    old = baselines.load_bc(tmp_path / "old.pt")
+    assert old.config.quat_convention == observation.LEGACY_CONVENTION
+    task = tasks.load_tasks(task_dir)[-1]
+    with World(task) as world:
+        new = torch.from_numpy(baselines.BCPlanner(old).sequences(world))
+    legacy = observation.to_convention(new, "goal", observation.LEGACY_CONVENTION)
+    assert not torch.equal(new, legacy)
+    with torch.no_grad():
+        assert torch.equal(old(new), old(legacy))

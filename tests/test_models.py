@@ -1,5 +1,6 @@
 """The diffusion models: network shapes, training, sampling, EMA and checkpoints."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -184,3 +185,62 @@ def test_training_on_data_of_the_wrong_kind_or_an_empty_dataset_is_a_named_error
     with pytest.raises(dataset.DatasetError, match="no dataset"):
         tr.train(tmp_path / "nothing.zarr", tmp_path / "x.safetensors", tr.profile("smoke", "single"),
                  progress=False)
+
+
+def test_a_checkpoint_records_its_quaternion_convention(tmp_path):
+    from safetensors.torch import load_file, safe_open, save_file
+
+    from dgmap import observation
+
+    for conv in observation.QUAT_CONVENTIONS:
+        policy = DiffusionPolicy(ModelConfig(down_dims=SMALL, quat_convention=conv), delta_max=0.02)
+        path = tr.save_checkpoint(tmp_path / f"{conv}.safetensors", policy)
+        assert tr.load_checkpoint(path).config.quat_convention == conv
+    assert ModelConfig().quat_convention == observation.CONVENTION  # new models: the new one
+    # a checkpoint written before the field existed (the shipped ones) is the legacy convention
+    with safe_open(str(path), framework="pt") as f:
+        meta = f.metadata()
+    cfg = json.loads(meta["config"])
+    del cfg["quat_convention"]
+    save_file(load_file(str(path)), str(tmp_path / "old.safetensors"),
+              metadata={**meta, "config": json.dumps(cfg)})
+    old = tr.load_checkpoint(tmp_path / "old.safetensors")
+    assert old.config.quat_convention == observation.LEGACY_CONVENTION
+    with pytest.raises(ValueError, match="unknown quaternion convention"):
+        ModelConfig(quat_convention="w-negative")
+
+
+def test_a_shipped_checkpoint_sees_the_observations_it_was_trained_on():
+    """The shipped single-arm model (no convention recorded: w >= 0) gets the same condition and
+    samples from the kit's new-convention observations as from the legacy ones."""
+    from dgmap import observation, profiles, tasks
+    from dgmap.env import World
+
+    policy = tr.load_checkpoint(profiles.shipped_checkpoints() / "single_cpu.safetensors")
+    assert policy.config.quat_convention == observation.LEGACY_CONVENTION
+    task = next(tasks.generate_tasks(3, "medium", 1, seed=5))
+    with World(task) as world:
+        new = world.observe(policy.config.layout)
+    old = observation.to_convention(new, policy.config.layout, observation.LEGACY_CONVENTION)
+    assert not np.array_equal(new, old)  # this task's quaternions differ in sign
+    new, old = (torch.as_tensor(o, dtype=torch.float32) for o in (new, old))
+    assert torch.equal(policy.normalise_obs(new), policy.normalise_obs(old))
+    a, b = (policy.sample(o, steps=2, generator=torch.Generator().manual_seed(0)) for o in (new, old))
+    assert torch.equal(a, b)
+
+
+def test_training_records_the_new_convention_and_re_signs_legacy_data(tiny_single, tmp_path):
+    from dgmap import dataset, observation
+    from dgmap.windows import Windows
+
+    _, policy = _trained(tiny_single, tmp_path, 0.99, "new.safetensors")
+    assert policy.config.quat_convention == observation.CONVENTION
+    data = dataset.load_dataset(tiny_single)
+    assert data.attrs["quat_convention"] == observation.CONVENTION
+    # a dataset collected before the convention existed: w >= 0 quaternions
+    old = dataset.Dataset({**data.data, "obs": observation.to_convention(
+        data.data["obs"], "paper", observation.LEGACY_CONVENTION)}, data.meta, data.attrs)
+    assert not np.array_equal(old.data["obs"], data.data["obs"])
+    idx = np.arange(len(Windows(data, policy.config)))
+    np.testing.assert_array_equal(tr._observations(Windows(old, policy.config), idx),
+                                  Windows(data, policy.config).obs(idx))
