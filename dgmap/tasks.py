@@ -6,6 +6,13 @@ task with Ha et al.'s keys (``base_poses``, ``start_config``, ``goal_config``,
 ``target_eff_poses``, ``ur5_count``, ``difficulty``, ``id``) and nested ``[[xyz], [xyzw]]``
 poses; DG-MAP's spellings (``target_eef_poses``, ``arm_count``) load as they are.
 
+The goal of Ha et al.'s files: their generator (``create_task`` in environment/targetEnv.py)
+samples three configurations, ``start_config``, ``goal_config`` and ``start_goal_config``, and
+takes ``target_eff_poses`` from the last one; their ``goal_config`` is unrelated to the target.
+So a file's goal is, per arm, its ``start_goal_config`` or else its ``goal_config``, whichever
+reaches the target within the world's success tolerance (0.03 m, 0.1 rad); when some arm has
+neither, the file loads with a warning and no goal (the world finds goals by IK, seeded at home).
+
 Difficulty (Ha et al.): per base i, a 0.05 m grid over [x +- 0.85] x [y +- 0.85] x [0, 0.85);
 volume_i = grid points within 0.85 m of base i, intersection_i = those also within 0.85 m of
 another base; difficulty = max_i intersection_i / volume_i. Buckets: easy [0, 0.35],
@@ -183,6 +190,51 @@ def _array(raw: dict, key: str, shape: tuple[int, ...], path: str) -> np.ndarray
     return arr
 
 
+def _optional_configs(raw: dict, key: str, n: int, path: str) -> np.ndarray | None:
+    """``(n, 6)`` configurations of ``key``, NaN rows for arms given as null (Ha et al. write
+    ``start_goal_config`` as nulls for tasks that have none); None when absent or all null."""
+    value = raw.get(key)
+    if value is None or (isinstance(value, list) and all(v is None for v in value)):
+        return None
+    given = [v is not None for v in value] if isinstance(value, list) else None
+    if given is not None:
+        value = [v if v is not None else [0.0] * 6 for v in value]
+    arr = _array({key: value}, key, (n, 6), path)
+    if given is not None:
+        arr[~np.array(given)] = np.nan
+    return arr
+
+
+def _reaches(q: np.ndarray | None, base: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``(N,)`` whether each arm's configuration puts its EE at its target, within the world's
+    success tolerance (False for a missing configuration or a NaN row)."""
+    from dgmap.env import WorldConfig  # here: env imports this module
+
+    if q is None:
+        return np.zeros(len(base), dtype=bool)
+    tol = WorldConfig()
+    ee = kinematics.ee_pose(q, base)
+    pos = np.linalg.norm(ee[:, :3] - target[:, :3], axis=-1)
+    rot = kinematics.rotation_distance(ee[:, 3:], target[:, 3:])
+    return (pos <= tol.pos_tolerance) & (rot <= tol.rot_tolerance)
+
+
+def _goal_config(start_goal: np.ndarray | None, goal: np.ndarray | None, base: np.ndarray,
+                 target: np.ndarray, path: str) -> np.ndarray | None:
+    """Per arm the first of ``start_goal`` and ``goal`` that reaches the target; None (goals by
+    IK) with a warning naming ``path`` when some arm has neither."""
+    by_start_goal, by_goal = _reaches(start_goal, base, target), _reaches(goal, base, target)
+    missing = np.nonzero(~(by_start_goal | by_goal))[0]
+    if not len(missing):
+        return np.array([start_goal[i] if by_start_goal[i] else goal[i] for i in range(len(base))])
+    if start_goal is not None or goal is not None:
+        warnings.warn(f"{path}: for arms {missing.tolist()} neither start_goal_config nor "
+                      "goal_config reaches target_eff_poses within the success tolerance "
+                      "(0.03 m, 0.1 rad); the goals come from IK seeded at home instead",
+                      stacklevel=3)
+    return None
+
+
 def parse_task(raw: dict, path: str = "<task>") -> Task:
     """Validate a task dictionary (ours, Ha et al.'s or DG-MAP's spelling) into a :class:`Task`.
 
@@ -202,9 +254,11 @@ def parse_task(raw: dict, path: str = "<task>") -> Task:
     start = _array(raw, "start_config", (n, 6), path)
     target = _array(raw, "target_eff_poses", (n, 7), path)
     goal = None if raw.get("goal_config") is None else _array(raw, "goal_config", (n, 6), path)
-    for key, q in (("start_config", start), ("goal_config", goal)):
-        if q is not None and not np.all(ur5.check_limits(q)):
+    start_goal = _optional_configs(raw, "start_goal_config", n, path)
+    for key, q in (("start_config", start), ("goal_config", goal), ("start_goal_config", start_goal)):
+        if q is not None and not np.all(ur5.check_limits(q[~np.isnan(q).any(-1)])):
             raise TaskError("outside the joint limits (+-2 pi, elbow +-pi)", path=path, field=key)
+    goal = _goal_config(start_goal, goal, base, target, path)
     d = raw.get("difficulty")
     if d is None:
         d = difficulty(base[:, :3])

@@ -120,7 +120,8 @@ def _colliding_raw():
     task = next(tasks.generate_tasks(3, "hard", 1, seed=3))
     raw = task.to_json()
     raw["base_poses"][1] = [raw["base_poses"][0][0], raw["base_poses"][0][1]]  # two arms in one spot
-    raw["start_config"][1] = raw["start_config"][0]
+    for key in ("start_config", "goal_config", "target_eff_poses"):  # arm 1 a copy of arm 0
+        raw[key][1] = raw[key][0]
     return raw
 
 
@@ -210,3 +211,67 @@ def test_interrupted_writes_leave_no_half_written_file(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         io.atomic_write_json(tmp_path / "task.json", {"a": 1})
     assert list(tmp_path.iterdir()) == []
+
+
+def _ha_file(tmp_path, name, **overrides):
+    """A task file in Ha et al.'s layout (environment/tasks.py ``Task.to_json``): their generator
+    samples start_config, goal_config and start_goal_config, and the target is FK of the last."""
+    task = next(tasks.generate_tasks(3, "medium", 1, seed=6))
+    unrelated = tasks.sample_configs(np.random.default_rng(1), task.base_poses)  # a third sample
+    path = tmp_path / f"{name}.json"
+
+    def poses(p):
+        return [[x[:3].tolist(), x[3:].tolist()] for x in p]
+
+    raw = {"target_eff_poses": poses(task.target_eff_poses),
+           "start_goal_config": task.goal_config.tolist(), "start_config": task.start_config.tolist(),
+           "goal_config": unrelated.tolist(), "base_poses": poses(task.base_poses),
+           "difficulty": task.difficulty, "dynamic_speed": None, "ur5_count": 3, "id": name,
+           "task_path": f"/their/benchmark/{name}.json", **overrides}
+    raw = {k: v for k, v in raw.items() if v is not KeyError}
+    path.write_text(json.dumps(raw))
+    return path, task, unrelated
+
+
+def _misses(q, task):
+    ee = kinematics.ee_pose(q, task.base_poses)
+    return (np.linalg.norm(ee[:, :3] - task.target_eff_poses[:, :3], axis=-1),
+            kinematics.rotation_distance(ee[:, 3:], task.target_eff_poses[:, 3:]))
+
+
+def test_ha_et_al_files_take_the_goal_from_start_goal_config(tmp_path):
+    path, task, unrelated = _ha_file(tmp_path, "ha_task_0")
+    assert _misses(unrelated, task)[0].min() > 0.03  # their goal_config is not the target's
+    loaded = tasks.load_task(path)
+    np.testing.assert_array_equal(loaded.goal_config, task.goal_config)
+    pos, rot = _misses(loaded.goal_config, task)
+    assert pos.max() < 1e-9 and rot.max() < 1e-6
+    assert loaded.id == "ha_task_0"
+
+
+@pytest.mark.parametrize("start_goal", [KeyError, [None, None, None]])
+def test_a_goal_config_that_misses_the_target_is_replaced_by_ik_with_a_warning(tmp_path, start_goal):
+    from dgmap.env import World
+
+    path, task, _ = _ha_file(tmp_path, "no_start_goal", start_goal_config=start_goal)
+    with pytest.warns(UserWarning, match=rf"{path}: for arms \[0, 1, 2\] neither") as record:
+        loaded = tasks.load_task(path)
+    assert len(record) == 1
+    assert loaded.goal_config is None
+    with World(loaded) as world:
+        pos, rot = _misses(world.goal_config, task)
+    assert pos.max() < 1e-3 and rot.max() < 1e-2  # IK seeded at home reaches the target
+
+
+def test_each_arm_takes_whichever_config_reaches_its_target(tmp_path):
+    path, task, unrelated = _ha_file(tmp_path, "mixed")
+    raw = json.loads(path.read_text())
+    raw["start_goal_config"][1] = None
+    raw["goal_config"][1] = task.goal_config[1].tolist()  # arm 1: only goal_config matches
+    path.write_text(json.dumps(raw))
+    loaded = tasks.load_task(path)
+    np.testing.assert_array_equal(loaded.goal_config, task.goal_config)
+    raw["start_goal_config"] = [[9.0] * 6] * 3
+    path.write_text(json.dumps(raw))
+    with pytest.raises(TaskError, match="start_goal_config.*joint limits"):
+        tasks.load_task(path)
