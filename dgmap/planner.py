@@ -2,10 +2,19 @@
 
 Per replanning call: every arm's B candidates come from the single-arm model in ONE batched call
 (N x B rows), plus a zero "hold" plan per arm (an arm at its target can stay, and can still be
-moved out of another arm's way: the search chooses). Candidates that hit the arm itself or the
-floor are dropped before the search (the hold plan always stays). Repair asks the dual-arm model
-for B new plans of the ego arm, conditioned on the pair's observation. The search returns a plan
-per arm and t*; the world executes t* steps (all T_p when the plan is collision-free, at least 1).
+moved out of another arm's way: the search chooses). Samples that hit the arm itself or the
+floor are dropped before the search: they start in the root's conflict sets, so no node uses
+them (the hold plan always stays; an arm whose every sample is dropped keeps its hold plan, or,
+without one, the sample whose first contact comes latest). Repair asks the dual-arm model for B
+new plans of the ego arm, conditioned on the pair's observation. The search returns a plan per
+arm and t*; the world executes t* steps (all T_p when the plan is collision-free).
+
+A predicted collision is never executed: when the plan collides at its first action (t* = 0),
+the arms of that contact hold (their zero plan, made on the spot when the candidates have none),
+and so do the arms of each further first-step contact, until the first action is collision-free;
+that one step is executed. Only when arms that already hold are in contact (the current state
+itself collides, within the search's margin, so holding everything would too) does the search's
+plan go ahead for one step: holding would never leave that contact.
 """
 
 from __future__ import annotations
@@ -67,6 +76,13 @@ class CallRecord:
     repairs: int = 0
     checks: int = 0
     cache_hits: int = 0
+    held: str = ""
+    """The arms (e.g. '0,2') made to hold for this call's one step because the search's plan
+    collided at its first action; '' when none. A string, so that the per-call arrays of a
+    benchmark's trajectory files stay flat."""
+    in_collision: bool = False
+    """Arms holding at the current state are in contact (within the search's margin): every
+    plan collides at once, so the search's plan went ahead for one step."""
 
 
 @dataclass
@@ -115,7 +131,7 @@ class DGMAP:
         sample_seconds = time.perf_counter() - t0
         cands = Candidates(world.q, world.base_poses, world.targets, horizon,
                            world.config.max_joint_step, cfg.search.margin, cfg.checker)
-        initial, hold = [], {}
+        initial, hold, pruned = [], {}, {}
         for i in range(n):
             plans = acts[i]
             if cfg.hold_plan:
@@ -123,12 +139,17 @@ class DGMAP:
             idx = cands.add(i, plans)
             if cfg.hold_plan:
                 hold[i] = idx[-1]
-            # The root: each arm's cheapest SAMPLE that hits neither itself nor the floor. The
-            # hold plan is not a root choice (the end-of-segment cost would prefer standing
-            # still whenever the way to the goal first leads away from it); the search reaches
-            # it through Rebranch when an arm has to give way. No free sample: hold.
-            free = [b for b in idx[:cfg.samples] if cands.checker.solo(i, b) is None]
-            initial.append(min(free, key=lambda b: cands.unary[i][b]) if free else idx[-1])
+            samples = idx[:cfg.samples]
+            solo = {b: cands.checker.solo(i, b) for b in samples}
+            kept = [b for b in samples if solo[b] is None]
+            if not kept and not cfg.hold_plan:  # an arm needs a plan: the least bad sample
+                kept = [min(samples, key=lambda b: (-solo[b].step, cands.unary[i][b]))]
+            pruned[i] = set(samples) - set(kept)
+            # The root: each arm's cheapest kept SAMPLE. The hold plan is not a root choice (the
+            # end-of-segment cost would prefer standing still whenever the way to the goal first
+            # leads away from it); the search reaches it through Rebranch when an arm has to
+            # give way. No sample kept: hold.
+            initial.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
         repair = None
         if self.dual is not None and cfg.search.repair:
             layout = self.dual.config.layout
@@ -153,24 +174,55 @@ class DGMAP:
             blocked = {i: {hold[i]} for i in self._held if i in hold and not at_target[i]}
         try:
             root_hit = cands.first_collision(tuple(initial))
-            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial), blocked)
+            excluded = {i: pruned[i] | blocked.get(i, set()) for i in range(n)}
+            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial), excluded)
             if blocked and not result.collision_free:
-                again = dg_search(cands, repair, cfg.search, tuple(initial))
+                again = dg_search(cands, repair, cfg.search, tuple(initial), pruned)
                 for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
                     again.stats[k] += result.stats[k]
                 result = again
+            plan, held, in_collision = result.plan, (), False
+            if result.safe_steps == 0:
+                plan, held, in_collision = _hold_first_step(cands, result.plan, hold)
         finally:
             cands.close()
+        steps = result.safe_steps or 1
         self.last = LastCall(cands, tuple(initial), root_hit, result)
-        self._held = {i for i, b in enumerate(result.plan) if hold.get(i) == b}
-        self._last_step = world.steps + max(1, result.safe_steps)
-        chosen = np.stack([cands.actions[i][b] for i, b in enumerate(result.plan)])
+        self._held = {i for i, b in enumerate(plan) if hold.get(i) == b}
+        self._last_step = world.steps + steps
+        chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
         s = result.stats
-        record = CallRecord(world.steps, time.perf_counter() - t0, result.safe_steps,
-                            result.collision_free, result.reason, sample_seconds, s["seconds"] - s["repair_seconds"] - s["check_seconds"],
-                            s["repair_seconds"], s["check_seconds"], s["expanded"], s["repairs"],
-                            s["checks"], s["cache_hits"])
-        return chosen, max(1, result.safe_steps), record
+        record = CallRecord(
+            step=world.steps, seconds=time.perf_counter() - t0, safe_steps=steps,
+            collision_free=result.collision_free, reason=result.reason,
+            sample_seconds=sample_seconds,
+            search_seconds=s["seconds"] - s["repair_seconds"] - s["check_seconds"],
+            repair_seconds=s["repair_seconds"], check_seconds=s["check_seconds"],
+            expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
+            cache_hits=s["cache_hits"], held=",".join(map(str, held)), in_collision=in_collision)
+        return chosen, steps, record
+
+
+def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
+                     hold: dict[int, int]) -> tuple[tuple[int, ...], tuple[int, ...], bool]:
+    """A plan that collides at its first action, made safe for one step: the arms of each
+    first-step contact switch to their hold plan (a zero plan joins ``cands`` for an arm without
+    one, and ``hold`` learns its index) until the first action is collision-free. Returns (the
+    plan, the arms held, False), or (``plan`` unchanged, (), True) when arms already holding are
+    in contact: the current state itself collides."""
+    held: set[int] = set()
+    safe, hit = plan, cands.first_collision(plan)
+    while hit is not None and hit.step == 0:
+        arms = {hit.i, hit.j} - {-1}
+        if arms <= held:
+            return plan, (), True
+        for i in arms - held:
+            if i not in hold:
+                hold[i] = cands.add(i, np.zeros((1, cands.horizon, 6)))[0]
+        held |= arms
+        safe = tuple(hold[i] if i in held else b for i, b in enumerate(plan))
+        hit = cands.first_collision(safe)
+    return safe, tuple(sorted(held)), False
 
 
 class NoSearch:

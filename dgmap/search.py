@@ -12,8 +12,10 @@ Expanding a node: FindFirstCollision over ALL arm pairs -> (i, j, t_hat); t* = m
 then, for both arms of the conflict, Rebranch (children with each other existing plan of the
 arm not in its conflict set) and Repair (the dual-arm model, conditioned on the pair, samples B
 new plans for the arm; they join P_i and give children). A collision-free node ends the search;
-so do an empty frontier, the node budget and the timeout, which return the best effort: the
-node whose first collision comes latest.
+so do an empty frontier, the node budget and the timeout, which return the best node made so
+far, expanded or still in the frontier: a collision-free one first (the cheapest), else the one
+whose first collision comes latest (then the cheapest). Every node is collision-checked when it
+is made, so a child waiting in the frontier is ranked on what is known of it, not on a guess.
 
 The models are outside this module: the caller gives the initial candidates and a ``repair``
 function, so the search can be tested on hand-built candidate sets.
@@ -116,7 +118,8 @@ class SearchResult:
     """t*: the horizon when the plan is collision-free, else the steps before its first contact."""
     collision_free: bool
     reason: str
-    """'solution', 'frontier', 'nodes' or 'timeout'."""
+    """'solution', 'frontier', 'nodes' or 'timeout'. After 'nodes' or 'timeout' the plan can still
+    be collision-free: a child found free but not yet expanded."""
     stats: dict
 
 
@@ -136,20 +139,23 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
     stats = {"expanded": 0, "pushed": 0, "repairs": 0, "rebranches": 0, "repair_seconds": 0.0,
              "check_seconds": 0.0}
     counter = 0
+    best: Node | None = None
 
     def make(b, conflicts):
-        nonlocal counter
+        nonlocal counter, best
         t = time.perf_counter()
         hit = cands.first_collision(b)
         stats["check_seconds"] += time.perf_counter() - t
         counter += 1
-        return Node(cands.cost(b, hit), counter, b, conflicts, hit)
+        node = Node(cands.cost(b, hit), counter, b, conflicts, hit)
+        if best is None or _rank(node, cands.horizon) < _rank(best, cands.horizon):
+            best = node  # the best effort covers the frontier too, not only expanded nodes
+        return node
 
     root_b = tuple(initial) if initial is not None else (0,) * n
     excluded = excluded or {}
     frontier = [make(root_b, tuple(frozenset(excluded.get(i, ())) for i in range(n)))]
     seen = {root_b}
-    best = frontier[0]
     t_star = cands.horizon
     reason = "frontier"
 
@@ -175,9 +181,6 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
         if node.hit is None:
             best, reason = node, "solution"
             break
-        if _safe(node, cands.horizon) > _safe(best, cands.horizon) or (
-                _safe(node, cands.horizon) == _safe(best, cands.horizon) and node.cost < best.cost):
-            best = node
         hit = node.hit
         t_star = min(t_star, hit.step)
         pair = (hit.i,) if hit.kind != "arm" else (hit.i, hit.j)
@@ -202,5 +205,7 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
     return SearchResult(best.b, cands.horizon if free else max(best.hit.step, 0), free, reason, stats)
 
 
-def _safe(node: Node, horizon: int) -> int:
-    return horizon + 1 if node.hit is None else node.hit.step
+def _rank(node: Node, horizon: int) -> tuple[int, float]:
+    """Best-effort order, smallest first: collision-free, then the latest first collision, then
+    the cost."""
+    return (-(horizon + 1) if node.hit is None else -node.hit.step, node.cost)

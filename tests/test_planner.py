@@ -1,13 +1,58 @@
-"""The closed loop: mechanics with small untrained models (quality is the benchmark's job)."""
+"""The closed loop: mechanics with small untrained models (quality is the benchmark's job), and
+the planner's own rules on hand-built candidates from a scripted model."""
 
+import numpy as np
 import pytest
 import torch
 
-from dgmap import sim, tasks
+from dgmap import kinematics, sim, tasks, ur5
 from dgmap.diffusion import DiffusionPolicy, ModelConfig
-from dgmap.env import WorldConfig
+from dgmap.env import World, WorldConfig
 from dgmap.planner import DGMAP, PlannerConfig, run_episode
 from dgmap.search import SearchConfig
+
+T = 8
+LEAN = np.array(ur5.HOME)
+LEAN[1], LEAN[2] = -0.3, 0.3  # leaning forwards, arm stretched out
+GO = np.broadcast_to((LEAN - ur5.HOME) / T, (T, 6)).copy()   # two facing arms meet at step 3
+JUMP = np.zeros((T, 6))
+JUMP[0] = LEAN - ur5.HOME                                    # ... or at once
+FLOOR = np.broadcast_to(np.array([0, -1.8, 0, 0, 0, 0]) / T, (T, 6)).copy()    # ground, step 7
+SELF = np.broadcast_to(np.array([0, 0, 1.5, 1.5, 0, 0]) / T, (T, 6)).copy()    # itself, step 4
+ACT = WorldConfig(max_joint_step=2.0)  # no clip: a JUMP's first action is all of it
+
+
+class Scripted:
+    """A stand-in for the single-arm model: every call returns the same hand-built candidates,
+    ``plans[i]`` ``(B, T, 6)`` for arm i."""
+
+    def __init__(self, plans):
+        self.config = ModelConfig("single", horizon=T)
+        self.plans = torch.as_tensor(np.array(plans, dtype=np.float64))
+
+    def sample(self, obs, sampler, steps, generator):
+        return self.plans.reshape(-1, T, 6)
+
+
+def _world(xs, flip):
+    """Arms at home in a row along x, the arms in ``flip`` turned to face -x; targets at home."""
+    n = len(xs)
+    bases = np.zeros((n, 7))
+    bases[:, 0], bases[:, 6] = xs, 1.0
+    for k in flip:
+        bases[k, 5:] = [1.0, 0.0]
+    q0 = np.broadcast_to(ur5.HOME, (n, 6)).copy()
+    task = tasks.Task("scripted", bases, q0, q0, kinematics.ee_pose(q0, bases), 0.0)
+    return World(task, ACT)
+
+
+def _plan(plans, xs, flip, **config):
+    """One planning call on scripted candidates; the world after executing what it returned."""
+    planner = DGMAP(Scripted(plans), None, PlannerConfig(samples=len(plans[0]), **config))
+    world = _world(xs, flip)
+    actions, steps, record = planner.plan(world)
+    roll = world.rollout(np.swapaxes(actions[:, :steps], 0, 1))
+    return planner, actions, steps, record, roll
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +108,58 @@ def test_an_episode_runs_in_position_control_too(models):
     assert ep.error is None
     assert ep.steps == 20 or ep.collision is not None or ep.success
     assert ep.trajectory.shape[0] == ep.steps + 1
+
+
+@pytest.mark.parametrize("hold_plan", [True, False])
+def test_a_plan_that_collides_at_its_first_action_is_not_executed_the_arms_of_the_contact_hold(
+        hold_plan):
+    # no Rebranch: the search's best effort is the root, whose arms 0 and 1 meet at step 0
+    planner, actions, steps, record, roll = _plan(
+        [[JUMP], [JUMP], [JUMP]], (0.0, 1.3, 4.0), (1,), hold_plan=hold_plan,
+        search=SearchConfig(rebranch=False))
+    assert planner.last.result.safe_steps == 0 and not record.collision_free
+    assert steps == record.safe_steps == 1 and record.held == "0,1" and not record.in_collision
+    assert np.all(actions[:2] == 0) and np.all(actions[2] == JUMP)  # arm 2 was in no contact
+    assert roll.collision is None
+
+
+def test_holding_grows_to_the_arms_of_each_new_first_step_contact():
+    # holding arms 0 and 1 leaves arm 2 reaching into arm 1's back at step 0
+    planner, actions, steps, record, roll = _plan(
+        [[JUMP], [JUMP], [JUMP]], (0.0, 1.3, 2.2), (1, 2), hold_plan=False,
+        search=SearchConfig(rebranch=False))
+    assert steps == 1 and record.held == "0,1,2" and np.all(actions[:, 0] == 0)
+    assert roll.collision is None
+
+
+def test_a_current_state_in_contact_is_recorded_and_the_plan_goes_ahead_one_step():
+    # a 2 m search margin: every state, holding included, counts as a contact with the floor
+    planner, actions, steps, record, roll = _plan(
+        [[GO], [GO]], (0.0, 1.3), (1,), hold_plan=False, search=SearchConfig(margin=2.0))
+    assert steps == 1 and record.in_collision and record.held == ""
+    assert np.all(actions == GO)
+
+
+@pytest.mark.parametrize("bad", [FLOOR, SELF], ids=["floor", "self"])
+def test_a_sample_that_hits_the_floor_or_itself_is_never_in_a_search_node(bad):
+    # Its first contact (step 7 or 4) comes later than the arms' (step 3): kept, it would be the
+    # best effort that the search returns
+    planner, actions, steps, record, roll = _plan(
+        [[GO, bad], [GO, GO]], (0.0, 1.3), (1,), hold_plan=False)
+    last = planner.last
+    assert last.candidates.checker.solo(0, 1) is not None
+    assert last.result.plan[0] == 0 and np.all(actions[0] == GO)
+    assert not any(k[:2] == (0, 1) for k in last.candidates.checker.cache)
+    assert record.expanded == 2  # the root and its one Rebranch child (arm 1's other GO)
+
+
+@pytest.mark.parametrize("hold_plan", [True, False])
+def test_an_arm_whose_every_sample_is_pruned_holds_or_keeps_the_sample_that_hits_latest(hold_plan):
+    # no Rebranch: the arm's plan is the one it keeps
+    planner, actions, steps, record, roll = _plan(
+        [[FLOOR, SELF], [GO, GO]], (0.0, 4.0), (1,), hold_plan=hold_plan,
+        search=SearchConfig(rebranch=False))
+    if hold_plan:
+        assert np.all(actions[0] == 0) and steps == T and record.collision_free
+    else:
+        assert np.all(actions[0] == FLOOR) and steps == 7  # up to its contact with the floor

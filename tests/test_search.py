@@ -113,6 +113,14 @@ def test_timeout_returns_the_best_effort():
     assert res.plan == (0, 0, 0) and 0 < res.safe_steps < T
 
 
+def test_a_search_out_of_nodes_returns_the_collision_free_child_it_pushed_but_never_expanded():
+    c = _cands([[GO, HOLD], [GO, HOLD], [HOLD]])
+    res = dg_search(c, repair=None, config=SearchConfig(max_nodes=1))
+    assert res.reason == "nodes" and res.stats["expanded"] == 1 and res.stats["pushed"] >= 2
+    assert res.collision_free and res.safe_steps == T
+    assert res.plan in {(0, 1, 0), (1, 0, 0)}  # the root's Rebranch children, cheapest first
+
+
 def test_the_reference_pybullet_checker_finds_the_same_first_collisions(rng):
     """The `reference` configuration checks pair by pair in PyBullet; on random candidate sets
     it must agree with the compiled checker (same step, same pair), so the latency comparison
