@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap import tasks as tasks_mod
-from dgmap.errors import DgmapError
+from dgmap.errors import DgmapError, TaskError
 from dgmap.io import atomic_write_json
 
 PLANNERS = ("dgmap", "dgmap-rebranch", "dgmap-repair", "no-search", "baseline-ld", "baseline-ed",
@@ -201,6 +201,27 @@ def read_results(*paths: str | Path) -> list[dict]:
     return out
 
 
+def check_task_files(files: list[Path]) -> dict[Path, str]:
+    """Load every task file before the first episode; returns each file's task id. One
+    BenchmarkError names every file that does not load (and what is wrong) and every task id
+    used twice (a resumed run would skip the second)."""
+    ids, bad = {}, []
+    for f in files:
+        try:
+            ids[f] = tasks_mod.load_task(f).id
+        except TaskError as e:
+            bad.append(str(e))
+    seen: dict[str, Path] = {}
+    for f, task_id in ids.items():
+        if task_id in seen:
+            bad.append(f"{f}: task id {task_id!r} is also the id of {seen[task_id]}")
+        seen.setdefault(task_id, f)
+    if bad:
+        raise BenchmarkError(f"{len(bad)} problem(s) in the {len(files)} task files; nothing was "
+                             "run:\n  " + "\n  ".join(bad))
+    return ids
+
+
 def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers: int = 1,
                   backend: str = "process", checkpoints: str | Path = "checkpoints",
                   profile: str = "cpu", options: dict | None = None, world: dict | None = None,
@@ -221,6 +242,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     if not files:
         raise BenchmarkError(f"{tasks_dir}: no task files (*.json)")
     files = files[:limit]
+    ids = check_task_files(files)
     world = asdict(WorldConfig(**(world or {})))
     out = Path(out)
     spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
@@ -240,10 +262,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     results = out / "results.jsonl"
     _drop_torn_tail(results)
     done = {r["task_id"] for r in read_results(results)} if results.exists() else set()
-    todo = [f for f in files if f.stem not in done]
-    # a file whose id differs from its name still resumes right: check by loaded id
-    if todo and done:
-        todo = [f for f in todo if tasks_mod.load_task(f).id not in done]
+    todo = [f for f in files if ids[f] not in done]
     bar = tqdm(total=len(files), initial=len(files) - len(todo), desc=planner, unit="episode",
                disable=not progress)
     with open(results, "a") as sink:

@@ -42,13 +42,23 @@ def _cmd_tasks(args) -> int:
     return 0
 
 
+DEFAULT_MANIFEST = "data_manifest.json"
+
+
 def _cmd_collect(args) -> int:
-    from dgmap import collect
+    from dgmap import collect, manifest
 
     cfg = collect.CollectConfig(kind=args.kind, seed=args.seed)
     command = "dgmap " + " ".join(sys.argv[1:]) if args.command_line is None else args.command_line
+    target = args.manifest
+    if target is None:  # the project's manifest, for outputs inside the project only
+        target = DEFAULT_MANIFEST
+        if manifest.relative_path(target, args.out) is None:
+            target = None
+            print(f"dgmap collect: {args.out} lies outside this project ({Path.cwd()}): the "
+                  f"dataset is not recorded in {DEFAULT_MANIFEST}", file=sys.stderr)
     path = collect.collect(cfg, args.episodes, args.out, workers=args.workers, backend=args.backend,
-                           manifest=args.manifest, command=command, progress=not args.quiet)
+                           manifest=target or None, command=command, progress=not args.quiet)
     if not args.quiet:
         print(f"dataset: {path}")
     return 0
@@ -59,11 +69,14 @@ def _cmd_manifest(args) -> int:
 
     if args.action == "verify":
         problems = manifest.verify(args.manifest, args.names or None)
-        for name, problem in problems:
-            print(f"DIFFERS {name}: {problem}")
-        n = len(manifest.load(args.manifest)["artifacts"])
-        print(f"{n - len(problems)} of {n} artifacts match {args.manifest}")
-        return 1 if problems else 0
+        for name, status, detail in problems:
+            print(f"{status.upper()} {name}: {detail}")
+        n = len(manifest.entries(args.manifest, args.names or None))
+        missing = sum(p.status == manifest.MISSING for p in problems)
+        differ = len(problems) - missing
+        print(f"{n - len(problems)} of {n} artifacts match {args.manifest}; {missing} not made "
+              f"yet, {differ} differ")
+        return 1 if differ else 0  # an artifact not made yet is no mismatch (a fresh clone)
     entry = manifest.record(args.manifest, args.name, args.kind, args.path)
     print(f"recorded {entry['name']}: {entry['sha256'][:12]}... ({entry['bytes']} bytes)")
     return 0
@@ -161,8 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ray: the cluster at RAY_ADDRESS if set, else a local one")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="collection folder (shards, dataset.zarr)")
-    p.add_argument("--manifest", default="data_manifest.json",
-                   help="manifest to record the dataset in ('' for none)")
+    p.add_argument("--manifest", default=None,
+                   help="manifest to record the dataset in; it must hold --out in its folder "
+                        "('' for none; default: data_manifest.json when --out lies inside the "
+                        "current folder, else none)")
     p.add_argument("--command-line", default=None, help=argparse.SUPPRESS)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_collect)
@@ -217,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("manifest", help="check or add artifacts of data_manifest.json")
     p.add_argument("action", choices=["verify", "add"])
     p.add_argument("names", nargs="*", help="verify: only these artifacts")
-    p.add_argument("--manifest", default="data_manifest.json")
+    p.add_argument("--manifest", default=DEFAULT_MANIFEST)
     p.add_argument("--name", help="add: the artifact's name")
     p.add_argument("--kind", default="run", help="add: tasks, dataset, checkpoint or run")
     p.add_argument("--path", help="add: the file or folder")

@@ -341,7 +341,8 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
             backend: str = "process", manifest: str | Path | None = None,
             command: str | None = None, progress: bool = True) -> Path:
     """Collect until ``episodes`` demonstrations are kept; returns the dataset's path
-    (``out/dataset.zarr``). Finished shards in ``out/shards`` are reused on a rerun."""
+    (``out/dataset.zarr``). Finished shards in ``out/shards`` are reused on a rerun. With a
+    ``manifest``, ``out`` must lie inside its folder (checked before any work)."""
     if episodes < 1:
         raise CollectError(f"--episodes must be at least 1, got {episodes}")
     if workers < 1:
@@ -349,6 +350,10 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
     if backend not in BACKENDS:
         raise CollectError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
     out = Path(out)
+    if manifest:
+        from dgmap import manifest as mf
+
+        mf.check_inside(manifest, out)
     _check_out(out, cfg)
     _warm_kernels()
     settings = cfg.settings()
@@ -379,8 +384,6 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
             bar.close()
     path = _merge(out, done, episodes, cfg)
     if manifest:
-        from dgmap import manifest as mf
-
         data = dataset.load_dataset(path)
         mf.record(manifest, f"dataset-{cfg.kind}-s{cfg.seed}", "dataset", path,
                   episodes=episodes, streams=data.n_streams, steps=data.n_steps,

@@ -213,3 +213,25 @@ def test_a_baseline_checkpoint_records_its_quaternion_convention(task_dir, tmp_p
     assert not torch.equal(new, legacy)
     with torch.no_grad():
         assert torch.equal(old(new), old(legacy))
+
+
+def test_every_task_file_is_checked_before_the_first_episode(task_dir, ckpts, tmp_path):
+    import shutil
+
+    folder = tmp_path / "tasks"
+    shutil.copytree(task_dir, folder)
+    good = sorted(folder.glob("*.json"))
+    (folder / "zz-broken.json").write_text("{ not json")
+    raw = json.loads(good[0].read_text())
+    del raw["start_config"]
+    (folder / "zz-no-start.json").write_text(json.dumps(raw))
+    (folder / "zz-twin.json").write_text(good[1].read_text())  # the same id as another file
+    with pytest.raises(benchmark.BenchmarkError) as err:
+        _run(folder, tmp_path / "run", ckpts)
+    msg = str(err.value)
+    assert "3 problem(s) in the 6 task files; nothing was run" in msg
+    assert f"{folder / 'zz-broken.json'}: not valid JSON" in msg
+    assert f"{folder / 'zz-no-start.json'}: field 'start_config': missing" in msg
+    twin = json.loads(good[1].read_text())["id"]
+    assert f"{folder / 'zz-twin.json'}: task id '{twin}' is also the id of {good[1]}" in msg
+    assert not (tmp_path / "run").exists()  # no episode ran, no run folder was made

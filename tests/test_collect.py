@@ -136,10 +136,84 @@ def test_manifest_verify_catches_a_changed_byte(tmp_path, collected):
     raw[len(raw) // 2] ^= 0x01
     victim.write_bytes(bytes(raw))
     problems = manifest.verify(mf)
-    assert [name for name, _ in problems] == ["single"] and "sha256 differs" in problems[0][1]
+    assert [(p.name, p.status) for p in problems] == [("single", manifest.DIFFERS)]
+    assert "sha256 of" in problems[0].detail
     proc = subprocess.run([sys.executable, "-m", "dgmap.cli", "manifest", "verify", "--manifest", str(mf)],
                           capture_output=True, text=True)
     assert proc.returncode == 1 and "DIFFERS single" in proc.stdout
+
+
+def test_manifest_verify_tells_an_artifact_not_made_yet_from_one_that_differs(tmp_path, capsys):
+    from dgmap import cli
+
+    (tmp_path / "made.txt").write_text("made")
+    (tmp_path / "later").mkdir()
+    (tmp_path / "later" / "f.txt").write_text("x")
+    mf = tmp_path / "data_manifest.json"
+    manifest.record(mf, "made", "run", tmp_path / "made.txt")
+    manifest.record(mf, "later", "dataset", tmp_path / "later")
+    (tmp_path / "later" / "f.txt").unlink()
+    (tmp_path / "later").rmdir()  # as on a fresh clone: data/ was never made
+    assert manifest.verify(mf) == [manifest.Problem("later", manifest.MISSING,
+                                                    f"{tmp_path / 'later'} does not exist")]
+    assert cli.main(["manifest", "verify", "--manifest", str(mf)]) == 0  # no mismatch
+    out = capsys.readouterr().out
+    assert "NOT MADE YET later" in out and "DIFFERS" not in out
+    assert "1 of 2 artifacts match" in out and "1 not made yet, 0 differ" in out
+    (tmp_path / "made.txt").write_text("changed")
+    assert cli.main(["manifest", "verify", "made", "--manifest", str(mf)]) == 1
+    assert "DIFFERS made" in capsys.readouterr().out
+    assert cli.main(["manifest", "verify", "nothing", "--manifest", str(mf)]) == 2
+    assert "no artifacts named ['nothing']" in capsys.readouterr().err
+
+
+def test_a_manifest_records_only_artifacts_inside_its_folder_by_relative_path(tmp_path, capsys):
+    from dgmap import cli
+
+    project, outside = tmp_path / "project", tmp_path / "elsewhere"
+    (project / "data").mkdir(parents=True)
+    outside.mkdir()
+    (project / "data" / "a.txt").write_text("a")
+    (outside / "b.txt").write_text("b")
+    mf = project / "data_manifest.json"
+    assert manifest.record(mf, "a", "run", project / "data" / "a.txt")["path"] == "data/a.txt"
+    with pytest.raises(manifest.ManifestError, match="lies outside .*project"):
+        manifest.record(mf, "b", "run", outside / "b.txt")
+    assert cli.main(["manifest", "add", "--manifest", str(mf), "--name", "b",
+                     "--path", str(outside / "b.txt")]) == 2
+    assert "lies outside" in capsys.readouterr().err
+    assert [a["name"] for a in manifest.load(mf)["artifacts"]] == ["a"]
+    # collect with a manifest refuses an output outside it before doing any work
+    with pytest.raises(manifest.ManifestError, match="lies outside"):
+        collect.collect(CollectConfig(kind="single", **SMALL), 2, outside / "c", manifest=mf,
+                        progress=False)
+    assert not (outside / "c").exists()
+
+
+def test_collect_records_in_the_projects_manifest_only_outputs_inside_the_project(
+        tmp_path, monkeypatch, capsys):
+    from dgmap import cli
+
+    seen = []
+    monkeypatch.setattr(collect, "collect", lambda *a, manifest=None, **k: seen.append(manifest) or "d")
+    project = tmp_path / "project"
+    project.mkdir()
+    monkeypatch.chdir(project)
+    base = ["collect", "--kind", "single", "--episodes", "2", "--quiet", "--out"]
+    assert cli.main(base + ["data/single"]) == 0
+    assert cli.main(base + [str(tmp_path / "scratch")]) == 0  # a temporary folder, say
+    assert "not recorded in data_manifest.json" in capsys.readouterr().err
+    assert cli.main(base + ["data/single", "--manifest", ""]) == 0
+    assert seen == ["data_manifest.json", None, None]
+
+
+def test_a_collection_inside_the_project_is_recorded_by_relative_path(tmp_path):
+    mf = tmp_path / "data_manifest.json"
+    path = collect.collect(CollectConfig(kind="single", seed=9, **SMALL), 2, tmp_path / "data" / "s",
+                           manifest=mf, progress=False)
+    (entry,) = manifest.load(mf)["artifacts"]
+    assert entry["path"] == "data/s/dataset.zarr" and entry["name"] == "dataset-single-s9"
+    assert manifest.verify(mf) == [] and path.exists()
 
 
 def test_an_output_folder_with_other_settings_is_refused_and_left_alone(tmp_path):
