@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables lab clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables lab quick clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
@@ -15,6 +15,7 @@ help:
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
+	@echo "make quick                 the quick benchmark subset (60 tasks, dgmap and no-search) into runs/quick"
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -91,6 +92,18 @@ tasks: venv
 	for n in 3 4 5 6 7 8; do for d in easy medium hard; do \
 	  $(VENV)/bin/dgmap tasks --arms $$n --difficulty $$d --count $(TASKS_PER_CELL) --seed 0 \
 	    --split test --out $(DATA)/tasks/test || exit 1; done; done
+
+# The quick benchmark subset: 5 medium + 5 hard test tasks per arm count (3-8), `dgmap` and
+# `no-search` with the shipped models, then the tables: about 10 minutes on 2 cores. Before and
+# after a change that could move results, compare runs/quick/tables/tables.md.
+QUICK ?= runs/quick
+quick: venv
+	for n in 3 4 5 6 7 8; do for d in medium hard; do \
+	  $(VENV)/bin/dgmap tasks --arms $$n --difficulty $$d --count 5 --seed 0 --split test \
+	    --out data/quick/tasks --quiet || exit 1; done; done
+	for p in dgmap no-search; do \
+	  $(VENV)/bin/dgmap benchmark --tasks data/quick/tasks --planner $$p --out $(QUICK)/$$p --quiet || exit 1; done
+	$(VENV)/bin/dgmap tables $(QUICK)/dgmap/results.jsonl $(QUICK)/no-search/results.jsonl --out $(QUICK)/tables
 
 clean:
 	rm -rf $(VENV) .pytest_cache

@@ -5,12 +5,15 @@ from the task's start towards random configurations), and the whole table the se
 28 arm pairs x 10 x 10 plan pairs x 16 steps, each entry the first colliding step.
 
 * fast: :class:`dgmap.collision.PairwiseChecker` (forward kinematics of every plan included,
-  a fresh checker each repetition so nothing comes from its cache).
+  a fresh checker each repetition so nothing comes from its cache), which checks the states
+  **and the motions between them** (continuous checking, from the start state on).
 * pybullet: all 80 candidates loaded as bodies, collision filter groups so that candidates of
   one arm ignore each other, then per step: reset every joint, one ``performCollisionDetection``
-  pass, read the contacts.
+  pass, read the contacts. States only: PyBullet has no continuous check between them.
 
-Prints both times (median of the repetitions), their ratio, and whether the tables agree.
+Prints both times (median of the repetitions), their ratio, and how the tables compare: the
+fast table must never report a contact later than PyBullet's (that would be a contact missed);
+it may report one earlier, on the motion into a state (what checking states alone misses).
 Run: ``python bench/collision.py`` (``--help`` for the knobs).
 """
 
@@ -29,18 +32,20 @@ import pybullet as pb  # noqa: E402
 from dgmap import collision, tasks, ur5  # noqa: E402
 
 
-def make_plans(task, n_plans: int, horizon: int, reach: float, rng) -> np.ndarray:
-    """``(N, B, T, 6)`` plans: from the start, straight in joint space a fraction ``reach`` of
-    the way to a random configuration, over ``horizon`` steps."""
+def make_plans(task, n_plans: int, horizon: int, max_step: float, rng) -> np.ndarray:
+    """``(N, B, T, 6)`` plans: from the start, straight in joint space towards a random
+    configuration, each joint at most ``max_step`` per step (the world's clip, as the search's
+    candidates are)."""
     q0 = task.start_config[:, None, None, :]
     far = rng.uniform(-np.pi, np.pi, (task.n_arms, n_plans, 1, 6))
-    frac = (np.arange(1, horizon + 1) / horizon)[None, None, :, None]
-    return q0 + reach * frac * (far - q0)
+    step = np.clip((far - q0) / horizon, -max_step, max_step)
+    return q0 + np.arange(1, horizon + 1)[None, None, :, None] * step
 
 
 def fast_table(task, plans, margin):
-    segs = collision.arm_segments(plans, task.base_poses[:, None, None])  # one FK call, all arms
-    checker = collision.PairwiseChecker(list(segs), margin)
+    checker = collision.PairwiseChecker(task.start_config, task.base_poses, plans.shape[2], margin)
+    for i, p in enumerate(plans):
+        checker.add_plans(i, p)
     return checker.full_table()
 
 
@@ -102,8 +107,8 @@ def main():
     ap.add_argument("--arms", type=int, default=8)
     ap.add_argument("--plans", type=int, default=10)
     ap.add_argument("--horizon", type=int, default=16)
-    ap.add_argument("--reach", type=float, default=0.5,
-                    help="fraction of the way to a random configuration each plan moves")
+    ap.add_argument("--max-step", type=float, default=0.02,
+                    help="radians per step and joint at most (the world's clip)")
     ap.add_argument("--difficulty", default="hard")
     ap.add_argument("--margin", type=float, default=0.0)
     ap.add_argument("--reps", type=int, default=5)
@@ -111,7 +116,7 @@ def main():
     args = ap.parse_args()
 
     task = next(tasks.generate_tasks(args.arms, args.difficulty, 1, args.seed, split="test"))
-    plans = make_plans(task, args.plans, args.horizon, args.reach, np.random.default_rng(args.seed))
+    plans = make_plans(task, args.plans, args.horizon, args.max_step, np.random.default_rng(args.seed))
     fast_table(task, plans[:, :1, :2], args.margin)  # compile / load the numba kernels first
 
     bullet = BulletPattern(task, args.plans)
@@ -121,17 +126,22 @@ def main():
 
     entries = sum(v.size for v in fast.values())
     colliding = sum(int((v != collision.NO_HIT).sum()) for v in fast.values())
-    differ = sum(int((fast[k] != ref[k]).sum()) for k in fast)
+    def first(table):  # NO_HIT sorts after every step
+        return np.where(table == collision.NO_HIT, np.iinfo(np.int64).max, table)
+
+    later = sum(int((first(fast[k]) > first(ref[k])).sum()) for k in fast)
+    earlier = sum(int((first(fast[k]) < first(ref[k])).sum()) for k in fast)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}")
     print(f"task {task.id} (difficulty {task.difficulty:.3f}); {len(fast)} arm pairs x "
           f"{args.plans} x {args.plans} plan pairs x {args.horizon} steps; "
           f"{colliding}/{entries} plan pairs collide")
-    print(f"fast checker (numba capsules):     {1e3 * t_fast:8.2f} ms")
-    print(f"pybullet (80 bodies, 1 pass/step): {1e3 * t_pb:8.2f} ms")
-    print(f"ratio: {t_pb / t_fast:.1f}x faster; tables {'agree' if differ == 0 else 'DIFFER'}"
-          f" ({differ} entries differ)")
-    return 0 if differ == 0 else 1
+    print(f"fast checker (numba capsules, continuous): {1e3 * t_fast:8.2f} ms")
+    print(f"pybullet (80 bodies, 1 pass/step, states): {1e3 * t_pb:8.2f} ms")
+    print(f"ratio: {t_pb / t_fast:.1f}x faster")
+    print(f"entries where the fast table finds a contact later than PyBullet (missed): {later}")
+    print(f"entries where it finds one earlier, between states: {earlier}")
+    return 0 if later == 0 else 1
 
 
 if __name__ == "__main__":

@@ -140,7 +140,8 @@ def run_one(spec: dict, task_path: str) -> dict:
     if spec.get("recheck", True) and ep.steps:
         from dgmap import sim
 
-        with sim.PyBulletChecker(task.base_poses) as checker:
+        # The independent re-check: PyBullet on the real UR5's meshes, state by state.
+        with sim.PyBulletChecker(task.base_poses, model="meshes") as checker:
             recheck = checker.first_collision_step(ep.trajectory, world.margin)
     out = Path(spec["out"]) / "trajectories"
     out.mkdir(parents=True, exist_ok=True)

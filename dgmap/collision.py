@@ -74,28 +74,35 @@ def _segments_kernel(q, base, dh, cap_links, cap_a, cap_b, out):
     frames = np.empty((8, 4, 4))
     nxt = np.empty((4, 4))
     for m in range(q.shape[0]):
-        cur = base[m].copy()
-        frames[0] = cur
-        for k in range(6):
-            c, s = math.cos(q[m, k]), math.sin(q[m, k])
-            for r in range(4):  # cur = cur @ Rz(q_k)
-                x, y = cur[r, 0], cur[r, 1]
-                cur[r, 0] = x * c + y * s
-                cur[r, 1] = y * c - x * s
-            frames[k + 1] = cur
-            for r in range(4):  # cur = cur @ dh[k], by hand (numba's @ needs scipy's BLAS)
-                for col in range(4):
-                    nxt[r, col] = (cur[r, 0] * dh[k, 0, col] + cur[r, 1] * dh[k, 1, col]
-                                   + cur[r, 2] * dh[k, 2, col] + cur[r, 3] * dh[k, 3, col])
-            cur[:, :] = nxt
-        frames[7] = cur
-        for ci in range(cap_links.shape[0]):
-            f = frames[cap_links[ci]]
-            for r in range(3):
-                out[m, ci, 0, r] = (f[r, 0] * cap_a[ci, 0] + f[r, 1] * cap_a[ci, 1]
-                                    + f[r, 2] * cap_a[ci, 2] + f[r, 3])
-                out[m, ci, 1, r] = (f[r, 0] * cap_b[ci, 0] + f[r, 1] * cap_b[ci, 1]
-                                    + f[r, 2] * cap_b[ci, 2] + f[r, 3])
+        _fk_segments(q[m], base[m], dh, cap_links, cap_a, cap_b, frames, nxt, out[m])
+
+
+@numba.njit(cache=True)
+def _fk_segments(q, base, dh, cap_links, cap_a, cap_b, frames, nxt, out):
+    """Capsule end points ``out`` (C, 2, 3) of one configuration ``q`` (6,) at ``base`` (4, 4);
+    ``frames`` (8, 4, 4) and ``nxt`` (4, 4) are scratch."""
+    cur = base.copy()
+    frames[0] = cur
+    for k in range(6):
+        c, s = math.cos(q[k]), math.sin(q[k])
+        for r in range(4):  # cur = cur @ Rz(q_k)
+            x, y = cur[r, 0], cur[r, 1]
+            cur[r, 0] = x * c + y * s
+            cur[r, 1] = y * c - x * s
+        frames[k + 1] = cur
+        for r in range(4):  # cur = cur @ dh[k], by hand (numba's @ needs scipy's BLAS)
+            for col in range(4):
+                nxt[r, col] = (cur[r, 0] * dh[k, 0, col] + cur[r, 1] * dh[k, 1, col]
+                               + cur[r, 2] * dh[k, 2, col] + cur[r, 3] * dh[k, 3, col])
+        cur[:, :] = nxt
+    frames[7] = cur
+    for ci in range(cap_links.shape[0]):
+        f = frames[cap_links[ci]]
+        for r in range(3):
+            out[ci, 0, r] = (f[r, 0] * cap_a[ci, 0] + f[r, 1] * cap_a[ci, 1]
+                             + f[r, 2] * cap_a[ci, 2] + f[r, 3])
+            out[ci, 1, r] = (f[r, 0] * cap_b[ci, 0] + f[r, 1] * cap_b[ci, 1]
+                             + f[r, 2] * cap_b[ci, 2] + f[r, 3])
 
 
 # --------------------------------------------------------------------------------------------
@@ -197,11 +204,11 @@ def _capsule_spheres(seg, radii, out):
 
 
 @numba.njit(cache=True)
-def _arm_arm_distance(sa, ca, sb, cb, radii, stop_below, cull_above):
-    """Min surface distance between two arm states (capsules ``s*`` (C, 2, 3), their spheres
-    ``c*`` (C + 1, 4) with row 0 the whole arm's). Returns as soon as it falls below
-    ``stop_below``; capsules whose spheres are ``cull_above`` apart or more are skipped, so a
-    result at or above ``cull_above`` means only "no closer pair than that"."""
+def _arm_arm_distance(sa, ca, ra, sb, cb, rb, stop_below, cull_above):
+    """Min surface distance between two arm states (capsules ``s*`` (C, 2, 3) of radii ``r*``
+    (C,), their spheres ``c*`` (C + 1, 4) with row 0 the whole arm's). Returns as soon as it
+    falls below ``stop_below``; capsules whose spheres are ``cull_above`` apart or more are
+    skipped, so a result at or above ``cull_above`` means only "no closer pair than that"."""
     best = np.inf
     n = sa.shape[0]
     for i in range(n):
@@ -216,7 +223,7 @@ def _arm_arm_distance(sa, ca, sb, cb, radii, stop_below, cull_above):
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[i + 1, 3] - cb[j + 1, 3]
             if lower >= best or lower >= cull_above:
                 continue
-            d = _segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - radii[i] - radii[j]
+            d = _segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - ra[i] - rb[j]
             if d < best:
                 best = d
                 if best < stop_below:
@@ -228,7 +235,7 @@ def _arm_arm_distance(sa, ca, sb, cb, radii, stop_below, cull_above):
 def _arm_arm_exact(sa, sb, radii):
     ca = _spheres(sa.reshape((1,) + sa.shape), radii)[0]
     cb = _spheres(sb.reshape((1,) + sb.shape), radii)[0]
-    return _arm_arm_distance(sa, ca, sb, cb, radii, -np.inf, np.inf)
+    return _arm_arm_distance(sa, ca, radii, sb, cb, radii, -np.inf, np.inf)
 
 
 @numba.njit(cache=True)
@@ -290,37 +297,6 @@ def _swept(sph):
 
 
 @numba.njit(cache=True)
-def _pair_first_hit(seg_i, sph_i, seg_j, sph_j, radii, margin, todo, out):
-    """First colliding step of plan pairs; fills ``out[bi, bj]`` where ``todo[bi, bj]``.
-
-    seg_*: (B, T, C, 2, 3) capsule end points; sph_*: (B, T, C + 1, 4) bounding spheres.
-    """
-    horizon = seg_i.shape[1]
-    swept_i, swept_j = _swept(sph_i), _swept(sph_j)
-    for bi in range(seg_i.shape[0]):
-        for bj in range(seg_j.shape[0]):
-            if not todo[bi, bj]:
-                continue
-            hit = -1
-            dx = swept_i[bi, 0] - swept_j[bj, 0]
-            dy = swept_i[bi, 1] - swept_j[bj, 1]
-            dz = swept_i[bi, 2] - swept_j[bj, 2]
-            if math.sqrt(dx * dx + dy * dy + dz * dz) - swept_i[bi, 3] - swept_j[bj, 3] >= margin:
-                out[bi, bj] = hit  # the whole plans' swept volumes are apart
-                continue
-            for t in range(horizon):
-                a, b = sph_i[bi, t], sph_j[bj, t]
-                dx, dy, dz = a[0, 0] - b[0, 0], a[0, 1] - b[0, 1], a[0, 2] - b[0, 2]
-                if math.sqrt(dx * dx + dy * dy + dz * dz) - a[0, 3] - b[0, 3] >= margin:
-                    continue
-                if _arm_arm_distance(seg_i[bi, t], a, seg_j[bj, t], b, radii,
-                                     margin, margin) < margin:
-                    hit = t
-                    break
-            out[bi, bj] = hit
-
-
-@numba.njit(cache=True)
 def _first_collision(segs, radii, pairs, caps, margin):
     """Earliest contact over states ``segs`` (N, T, C, 2, 3): (step, i, j, kind code) or step -1.
 
@@ -341,7 +317,7 @@ def _first_collision(segs, radii, pairs, caps, margin):
                 dx, dy, dz = a[0, 0] - b[0, 0], a[0, 1] - b[0, 1], a[0, 2] - b[0, 2]
                 if math.sqrt(dx * dx + dy * dy + dz * dz) - a[0, 3] - b[0, 3] >= margin:
                     continue
-                if _arm_arm_distance(segs[i, t], a, segs[j, t], b, radii,
+                if _arm_arm_distance(segs[i, t], a, radii, segs[j, t], b, radii,
                                      margin, margin) < margin:
                     return t, i, j, 0
     return -1, -1, -1, 0
@@ -364,6 +340,271 @@ def _state_distances(segs, radii, pairs, caps):
             a[i, j] = _arm_arm_exact(segs[i], segs[j], radii)
             a[j, i] = a[i, j]
     return s, g, a
+
+
+# --------------------------------------------------------------------------------------------
+# Motions: continuous checking between states
+#
+# A motion is the straight line in joint space from q0 to q1 (what the world executes in one
+# step). Every point of capsule c then travels at most mu_c = sum_k |q1_k - q0_k| * REACH[c, k]
+# (REACH: a bound on the distance from joint k's axis to any point of the capsule, in every
+# pose); for a self pair, seen from the lower link, only the joints after it count. So over
+# the first half of the motion each capsule stays within mu_c / 2 of where it is
+# at q0, over the second half within mu_c / 2 of where it is at q1: if both end states are
+# clear with every radius grown by mu_c / 2, the whole motion is. When that test fails but the
+# end states themselves are clear, the motion is bisected (forward kinematics of the midpoint)
+# until each piece passes, a state in between collides, or a piece moves less than
+# _MOTION_TOL (then it counts as a collision: conservative by at most that much).
+
+_MOTION_TOL = 1e-4
+"""Metres: a motion piece whose capsules move less than this and still cannot be cleared counts
+as a collision."""
+_MOTION_VISITS = 512
+"""Bisection pieces per motion before it counts as a collision (never reached in practice)."""
+
+
+@numba.njit(cache=True)
+def _motion_mu(q0, q1, reach, out):
+    """Path-length bound ``out`` (C,) of every capsule over the motion q0 -> q1 (6,)."""
+    for c in range(reach.shape[0]):
+        acc = 0.0
+        for k in range(6):
+            acc += abs(q1[k] - q0[k]) * reach[c, k]
+        out[c] = acc
+
+
+@numba.njit(cache=True)
+def _kind_distance(kind, sa, ra, sb, rb, radii, grow, pairs, caps, stop_below):
+    """Distance of one state for a contact kind: 0 arm a (radii ``ra``) vs arm b (``rb``), 1 a's
+    self (``radii``, each pair p's distance less ``grow[p]``), 2 a (``ra``) vs the floor."""
+    if kind == 0:
+        ca = _spheres(sa.reshape((1,) + sa.shape), ra)[0]
+        cb = _spheres(sb.reshape((1,) + sb.shape), rb)[0]
+        return _arm_arm_distance(sa, ca, ra, sb, cb, rb, stop_below, stop_below)
+    if kind == 1:
+        best = np.inf
+        for k in range(pairs.shape[0]):
+            a, b = pairs[k, 0], pairs[k, 1]
+            d = (_segment_distance(sa[a, 0], sa[a, 1], sa[b, 0], sa[b, 1]) - radii[a] - radii[b]
+                 - grow[k])
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
+        return best
+    return _ground_distance(sa, ra, caps)
+
+
+@numba.njit(cache=True)
+def _self_motion_mu(q0, q1, links, reach, pairs, out):
+    """Relative path-length bound ``out`` (P,) of each self pair over the motion q0 -> q1: seen
+    from the lower capsule's link, only the joints after that link move the other capsule."""
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        acc = 0.0
+        for j in range(links[a], 6):  # joint j turns link j + 1 and on
+            acc += abs(q1[j] - q0[j]) * reach[b, j]
+        out[k] = acc
+
+
+@numba.njit(cache=True)
+def _motion_hits(kind, qa0, qa1, ba, qb0, qb1, bb, sa0, sa1, sb0, sb1, margin, model):
+    """Whether the motion of arm a (qa0 -> qa1, base ``ba`` (4, 4), end capsules ``sa0``,
+    ``sa1``) collides, for contact ``kind`` (with arm b's motion when kind is 0)."""
+    dh, links, cap_a, cap_b, radii, reach, pairs, caps = model
+    n_caps = radii.shape[0]
+    mu_a = np.zeros(n_caps)
+    mu_b = np.zeros(n_caps)
+    mu_p = np.zeros(pairs.shape[0])
+    if kind == 1:
+        _self_motion_mu(qa0, qa1, links, reach, pairs, mu_p)
+    else:
+        _motion_mu(qa0, qa1, reach, mu_a)
+        if kind == 0:
+            _motion_mu(qb0, qb1, reach, mu_b)
+    none = np.zeros(pairs.shape[0])
+    ra = radii + 0.5 * mu_a
+    rb = radii + 0.5 * mu_b
+    gp = 0.5 * mu_p
+    if (_kind_distance(kind, sa0, ra, sb0, rb, radii, gp, pairs, caps, margin) >= margin
+            and _kind_distance(kind, sa1, ra, sb1, rb, radii, gp, pairs, caps, margin) >= margin):
+        return False
+    if (_kind_distance(kind, sa0, radii, sb0, radii, radii, none, pairs, caps, margin) < margin
+            or _kind_distance(kind, sa1, radii, sb1, radii, radii, none, pairs, caps, margin) < margin):
+        return True
+    mu_max = max(mu_a.max(), mu_b.max(), mu_p.max())
+    lo = np.empty(64)
+    hi = np.empty(64)
+    lo[0], hi[0], lo[1], hi[1] = 0.5, 1.0, 0.0, 0.5
+    top = 2
+    frames = np.empty((8, 4, 4))
+    nxt = np.empty((4, 4))
+    sa = np.empty_like(sa0)
+    sb = np.empty_like(sb0)
+    qa = np.empty(6)
+    qb = np.empty(6)
+    visits = 0
+    while top > 0:
+        top -= 1
+        s0, s1 = lo[top], hi[top]
+        w = s1 - s0
+        visits += 1
+        if visits > _MOTION_VISITS:
+            return True
+        ra = radii + 0.5 * w * mu_a
+        rb = radii + 0.5 * w * mu_b
+        gp = 0.5 * w * mu_p
+        clear = True
+        for e in range(2):
+            s = s0 if e == 0 else s1
+            for k in range(6):
+                qa[k] = qa0[k] + s * (qa1[k] - qa0[k])
+                qb[k] = qb0[k] + s * (qb1[k] - qb0[k])
+            _fk_segments(qa, ba, dh, links, cap_a, cap_b, frames, nxt, sa)
+            if kind == 0:
+                _fk_segments(qb, bb, dh, links, cap_a, cap_b, frames, nxt, sb)
+            if _kind_distance(kind, sa, ra, sb, rb, radii, gp, pairs, caps, margin) < margin:
+                if _kind_distance(kind, sa, radii, sb, radii, radii, none, pairs, caps,
+                                  margin) < margin:
+                    return True  # a state on the way collides
+                clear = False
+                break
+        if clear:
+            continue
+        if w * mu_max < _MOTION_TOL or top + 2 > lo.shape[0]:
+            return True
+        mid = 0.5 * (s0 + s1)
+        lo[top], hi[top] = mid, s1  # the later half waits; the earlier one is looked at first
+        lo[top + 1], hi[top + 1] = s0, mid
+        top += 2
+    return False
+
+
+@numba.njit(cache=True)
+def _pair_motion_clear(seg_a, sph_a, mu_a, seg_b, sph_b, mu_b, t, radii, margin):
+    """The fast path of a pair's motion t (states t -> t + 1 of ``seg_*`` (T+1, C, 2, 3) with
+    spheres ``sph_*`` (T+1, C+1, 4)): True when both end states are ``margin`` apart with every
+    capsule grown by half the larger motion bound ``mu_*`` of its arm (coarser than
+    :func:`_motion_hits`' per-capsule growth, but on precomputed spheres). False means: look
+    closer."""
+    need = margin + 0.5 * (mu_a + mu_b)
+    for e in range(t, t + 2):
+        a, b = sph_a[e, 0], sph_b[e, 0]
+        dx, dy, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+        if math.sqrt(dx * dx + dy * dy + dz * dz) - a[3] - b[3] >= need:
+            continue
+        if _arm_arm_distance(seg_a[e], sph_a[e], radii, seg_b[e], sph_b[e], radii,
+                             need, need) < need:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _first_motion_collision(q, base, segs, sph, mu_max, margin, model):
+    """Earliest colliding motion of N arms: ``q`` (N, T+1, 6) states, ``base`` (N, 4, 4),
+    ``segs`` (N, T+1, C, 2, 3), ``sph`` (N, T+1, C+1, 4), ``mu_max`` (N, T) the largest capsule
+    bound of each motion. Returns (t, i, j, kind code) for motion t (state t -> t + 1), or t -1.
+    Within a motion: each arm's floor then self contact, in arm order, then arm pairs."""
+    n, horizon = q.shape[0], q.shape[1] - 1
+    for t in range(horizon):
+        for i in range(n):
+            for kind in (2, 1):
+                if _motion_hits(kind, q[i, t], q[i, t + 1], base[i], q[i, t], q[i, t + 1],
+                                base[i], segs[i, t], segs[i, t + 1], segs[i, t], segs[i, t + 1],
+                                margin, model):
+                    return t, i, (-1 if kind == 2 else i), kind
+        for i in range(n):
+            for j in range(i + 1, n):
+                if _pair_motion_clear(segs[i], sph[i], mu_max[i, t], segs[j], sph[j], mu_max[j, t],
+                                      t, model[4], margin):
+                    continue
+                if _motion_hits(0, q[i, t], q[i, t + 1], base[i], q[j, t], q[j, t + 1], base[j],
+                                segs[i, t], segs[i, t + 1], segs[j, t], segs[j, t + 1],
+                                margin, model):
+                    return t, i, j, 0
+    return -1, -1, -1, 0
+
+
+@numba.njit(cache=True)
+def _solo_motion_hits(q, base, segs, margin, model, out):
+    """First floor or self contact of each plan's motions: ``q`` (B, T+1, 6), ``segs``
+    (B, T+1, C, 2, 3) -> ``out`` (B, 2) of (motion or -1, kind code 1 self / 2 ground)."""
+    for b in range(q.shape[0]):
+        out[b, 0], out[b, 1] = -1, -1
+        for t in range(q.shape[1] - 1):
+            for kind in (2, 1):
+                if _motion_hits(kind, q[b, t], q[b, t + 1], base, q[b, t], q[b, t + 1], base,
+                                segs[b, t], segs[b, t + 1], segs[b, t], segs[b, t + 1],
+                                margin, model):
+                    out[b, 0], out[b, 1] = t, kind
+                    break
+            if out[b, 0] >= 0:
+                break
+
+
+@numba.njit(cache=True)
+def _swept_motion(sph, mu_max):
+    """One sphere per plan ``(B, 4)`` holding its whole-arm spheres ``sph[:, :, 0]`` over all
+    states, grown by half the plan's largest motion bound ``mu_max`` (B, T)."""
+    out = _swept(sph)
+    for b in range(sph.shape[0]):
+        grow = 0.0
+        for t in range(mu_max.shape[1]):
+            grow = max(grow, mu_max[b, t])
+        out[b, 3] += 0.5 * grow
+    return out
+
+
+@numba.njit(cache=True)
+def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j, mu_j,
+                      margin, model, todo, out):
+    """First colliding motion of plan pairs of arms i and j; fills ``out[bi, bj]`` where
+    ``todo[bi, bj]``. q_*: (B, T+1, 6) states from the shared start; seg_*: (B, T+1, C, 2, 3);
+    sph_*: (B, T+1, C+1, 4); mu_*: (B, T) each motion's largest capsule bound."""
+    horizon = q_i.shape[1] - 1
+    swept_i, swept_j = _swept_motion(sph_i, mu_i), _swept_motion(sph_j, mu_j)
+    for bi in range(q_i.shape[0]):
+        for bj in range(q_j.shape[0]):
+            if not todo[bi, bj]:
+                continue
+            hit = -1
+            dx = swept_i[bi, 0] - swept_j[bj, 0]
+            dy = swept_i[bi, 1] - swept_j[bj, 1]
+            dz = swept_i[bi, 2] - swept_j[bj, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - swept_i[bi, 3] - swept_j[bj, 3] >= margin:
+                out[bi, bj] = hit  # the whole plans' swept volumes are apart
+                continue
+            for t in range(horizon):
+                if _pair_motion_clear(seg_i[bi], sph_i[bi], mu_i[bi, t], seg_j[bj], sph_j[bj],
+                                      mu_j[bj, t], t, model[4], margin):
+                    continue
+                if _motion_hits(0, q_i[bi, t], q_i[bi, t + 1], base_i, q_j[bj, t],
+                                q_j[bj, t + 1], base_j, seg_i[bi, t], seg_i[bi, t + 1],
+                                seg_j[bj, t], seg_j[bj, t + 1], margin, model):
+                    hit = t
+                    break
+            out[bi, bj] = hit
+
+
+def _reach_table() -> np.ndarray:
+    """``(C, 6)``: for capsule c and joint k, a bound on the distance from joint k's axis to any
+    point of the capsule in every pose (0 where the joint does not move it): the joint's link
+    origin to the capsule's link origin along the chain's fixed offsets, plus the farther end
+    point and the radius."""
+    offsets = np.linalg.norm(kinematics._DH_FIXED[:, :3, 3], axis=-1)  # link k+1 -> k+2
+    out = np.zeros((ur5.N_CAPSULES, ur5.N_JOINTS))
+    for c, cap in enumerate(ur5.CAPSULES):
+        tip = max(np.linalg.norm(cap.a), np.linalg.norm(cap.b)) + cap.radius
+        for k in range(ur5.N_JOINTS):  # joint k turns link k + 1 and everything after it
+            if cap.link >= k + 1:
+                out[c, k] = offsets[k:cap.link - 1].sum() + tip
+    return out
+
+
+REACH = _reach_table()
+"""``(C, 6)`` metres: the lever of joint k on capsule c (:func:`_reach_table`)."""
+_MODEL = (kinematics._DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A, ur5.CAPSULE_B, _RADII, REACH,
+          _SELF, _GROUND)
 
 
 _KINDS = ("arm", "self", "ground")
@@ -411,80 +652,145 @@ def solo_first_hit(segments: np.ndarray, margin: float = 0.0) -> np.ndarray:
                            float(margin))
 
 
-def pair_table(seg_i: np.ndarray, seg_j: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """``(B_i, B_j)`` first colliding step (NO_HIT if none) of every plan of arm i against every
-    plan of arm j, from their capsules ``(B, T, C, 2, 3)`` over the same horizon."""
-    seg_i = _as_segments(seg_i, 5, "seg_i")
-    seg_j = _as_segments(seg_j, 5, "seg_j")
-    out = np.full((seg_i.shape[0], seg_j.shape[0]), NO_HIT, np.int64)
-    todo = np.ones(out.shape, dtype=np.bool_)
-    _pair_first_hit(seg_i, _plan_spheres(seg_i), seg_j, _plan_spheres(seg_j), _RADII,
-                    float(margin), todo, out)
+def pair_table(states_i: np.ndarray, base_i: np.ndarray, states_j: np.ndarray,
+               base_j: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """``(B_i, B_j)`` first colliding motion (NO_HIT if none) of every trajectory of arm i
+    against every trajectory of arm j: ``states_*`` ``(B, T+1, 6)`` (radians; index 0 is each
+    trajectory's start) at ``base_*`` ``(7,)``. Motion t is states t -> t + 1, checked
+    continuously (:func:`first_motion_collision`'s rule), arm against arm only."""
+    states_i = _as_states(states_i, 3, "states_i")
+    states_j = _as_states(states_j, 3, "states_j")
+    if states_i.shape[1] != states_j.shape[1] or states_i.shape[1] < 2:
+        raise ValueError(f"states_i and states_j need the same horizon of at least 2 states, got "
+                         f"{states_i.shape[1]} and {states_j.shape[1]}")
+    arrays = [(_as_states(q, 3, "states"), np.ascontiguousarray(kinematics.pose_to_matrix(
+        np.asarray(b, np.float64))), *_motion_arrays(q, b))
+        for q, b in ((states_i, base_i), (states_j, base_j))]
+    (qi, bi, si, pi, mi), (qj, bj, sj, pj, mj) = arrays
+    out = np.full((len(qi), len(qj)), NO_HIT, np.int64)
+    _pair_motion_hits(qi, bi, si, pi, mi, qj, bj, sj, pj, mj, float(margin), _MODEL,
+                      np.ones(out.shape, np.bool_), out)
     return out
 
 
-def _plan_spheres(segs: np.ndarray) -> np.ndarray:
-    b, t = segs.shape[:2]
-    return _spheres(segs.reshape(b * t, *segs.shape[2:]), _RADII).reshape(b, t, ur5.N_CAPSULES + 1, 4)
+def motion_bounds(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """``(..., C)`` metres: how far any point of each capsule can travel on the straight joint
+    motion from ``q0`` to ``q1`` ``(..., 6)`` (radians), whatever the pose."""
+    return np.abs(np.asarray(q1, np.float64) - np.asarray(q0, np.float64)) @ REACH.T
+
+
+def _as_states(states: np.ndarray, ndim: int, what: str) -> np.ndarray:
+    states = np.ascontiguousarray(states, dtype=np.float64)
+    if states.ndim != ndim or states.shape[-1] != ur5.N_JOINTS:
+        lead = ", ".join(["?"] * (ndim - 1))
+        raise ValueError(f"{what} must have shape ({lead}, 6), got {states.shape}")
+    return states
+
+
+def _motion_arrays(states: np.ndarray, base_pose: np.ndarray):
+    """Capsules, whole-arm spheres and largest motion bounds of trajectories ``(..., T+1, 6)``
+    of one arm at ``base_pose`` (7,) (or one base per leading row, ``(..., 1, 7)``)."""
+    segs = arm_segments(states, base_pose)
+    lead = segs.shape[:-3]
+    sph = _spheres(segs.reshape(-1, ur5.N_CAPSULES, 2, 3), _RADII).reshape(*lead, ur5.N_CAPSULES + 1, 4)
+    mu_max = np.ascontiguousarray(motion_bounds(states[..., :-1, :], states[..., 1:, :]).max(-1))
+    return segs, sph, mu_max
+
+
+def first_motion_collision(states: np.ndarray, base_poses: np.ndarray,
+                           margin: float = 0.0) -> Collision | None:
+    """Earliest contact of N arms moving through ``states`` ``(N, T+1, 6)`` (radians; states[:, 0]
+    is where they start) at ``base_poses`` ``(N, 7)``: the states **and the straight joint
+    motions between them**, all pairs, self and floor. The :class:`Collision`'s step is the
+    motion's index t (states t -> t + 1, i.e. the t-th action); None if every motion is clear.
+    A start state in collision is a collision of motion 0."""
+    states = _as_states(states, 3, "states")
+    base_poses = np.asarray(base_poses, dtype=np.float64)
+    if base_poses.shape != (states.shape[0], 7):
+        raise ValueError(f"base_poses must have shape ({states.shape[0]}, 7), got {base_poses.shape}")
+    if states.shape[1] < 2:
+        raise ValueError(f"states need a start and at least one more state, got {states.shape[1]}")
+    segs, sph, mu_max = _motion_arrays(states, base_poses[:, None])
+    base = np.ascontiguousarray(kinematics.pose_to_matrix(base_poses))
+    t, i, j, kind = _first_motion_collision(states, base, segs, sph, mu_max, float(margin), _MODEL)
+    return None if t < 0 else Collision(int(t), int(i), int(j), _KINDS[kind])
 
 
 class PairwiseChecker:
     """Collision checks between candidate plans of N arms, cached by (i, b_i, j, b_j).
 
-    Plans are given as capsule end points ``(B_i, T, C, 2, 3)`` per arm (:func:`arm_segments` of
-    a joint trajectory). Arms may gain plans later (:meth:`add_plans`: Repair appends to P_i);
-    the cache keeps every result already computed.
+    Every arm starts at ``start`` ``(N, 6)`` (its current joint values) at ``base_poses``
+    ``(N, 7)``; plans are joint trajectories ``(B, T, 6)`` from there (the states after each of
+    T actions). Every check covers the states and the motions between them, from the start on
+    (:func:`first_motion_collision`'s rule); a result is the index of the first colliding
+    motion (= action), or NO_HIT. Arms may gain plans later (:meth:`add_plans`: Repair appends
+    to P_i); the cache keeps every result already computed.
 
     Counters: ``checks`` (plan pairs simulated), ``hits`` (answers served from the cache).
     """
 
-    def __init__(self, plans: list[np.ndarray], margin: float = 0.0):
-        if not plans:
-            raise ValueError("PairwiseChecker needs at least one arm")
-        self.margin = float(margin)
-        self._segs: list[np.ndarray] = []
-        self._spheres: list[np.ndarray] = []
-        self._solo: list[np.ndarray] = []
+    def __init__(self, start: np.ndarray, base_poses: np.ndarray, horizon: int,
+                 margin: float = 0.0):
+        self.start = _as_states(start, 2, "start")
+        self.base_poses = np.asarray(base_poses, dtype=np.float64)
+        if self.base_poses.shape != (len(self.start), 7):
+            raise ValueError(f"base_poses must have shape ({len(self.start)}, 7), "
+                             f"got {self.base_poses.shape}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be at least 1 step, got {horizon}")
+        self.horizon, self.margin = int(horizon), float(margin)
+        self._base = np.ascontiguousarray(kinematics.pose_to_matrix(self.base_poses))
+        n, t1 = len(self.start), self.horizon + 1
+        self._q = [np.empty((0, t1, ur5.N_JOINTS)) for _ in range(n)]
+        self._segs = [np.empty((0, t1, ur5.N_CAPSULES, 2, 3)) for _ in range(n)]
+        self._spheres = [np.empty((0, t1, ur5.N_CAPSULES + 1, 4)) for _ in range(n)]
+        self._mu = [np.empty((0, self.horizon)) for _ in range(n)]
+        self._solo = [np.empty((0, 2), np.int64) for _ in range(n)]
         self.cache: dict[tuple[int, int, int, int], int] = {}
         self.checks = 0
         self.hits = 0
-        self.horizon = _as_segments(plans[0], 5, "plans[0]").shape[1]
-        for p in plans:
-            self._segs.append(np.empty((0, self.horizon, ur5.N_CAPSULES, 2, 3)))
-            self._spheres.append(np.empty((0, self.horizon, ur5.N_CAPSULES + 1, 4)))
-            self._solo.append(np.empty((0, 2), np.int64))
-        for i, p in enumerate(plans):
-            self.add_plans(i, p)
 
     @property
     def n_arms(self) -> int:
-        return len(self._segs)
+        return len(self._q)
 
     def n_plans(self, i: int) -> int:
-        return self._segs[i].shape[0]
+        return self._q[i].shape[0]
 
-    def add_plans(self, i: int, segs: np.ndarray) -> range:
-        """Append plans ``(B, T, C, 2, 3)`` to arm i; returns their new plan indices."""
-        segs = _as_segments(segs, 5, f"plans of arm {i}")
-        if segs.shape[1] != self.horizon:
-            raise ValueError(f"plans of arm {i} span {segs.shape[1]} steps, expected {self.horizon}")
+    def add_plans(self, i: int, states: np.ndarray) -> range:
+        """Append plans ``(B, T, 6)`` (joint values after each action) to arm i; returns their
+        new plan indices."""
+        states = _as_states(states, 3, f"plans of arm {i}")
+        if states.shape[1] != self.horizon:
+            raise ValueError(f"plans of arm {i} span {states.shape[1]} steps, expected {self.horizon}")
+        q = np.concatenate([np.broadcast_to(self.start[i], (len(states), 1, 6)), states], 1)
+        segs, sph, mu = _motion_arrays(q, self.base_poses[i])
         start = self.n_plans(i)
+        self._q[i] = np.concatenate([self._q[i], q])
         self._segs[i] = np.concatenate([self._segs[i], segs])
-        self._spheres[i] = np.concatenate([self._spheres[i], _plan_spheres(segs)])
+        self._spheres[i] = np.concatenate([self._spheres[i], sph])
+        self._mu[i] = np.concatenate([self._mu[i], mu])
         return range(start, self.n_plans(i))
 
     def solo(self, i: int, b: int) -> Collision | None:
-        """First self or ground contact of plan b of arm i, or None (computed for all of the
+        """First self or floor contact of plan b of arm i, or None (computed for all of the
         arm's new plans on first use)."""
         done = len(self._solo[i])
         if b >= done:
-            self._solo[i] = np.concatenate([self._solo[i],
-                                            solo_first_hit(self._segs[i][done:], self.margin)])
+            out = np.empty((self.n_plans(i) - done, 2), np.int64)
+            _solo_motion_hits(self._q[i][done:], self._base[i], self._segs[i][done:],
+                              self.margin, _MODEL, out)
+            self._solo[i] = np.concatenate([self._solo[i], out])
         t, kind = self._solo[i][b]
         return None if t == NO_HIT else Collision(int(t), i, i if kind == 1 else -1, _KINDS[kind])
 
+    def _run(self, i: int, bi: slice, j: int, bj: slice, todo: np.ndarray, out: np.ndarray) -> None:
+        _pair_motion_hits(self._q[i][bi], self._base[i], self._segs[i][bi], self._spheres[i][bi],
+                          self._mu[i][bi], self._q[j][bj], self._base[j], self._segs[j][bj],
+                          self._spheres[j][bj], self._mu[j][bj], self.margin, _MODEL, todo, out)
+
     def pair(self, i: int, bi: int, j: int, bj: int) -> int:
-        """First colliding step of plan bi of arm i against plan bj of arm j (NO_HIT if none)."""
+        """First colliding motion of plan bi of arm i against plan bj of arm j (NO_HIT if none)."""
         if i > j:
             i, bi, j, bj = j, bj, i, bi
         key = (i, bi, j, bj)
@@ -493,16 +799,14 @@ class PairwiseChecker:
             self.hits += 1
             return hit
         out = np.full((1, 1), NO_HIT, np.int64)
-        _pair_first_hit(self._segs[i][bi:bi + 1], self._spheres[i][bi:bi + 1],
-                        self._segs[j][bj:bj + 1], self._spheres[j][bj:bj + 1], _RADII,
-                        self.margin, np.ones((1, 1), np.bool_), out)
+        self._run(i, slice(bi, bi + 1), j, slice(bj, bj + 1), np.ones((1, 1), np.bool_), out)
         self.checks += 1
         self.cache[key] = int(out[0, 0])
         return int(out[0, 0])
 
     def table(self, i: int, j: int) -> np.ndarray:
-        """``(B_i, B_j)`` first colliding steps of all plan pairs of arms i < j, in one kernel call
-        for the entries not yet cached."""
+        """``(B_i, B_j)`` first colliding motions of all plan pairs of arms i < j, in one kernel
+        call for the entries not yet cached."""
         if i >= j:
             raise ValueError(f"table(i, j) needs i < j, got ({i}, {j})")
         bi_n, bj_n = self.n_plans(i), self.n_plans(j)
@@ -516,8 +820,7 @@ class PairwiseChecker:
                     todo[bi, bj] = False
         n_todo = int(todo.sum())
         if n_todo:
-            _pair_first_hit(self._segs[i], self._spheres[i], self._segs[j], self._spheres[j],
-                            _RADII, self.margin, todo, out)
+            self._run(i, slice(None), j, slice(None), todo, out)
             for bi, bj in zip(*np.nonzero(todo)):
                 self.cache[(i, int(bi), j, int(bj))] = int(out[bi, bj])
         self.checks += n_todo

@@ -10,9 +10,12 @@ Two dynamics modes:
 
 Criteria (the paper's): an arm is at its target within 0.03 m and 0.1 rad; success is the first
 step at which all arms are at their targets together; any self, ground or arm-arm contact
-(margin 0) at any checked state is a collision. Collision checks use the capsule checker of
-:mod:`dgmap.collision`, whose shapes are exactly the URDF's that PyBullet loads (a test holds
-them equal); :meth:`World.recheck` replays the trajectory through PyBullet's own queries.
+(margin 0) is a collision, at a state **or on the way between two states** (the straight joint
+motion of a step, or of a physics sub-step, is checked continuously:
+:func:`dgmap.collision.first_motion_collision`). Collision checks use the capsule checker of
+:mod:`dgmap.collision`, whose capsules hold the real UR5's meshes (:mod:`dgmap.ur5_mesh`);
+:meth:`World.recheck` replays the trajectory's states through PyBullet's own queries on the
+real meshes.
 """
 
 from __future__ import annotations
@@ -155,7 +158,15 @@ class World:
         return self.at_target_batch((self.q if q is None else q)[None])[0]
 
     def in_collision(self, q: np.ndarray | None = None) -> collision.Collision | None:
+        """The contact of state ``q`` (N, 6) (the current one if None), or None."""
         return collision.first_collision(self.segments(q)[:, None], self.config.margin)
+
+    def motion_collision(self, path: np.ndarray) -> collision.Collision | None:
+        """The first contact on the way through states ``path`` ``(S + 1, N, 6)``, motions
+        between them included (:func:`dgmap.collision.first_motion_collision`); its step is the
+        index of the motion (path[k] -> path[k + 1])."""
+        return collision.first_motion_collision(np.swapaxes(path, 0, 1), self.base_poses,
+                                                self.config.margin)
 
     # ----------------------------------------------------------------------------------------
     # Stepping
@@ -186,8 +197,9 @@ class World:
 
         reward = np.zeros(self.n_arms)
         first_hit, at = None, None
+        path = np.concatenate([start[None], states])
         for k, q in enumerate(states):
-            hit = self.in_collision(q)
+            hit = self.motion_collision(path[k:k + 2])  # the state and the way there
             at = self.at_target(q)
             reward += 0.01 * at + (1.0 if at.all() else 0.0)
             if hit is not None:
@@ -216,8 +228,7 @@ class World:
         states[0] = self.q
         for t in range(len(actions)):  # sequential: the joint limits clip each step
             states[t + 1] = np.clip(states[t] + clipped[t], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
-        segs = collision.arm_segments(states[1:], self.base_poses)  # (T, N, C, 2, 3)
-        hit = collision.first_collision(np.swapaxes(segs, 0, 1), self.config.margin)
+        hit = self.motion_collision(states)  # step t: the motion states[t] -> states[t + 1]
         at = self.at_target_batch(states[1:])                        # (T, N)
         all_at = at.all(-1)
         first_hit = hit.step if hit is not None else np.inf
@@ -288,10 +299,11 @@ class World:
 
     # ----------------------------------------------------------------------------------------
 
-    def recheck(self, margin: float | None = None) -> int | None:
-        """Re-check the executed trajectory with PyBullet's own queries: the first state in
+    def recheck(self, margin: float | None = None, model: str = "meshes") -> int | None:
+        """Re-check the executed trajectory's states with PyBullet's own queries, on the real
+        UR5's meshes (or ``model="capsules"``, the kit's own shapes): the first state in
         collision, or None."""
-        with sim.PyBulletChecker(self.base_poses) as checker:
+        with sim.PyBulletChecker(self.base_poses, model=model) as checker:
             return checker.first_collision_step(self.trajectory,
                                                 self.config.margin if margin is None else margin)
 

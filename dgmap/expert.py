@@ -75,12 +75,21 @@ class JointSpace:
     def k(self) -> int:
         return len(self.base_poses)
 
-    def first_hit(self, states: np.ndarray) -> int:
-        """Index of the first state ``(M, k, 6)`` in collision or off the joint limits; -1 if none."""
+    def first_hit(self, states: np.ndarray, start: np.ndarray | None = None) -> int:
+        """Index of the first state ``(M, k, 6)`` in collision or off the joint limits; -1 if none.
+
+        With ``start`` ``(k, 6)``, the motions start -> states[0] -> states[1] ... are checked
+        too (continuously, :func:`dgmap.collision.first_motion_collision`), and the index is that
+        of the first state the arms cannot reach safely."""
         self.stats.states_checked += len(states)
         off = ~ur5.check_limits(states).all(-1)
-        segs = collision.arm_segments(states, self.base_poses)       # (M, k, C, 2, 3)
-        hit = collision.first_collision(np.swapaxes(segs, 0, 1), self.config.margin)
+        if start is None:
+            segs = collision.arm_segments(states, self.base_poses)   # (M, k, C, 2, 3)
+            hit = collision.first_collision(np.swapaxes(segs, 0, 1), self.config.margin)
+        else:
+            path = np.concatenate([np.asarray(start, np.float64)[None], states])  # (M + 1, k, 6)
+            hit = collision.first_motion_collision(np.swapaxes(path, 0, 1), self.base_poses,
+                                                   self.config.margin)
         first = hit.step if hit is not None else -1
         if off.any():
             first = int(np.argmax(off)) if first < 0 else min(first, int(np.argmax(off)))
@@ -95,14 +104,14 @@ class JointSpace:
 
     def edge_free(self, a: np.ndarray, b: np.ndarray) -> bool:
         self.stats.edge_checks += 1
-        return self.first_hit(self.interpolate(a, b)) < 0
+        return self.first_hit(self.interpolate(a, b), start=a) < 0
 
     def furthest_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """The last checked state on the way from a to b before the first contact (b itself if
         the edge is free), or None if even the first step collides."""
         self.stats.edge_checks += 1
         states = self.interpolate(a, b)
-        first = self.first_hit(states)
+        first = self.first_hit(states, start=a)
         if first < 0:
             return b
         return states[first - 1] if first > 0 else None

@@ -136,9 +136,10 @@ def collision_rates(single, dual, picks, samples: int = 10, denoise_steps: int =
                 obs = torch.as_tensor(obs, dtype=torch.float32).expand(samples, -1)
                 acts = policy.sample(obs, steps=denoise_steps, generator=g).double().numpy()
                 ego = segment_states(world.q[0], acts[:, :horizon], world_config.max_joint_step)
-                seg_ego = collision.arm_segments(ego, task.base_poses[0])
-                seg_other = collision.arm_segments(other, task.base_poses[1])
-                table = collision.pair_table(seg_ego, seg_other[None])
+                ego = np.concatenate([np.broadcast_to(world.q[0], (samples, 1, 6)), ego], 1)
+                table = collision.pair_table(ego, task.base_poses[0],
+                                             np.concatenate([world.q[1:2], other])[None],
+                                             task.base_poses[1])
                 hits[name] += int((table[:, 0] != collision.NO_HIT).sum())
             total += samples
     return {name: h / max(total, 1) for name, h in hits.items()} | {"samples": total}

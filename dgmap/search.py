@@ -62,8 +62,7 @@ class Candidates:
         self.states: list[np.ndarray] = [np.empty((0, horizon, 6)) for _ in range(n)]
         self.unary: list[np.ndarray] = [np.empty(0) for _ in range(n)]
         if checker == "compiled":
-            empty = np.empty((0, horizon) + collision.arm_segments(q0[0], base_poses[0]).shape)
-            self.checker = collision.PairwiseChecker([empty] * n, margin)
+            self.checker = collision.PairwiseChecker(q0, base_poses, horizon, margin)
         elif checker == "pybullet":  # the reference configuration: the released code's way
             from dgmap import sim
 
@@ -84,9 +83,7 @@ class Candidates:
         self.actions[i] = np.concatenate([self.actions[i], actions])
         self.states[i] = np.concatenate([self.states[i], states])
         self.unary[i] = np.concatenate([self.unary[i], unary])
-        if not self.compiled:
-            return self.checker.add_plans(i, states)
-        return self.checker.add_plans(i, collision.arm_segments(states, self.base_poses[i]))
+        return self.checker.add_plans(i, states)
 
     def close(self) -> None:
         if not self.compiled:

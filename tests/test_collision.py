@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from conftest import random_base_poses
 
-from dgmap import collision, kinematics, sim, ur5
+from dgmap import collision, kinematics, sim, tasks, ur5
+from dgmap.env import World, WorldConfig
 
 
 def _pair_scene(rng, n_states):
@@ -106,30 +107,89 @@ def test_first_collision_reports_self_and_ground_contacts():
     assert hit is not None and hit.kind in ("self", "ground")
 
 
-def test_pair_table_equals_brute_force_per_step_checks(rng):
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [0.8, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
-    plans = ur5.HOME + np.cumsum(rng.uniform(-0.25, 0.25, (2, 6, 12, 6)), axis=2)
-    segs = collision.arm_segments(plans, bases[:, None, None])
-    table = collision.pair_table(segs[0], segs[1])
+def _dense_first_hit(qi, base_i, qj, base_j, per_motion=40):
+    """Reference: first motion (T+1 states each) whose densely sampled states collide, and the
+    smallest arm distance seen on the way up to it."""
+    closest = np.inf
+    for t in range(len(qi) - 1):
+        s = np.linspace(0, 1, per_motion + 1)[:, None]
+        si = collision.arm_segments(qi[t] + s * (qi[t + 1] - qi[t]), base_i)
+        sj = collision.arm_segments(qj[t] + s * (qj[t + 1] - qj[t]), base_j)
+        d = min(collision.arm_distance(a, b) for a, b in zip(si, sj))
+        closest = min(closest, d)
+        if d < 0:
+            return t, closest
+    return collision.NO_HIT, closest
+
+
+def test_pair_table_finds_every_contact_that_dense_sampling_finds(rng):
+    """Sound (no contact between states is missed) and tight (a reported motion that dense
+    sampling finds free comes within a millimetre)."""
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [1.05, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
+    plans = ur5.HOME + np.cumsum(rng.uniform(-0.12, 0.12, (2, 6, 13, 6)), axis=2)
+    table = collision.pair_table(plans[0], bases[0], plans[1], bases[1])
     for bi in range(6):
         for bj in range(6):
-            steps = [t for t in range(12) if collision.arm_distance(segs[0, bi, t], segs[1, bj, t]) < 0]
-            assert table[bi, bj] == (steps[0] if steps else collision.NO_HIT)
+            dense, closest = _dense_first_hit(plans[0, bi], bases[0], plans[1, bj], bases[1])
+            if dense != collision.NO_HIT:
+                assert table[bi, bj] != collision.NO_HIT and table[bi, bj] <= dense
+            if table[bi, bj] != collision.NO_HIT and (dense == collision.NO_HIT or table[bi, bj] < dense):
+                _, closest = _dense_first_hit(plans[0, bi, :table[bi, bj] + 2], bases[0],
+                                              plans[1, bj, :table[bi, bj] + 2], bases[1], 400)
+                assert closest < 1e-3
     assert (table != collision.NO_HIT).any() and (table == collision.NO_HIT).any()
+
+
+def test_a_step_whose_end_states_are_free_but_whose_motion_passes_through_another_arm_is_caught():
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [0.9, 0, 0, 0, 0, 1.0, 0.0]])
+    q0 = np.array([[-3.821, -2.182, 2.346, -1.072, -1.289, 0.492],
+                   [-3.016, -1.32, 1.493, -0.874, -2.019, 0.869]])
+    q1 = q0.copy()
+    q1[1, 0] -= 0.35  # arm 1's shoulder pan sweeps its forearm through arm 0
+    path = np.stack([q0, q1], 1)                                     # (2 arms, 2 states, 6)
+    assert collision.first_collision(collision.arm_segments(path, bases[:, None])) is None
+    s = np.linspace(0, 1, 41)[:, None, None]
+    on_the_way = collision.arm_segments(q0 + s * (q1 - q0), bases)  # (41, 2, C, 2, 3)
+    assert min(collision.arm_distance(a, b) for a, b in on_the_way) < 0
+    assert collision.first_motion_collision(path, bases) == collision.Collision(0, 0, 1, "arm")
+    assert collision.pair_table(path[0][None], bases[0], path[1][None], bases[1])[0, 0] == 0
+    checker = collision.PairwiseChecker(q0, bases, horizon=1)
+    checker.add_plans(0, q0[0][None, None])
+    checker.add_plans(1, q1[1][None, None])
+    assert checker.first_collision((0, 0)) == collision.Collision(0, 0, 1, "arm")
+    # The world executes the same motion as one step (with its 0.02 rad clip lifted).
+    task = tasks.Task("sweep", bases, q0, q1, kinematics.ee_pose(q1, bases), 0.5)
+    with World(task, WorldConfig(max_joint_step=0.35)) as world:
+        assert world.step(q1 - q0).collision == collision.Collision(0, 0, 1, "arm")
+
+
+def test_first_motion_collision_sees_self_and_floor_contacts_on_the_way():
+    base = kinematics.IDENTITY_POSE[None]
+    down = np.array(ur5.HOME)
+    down[1] = 0.0  # upper arm level: the wrist points at the floor
+    free = np.array(ur5.HOME)
+    path = np.stack([free, free + 0.5 * (down - free), free])[None]  # out and back
+    hit = collision.first_motion_collision(path, base)
+    states_hit = collision.first_collision(collision.arm_segments(path, base[:, None]))
+    assert hit is not None and hit.kind in ("ground", "self") and hit.step <= 1
+    assert states_hit is None or hit.step <= states_hit.step
 
 
 def test_checker_caches_by_arm_and_plan_of_both_arms(rng):
     bases = random_base_poses(rng, 4, spread=0.6)
+    start = np.broadcast_to(ur5.HOME, (4, 6))
     plans = ur5.HOME + np.cumsum(rng.uniform(-0.1, 0.1, (4, 3, 10, 6)), axis=2)
-    segs = collision.arm_segments(plans, bases[:, None, None])
-    checker = collision.PairwiseChecker(list(segs))
+    checker = collision.PairwiseChecker(start, bases, horizon=10)
+    for i in range(4):
+        checker.add_plans(i, plans[i])
     tables = checker.full_table()
     assert set(tables) == {(i, j) for i in range(4) for j in range(i + 1, 4)}
     keys = set(checker.cache)
     assert keys == {(i, bi, j, bj) for (i, j) in tables for bi in range(3) for bj in range(3)}
     # Each key holds its own pair's answer, not the answer of (0, 1) with the same plan indices.
+    full = np.concatenate([np.broadcast_to(ur5.HOME, (4, 3, 1, 6)), plans], 2)
     for (i, bi, j, bj), hit in checker.cache.items():
-        assert hit == collision.pair_table(segs[i, bi:bi + 1], segs[j, bj:bj + 1])[0, 0]
+        assert hit == collision.pair_table(full[i, bi:bi + 1], bases[i], full[j, bj:bj + 1], bases[j])[0, 0]
     checks = checker.checks
     assert checker.pair(2, 1, 0, 2) == checker.cache[(0, 2, 2, 1)]  # order of the arms is free
     assert checker.checks == checks and checker.hits > 0
@@ -137,23 +197,38 @@ def test_checker_caches_by_arm_and_plan_of_both_arms(rng):
 
 def test_checker_appends_plans_and_finds_the_earliest_conflict_of_a_joint_plan():
     bases, q = _crossing_plans()
-    segs = collision.arm_segments(q, bases[:, None])
-    checker = collision.PairwiseChecker([s[None] for s in segs])
-    assert checker.first_collision((0, 0, 0, 0)) == collision.Collision(5, 2, 3, "arm")
-    # Arm 3 gains a plan that stays at home: the joint plan (0, 0, 0, 1) is free.
-    new = checker.add_plans(3, collision.arm_segments(np.broadcast_to(ur5.HOME, (1, 8, 6)), bases[3]))
+    checker = collision.PairwiseChecker(q[:, 0], bases, horizon=q.shape[1] - 1)
+    for i in range(4):
+        checker.add_plans(i, q[i, 1:][None])
+    hit = checker.first_collision((0, 0, 0, 0))
+    assert (hit.i, hit.j, hit.kind) == (2, 3, "arm")
+    states_hit = collision.first_collision(collision.arm_segments(q, bases[:, None]))
+    assert hit.step <= states_hit.step - 1  # motion t ends in state t + 1
+    # Arm 3 gains a plan that stays where it starts: the joint plan (0, 0, 0, 1) is free.
+    new = checker.add_plans(3, np.broadcast_to(q[3, 0], (1, q.shape[1] - 1, 6)))
     assert list(new) == [1]
     assert checker.first_collision((0, 0, 0, 1)) is None
 
 
 def test_margin_turns_near_misses_into_collisions():
     bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [1.2, 0, 0, 0, 0, 1.0, 0.0]])
-    q = np.broadcast_to(ur5.HOME, (2, 1, 6))
+    q = np.broadcast_to(ur5.HOME, (2, 2, 6))
     segs = collision.arm_segments(q, bases[:, None])
     gap = collision.arm_distance(segs[0, 0], segs[1, 0])
     assert gap > 0
-    assert collision.pair_table(segs[0:1], segs[1:2], margin=gap - 1e-3)[0, 0] == collision.NO_HIT
-    assert collision.pair_table(segs[0:1], segs[1:2], margin=gap + 1e-3)[0, 0] == 0
+    assert collision.pair_table(q[0:1], bases[0], q[1:2], bases[1], margin=gap - 1e-3)[0, 0] == collision.NO_HIT
+    assert collision.pair_table(q[0:1], bases[0], q[1:2], bases[1], margin=gap + 1e-3)[0, 0] == 0
+
+
+def test_motion_bounds_hold_on_sampled_motions(rng):
+    """No point of any capsule travels further than its bound on a straight joint motion."""
+    for _ in range(200):
+        q0 = rng.uniform(-np.pi, np.pi, 6)
+        q1 = q0 + rng.uniform(-0.05, 0.05, 6)
+        s = np.linspace(0, 1, 50)[:, None]
+        segs = collision.arm_segments(q0 + s * (q1 - q0), kinematics.IDENTITY_POSE)
+        travelled = np.linalg.norm(np.diff(segs, axis=0), axis=-1).sum(0).max(-1)  # (C,)
+        assert (travelled <= collision.motion_bounds(q0, q1) + 1e-12).all()
 
 
 def test_shape_errors_name_the_argument():
