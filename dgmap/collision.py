@@ -481,6 +481,17 @@ def _motion_hits(kind, qa0, qa1, ba, qb0, qb1, bb, sa0, sa1, sb0, sb1, margin, m
 
 
 @numba.njit(cache=True)
+def _state_pair_distance(sa, ca, sb, cb, radii, cull):
+    """Distance of two arm states (capsules ``s*``, spheres ``c*``), exact below ``cull``; at or
+    above it only a lower bound (whole-arm spheres first, then capsule spheres)."""
+    dx, dy, dz = ca[0, 0] - cb[0, 0], ca[0, 1] - cb[0, 1], ca[0, 2] - cb[0, 2]
+    lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[0, 3] - cb[0, 3]
+    if lower >= cull:
+        return lower
+    return _arm_arm_distance(sa, ca, radii, sb, cb, radii, -np.inf, cull)
+
+
+@numba.njit(cache=True)
 def _pair_motion_clear(seg_a, sph_a, mu_a, seg_b, sph_b, mu_b, t, radii, margin):
     """The fast path of a pair's motion t (states t -> t + 1 of ``seg_*`` (T+1, C, 2, 3) with
     spheres ``sph_*`` (T+1, C+1, 4)): True when both end states are ``margin`` apart with every
@@ -574,9 +585,18 @@ def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j
             if math.sqrt(dx * dx + dy * dy + dz * dz) - swept_i[bi, 3] - swept_j[bj, 3] >= margin:
                 out[bi, bj] = hit  # the whole plans' swept volumes are apart
                 continue
+            # Each state's distance once (exact below ``cull``, else only "at least cull"); a
+            # motion is cleared when both of its states are further apart than its growth.
+            cull = margin
             for t in range(horizon):
-                if _pair_motion_clear(seg_i[bi], sph_i[bi], mu_i[bi, t], seg_j[bj], sph_j[bj],
-                                      mu_j[bj, t], t, model[4], margin):
+                cull = max(cull, margin + 0.5 * (mu_i[bi, t] + mu_j[bj, t]))
+            d_next = _state_pair_distance(seg_i[bi, 0], sph_i[bi, 0], seg_j[bj, 0], sph_j[bj, 0],
+                                          model[4], cull)
+            for t in range(horizon):
+                d_prev = d_next
+                d_next = _state_pair_distance(seg_i[bi, t + 1], sph_i[bi, t + 1], seg_j[bj, t + 1],
+                                              sph_j[bj, t + 1], model[4], cull)
+                if min(d_prev, d_next) >= margin + 0.5 * (mu_i[bi, t] + mu_j[bj, t]):
                     continue
                 if _motion_hits(0, q_i[bi, t], q_i[bi, t + 1], base_i, q_j[bj, t],
                                 q_j[bj, t + 1], base_j, seg_i[bi, t], seg_i[bi, t + 1],
