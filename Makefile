@@ -82,7 +82,7 @@ reproduce: venv
 	$(call notebook,05_ablations,$(MODELS))
 	$(call notebook,06_tables)
 	@cat $(RUNS)/06_tables/tables.md
-	@$(PY) -c "from dgmap import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
+	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 
 lab: venv
 	$(VENV)/bin/jupyter lab notebooks

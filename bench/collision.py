@@ -4,7 +4,7 @@
 from the task's start towards random configurations), and the whole table the search may need:
 28 arm pairs x 10 x 10 plan pairs x 16 steps, each entry the first colliding step.
 
-* fast: :class:`dgmap.collision.PairwiseChecker` (forward kinematics of every plan included,
+* fast: :class:`dgmap.world.collision.PairwiseChecker` (forward kinematics of every plan included,
   a fresh checker each repetition so nothing comes from its cache), which checks the states
   **and the motions between them** (continuous checking, from the start state on).
 * pybullet: all 80 candidates loaded as bodies, collision filter groups so that candidates of
@@ -29,7 +29,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import pybullet as pb  # noqa: E402
 
-from dgmap import collision, tasks, ur5  # noqa: E402
+from dgmap.world import collision, tasks, ur5
 
 
 def make_plans(task, n_plans: int, horizon: int, max_step: float, rng) -> np.ndarray:

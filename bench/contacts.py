@@ -3,8 +3,8 @@
     python bench/contacts.py RUN_DIR [RUN_DIR ...]
 
 Every ``trajectories/*.npz`` of the run folders (``dgmap benchmark`` writes them) is replayed
-through the kit's checker twice: states only (:func:`dgmap.collision.first_collision` per state)
-and continuously (:func:`dgmap.collision.first_motion_collision` per step, the motion between
+through the kit's checker twice: states only (:func:`dgmap.world.collision.first_collision` per state)
+and continuously (:func:`dgmap.world.collision.first_motion_collision` per step, the motion between
 two states included). Prints, over all steps and episodes: steps whose state is in contact,
 steps whose end states are free but whose motion is not (what checking states alone misses),
 and the episodes with each. Useful on trajectories executed by an older, state-only world.
@@ -20,7 +20,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from dgmap import collision  # noqa: E402
+from dgmap.world import collision
 
 
 def contacts(trajectory: np.ndarray, base_poses: np.ndarray) -> tuple[int, int]:

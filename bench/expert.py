@@ -11,9 +11,9 @@ Four problem sets, each ``--problems`` problems, identical for every planner (fi
   ``generate_task(2, (0.35, 1.0), ...)`` (the collector also prefers dual tasks whose independent
   single-arm plans collide; that filter is not applied here).
 
-Planners (every one with our collision model and margin, :meth:`dgmap.expert.JointSpace.first_hit`):
+Planners (every one with our collision model and margin, :meth:`dgmap.data.expert.JointSpace.first_hit`):
 
-* ``ours``: :func:`dgmap.expert.birrt` with the default :class:`~dgmap.expert.BiRRTConfig`
+* ``ours``: :func:`dgmap.data.expert.birrt` with the default :class:`~dgmap.data.expert.BiRRTConfig`
   (iteration-capped, random shortcutting).
 * ``ompl``: OMPL's ``RRTConnect`` in a ``RealVectorStateSpace`` of dimension 6k bounded by the
   joint limits; its state validity checker calls ``first_hit`` on one state; the validity checking
@@ -34,7 +34,7 @@ end; the ratio is printed with and without such problems (the hard sets exclude 
 Mean path length = the Euclidean joint-space length (radians, over all 6k joints) over the
 problems every planner solved.
 
-Last, kept demonstrations per second of the whole pipeline (:func:`dgmap.collect.run_slot`:
+Last, kept demonstrations per second of the whole pipeline (:func:`dgmap.data.collect.run_slot`:
 tasks, planning, replay in the world, observations) over ``--slots`` slots per kind, one process.
 
 Run: ``OMP_NUM_THREADS=1 python bench/expert.py`` (``--help`` for the knobs).
@@ -56,9 +56,10 @@ from ompl import base as ob  # noqa: E402
 from ompl import geometric as og  # noqa: E402
 from ompl import util as ou  # noqa: E402
 
-from dgmap import collect, tasks, ur5  # noqa: E402
+from dgmap.data import collect
+from dgmap.world import tasks, ur5
 from dgmap.errors import TaskError  # noqa: E402
-from dgmap.expert import BiRRTConfig, JointSpace, birrt  # noqa: E402
+from dgmap.data.expert import BiRRTConfig, JointSpace, birrt  # noqa: E402
 
 SETS = {  # name: (kind, n_arms, bucket, hard only)
     "single-drawn": ("single", 1, "easy", False),

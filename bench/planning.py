@@ -25,11 +25,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from dgmap import tasks  # noqa: E402
-from dgmap.env import World  # noqa: E402
+from dgmap.world import tasks
+from dgmap.world.env import World  # noqa: E402
 from dgmap.planner import DGMAP, REFERENCE, PlannerConfig, run_episode  # noqa: E402
-from dgmap.stats import wilson  # noqa: E402
-from dgmap.train import load_checkpoint  # noqa: E402
+from dgmap.experiments.stats import wilson  # noqa: E402
+from dgmap.models.train import load_checkpoint  # noqa: E402
 
 
 def record_states(planner, n_arms: int, count: int, seed: int) -> list[tuple]:

@@ -14,8 +14,8 @@ import time
 
 import torch
 
-from dgmap import train
-from dgmap.diffusion import DiffusionPolicy
+from dgmap.models import train
+from dgmap.models.diffusion import DiffusionPolicy
 
 DDIM_STEPS = 10
 

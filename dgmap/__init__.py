@@ -1,0 +1,16 @@
+"""dgmap: a reproducibility kit for Diffusion-Guided Multi-Arm Motion Planning (DG-MAP).
+
+The package is laid out like the method, each folder a layer that imports only the ones above
+it in this list (``tests/test_layout.py`` holds it to that):
+
+* ``world``: the UR5 and its real meshes, kinematics, the collision kernels, PyBullet scenes,
+  observations, Ha et al.'s tasks, the multi-arm world.
+* ``data``: the expert (BiRRT), demonstrations and their collection, the dataset layout.
+* ``models``: training windows, the conditional UNet, the diffusion policy, training.
+* ``planner``: the cost, FindFirstCollision, the search with Rebranch and Repair, the
+  receding-horizon DG-MAP loop and episodes.
+* ``experiments``: profiles, the runner, baselines, the benchmark, evaluation, tables.
+* ``viz``: matplotlib figures and Rerun recordings.
+
+Beside them: ``errors``, ``io`` and ``manifest`` (used by every layer) and ``cli``.
+"""

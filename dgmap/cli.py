@@ -23,7 +23,7 @@ def _positive_int(text: str) -> int:
 def _cmd_tasks(args) -> int:
     from tqdm import tqdm
 
-    from dgmap import tasks
+    from dgmap.world import tasks
 
     out = Path(args.out)
     made = skipped = 0
@@ -46,7 +46,8 @@ DEFAULT_MANIFEST = "data_manifest.json"
 
 
 def _cmd_collect(args) -> int:
-    from dgmap import collect, manifest
+    from dgmap.data import collect
+    from dgmap import manifest
 
     cfg = collect.CollectConfig(kind=args.kind, seed=args.seed)
     command = "dgmap " + " ".join(sys.argv[1:]) if args.command_line is None else args.command_line
@@ -85,12 +86,13 @@ def _cmd_manifest(args) -> int:
 def _cmd_train(args) -> int:
     from dataclasses import replace
 
-    from dgmap import train
+    from dgmap.experiments import profiles
+    from dgmap.models import train
 
     if args.model.startswith("baseline"):
-        from dgmap import baselines
+        from dgmap.experiments import baselines
 
-        cfg = baselines.bc_profile(args.profile, args.model)
+        cfg = profiles.baseline(args.profile, args.model)
         overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                        ("seed", args.seed), ("quat_convention", args.quat_convention))
                      if v is not None}
@@ -100,7 +102,7 @@ def _cmd_train(args) -> int:
             print(f"checkpoint: {args.out} ({log['seconds']:.0f} s, final loss {log['loss'][-1][1]:.4f})")
         return 0
 
-    cfg = train.profile(args.profile, args.model)
+    cfg = profiles.train(args.profile, args.model)
     overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("seed", args.seed)) if v is not None}
     model = {k: v for k, v in (("layout", args.layout), ("quat_convention", args.quat_convention))
@@ -118,7 +120,7 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_benchmark(args) -> int:
-    from dgmap import benchmark
+    from dgmap.experiments import benchmark
 
     options = {}
     for item in args.option or []:
@@ -138,7 +140,7 @@ def _cmd_benchmark(args) -> int:
 
 
 def _cmd_tables(args) -> int:
-    from dgmap import tables
+    from dgmap.experiments import tables
 
     written = tables.render(args.results, args.out)
     if not args.quiet:
@@ -148,7 +150,7 @@ def _cmd_tables(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from dgmap import tasks
+    from dgmap.world import tasks
 
     parser = argparse.ArgumentParser(prog="dgmap", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -164,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tasks)
 
-    from dgmap.collect import BACKENDS, KINDS
+    from dgmap.data.collect import BACKENDS, KINDS
 
     p = sub.add_parser("collect", help="collect expert demonstrations (BiRRT) into a dataset")
     p.add_argument("--kind", choices=KINDS, required=True)
@@ -191,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="checkpoint path (.safetensors; baselines .pt)")
     p.add_argument("--layout", choices=["paper", "goal"], default=None,
                    help="observation layout (default: the profile's)")
-    from dgmap.observation import CONVENTION, QUAT_CONVENTIONS
+    from dgmap.world.observation import CONVENTION, QUAT_CONVENTIONS
 
     p.add_argument("--quat-convention", choices=QUAT_CONVENTIONS, default=None,
                    help=f"sign of the observation's quaternions (default {CONVENTION}; "
@@ -203,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_train)
 
-    from dgmap.benchmark import BACKENDS, PLANNERS
+    from dgmap.experiments.benchmark import BACKENDS, PLANNERS
 
     p = sub.add_parser("benchmark", help="run a planner on every task of a folder (resumable)")
     p.add_argument("--tasks", required=True, help="folder of task files (dgmap tasks)")

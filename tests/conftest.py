@@ -5,7 +5,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np
 import pytest
 
-from dgmap import kinematics
+from dgmap.world import kinematics
 
 
 def random_base_poses(rng, n, spread=1.0):

@@ -43,7 +43,7 @@ def test_bench_expert_small_run(capsys):
 def test_verify_rejects_a_colliding_path():
     bench = load_bench()
     import numpy as np
-    from dgmap.expert import BiRRTConfig
+    from dgmap.data.expert import BiRRTConfig
 
     cfg = BiRRTConfig()
     (task,), _ = bench.draw_problems("dual-hard", 1, 0, cfg)

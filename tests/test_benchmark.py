@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from dgmap import baselines, benchmark, sim, tables, tasks
-from dgmap.diffusion import DiffusionPolicy, ModelConfig
-from dgmap.train import save_checkpoint
+from dgmap.experiments import baselines, benchmark, profiles, tables
+from dgmap.world import sim, tasks
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.models.train import save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def ckpts(tmp_path_factory):
         policy = DiffusionPolicy(ModelConfig(model, down_dims=(8, 16, 32)), delta_max=0.02)
         save_checkpoint(d / f"{model}_smoke.safetensors", policy)
     for name in ("ld", "ed"):
-        cfg = baselines.bc_profile("smoke", f"baseline-{name}")
+        cfg = profiles.baseline("smoke", f"baseline-{name}")
         baselines.save_bc(d / f"baseline_{name}_smoke.pt", baselines.LSTMPolicy(cfg, 0.02))
     return d
 
@@ -131,7 +132,7 @@ def test_a_checkpoint_of_the_wrong_layout_is_refused(ckpts, tmp_path):
 
 
 def test_baseline_sequences_put_neighbours_far_to_near_and_the_ego_last(task_dir):
-    from dgmap.env import World
+    from dgmap.world.env import World
 
     task = tasks.load_tasks(task_dir)[-1]  # 4 arms
     with World(task) as world:
@@ -162,8 +163,8 @@ def test_tables_average_buckets_unweighted_and_print_the_papers_numbers():
 def test_a_task_given_only_by_target_poses_gets_its_goals_from_ik_and_plans(task_dir, ckpts, tmp_path):
     from dataclasses import replace
 
-    from dgmap import kinematics
-    from dgmap.env import World
+    from dgmap.world import kinematics
+    from dgmap.world.env import World
 
     task = tasks.load_tasks(task_dir)[0]
     bare = replace(task, goal_config=None, id="no-goals")
@@ -177,8 +178,8 @@ def test_a_task_given_only_by_target_poses_gets_its_goals_from_ik_and_plans(task
 
 
 def test_all_frames_equals_one_arm_observation_per_reference_and_arm(task_dir):
-    from dgmap import observation
-    from dgmap.env import World
+    from dgmap.world import observation
+    from dgmap.world.env import World
 
     task = tasks.load_tasks(task_dir)[-1]
     with World(task) as world:
@@ -194,10 +195,10 @@ def test_all_frames_equals_one_arm_observation_per_reference_and_arm(task_dir):
 def test_a_baseline_checkpoint_records_its_quaternion_convention(task_dir, tmp_path):
     """New baselines record the new convention; a .pt without it (the shipped ones) is the
     legacy one and sees, from the kit's new observations, what it was trained on."""
-    from dgmap import observation
-    from dgmap.env import World
+    from dgmap.world import observation
+    from dgmap.world.env import World
 
-    cfg = baselines.bc_profile("smoke", "baseline-ld")
+    cfg = profiles.baseline("smoke", "baseline-ld")
     assert cfg.quat_convention == observation.CONVENTION
     path = baselines.save_bc(tmp_path / "new.pt", baselines.LSTMPolicy(cfg, 0.02))
     assert baselines.load_bc(path).config.quat_convention == observation.CONVENTION

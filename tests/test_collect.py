@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgmap import collect, dataset, kinematics, manifest, sim
-from dgmap.collect import CollectConfig, CollectError
+from dgmap.data import collect, dataset
+from dgmap.world import kinematics, sim
+from dgmap import manifest
+from dgmap.data.collect import CollectConfig, CollectError
 
 SMALL = {"shard_size": 4}
 

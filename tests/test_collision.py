@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from conftest import random_base_poses
 
-from dgmap import collision, kinematics, sim, tasks, ur5
-from dgmap.env import World, WorldConfig
+from dgmap.world import collision, kinematics, sim, tasks, ur5
+from dgmap.planner.conflicts import find_first_collision
+from dgmap.world.env import World, WorldConfig
 
 
 def _pair_scene(rng, n_states):
@@ -65,7 +66,7 @@ def test_segment_distance_matches_dense_sampling(rng):
         a = p1 + s[:, None] * (q1 - p1)
         b = p2 + s[:, None] * (q2 - p2)
         brute = np.linalg.norm(a[:, None] - b[None], axis=-1).min()
-        d = collision._segment_distance(p1, q1, p2, q2)
+        d = collision.segment_distance(p1, q1, p2, q2)
         assert d <= brute + 1e-12
         assert brute - d < 5e-3
 
@@ -156,7 +157,7 @@ def test_a_step_whose_end_states_are_free_but_whose_motion_passes_through_anothe
     checker = collision.PairwiseChecker(q0, bases, horizon=1)
     checker.add_plans(0, q0[0][None, None])
     checker.add_plans(1, q1[1][None, None])
-    assert checker.first_collision((0, 0)) == collision.Collision(0, 0, 1, "arm")
+    assert find_first_collision(checker, (0, 0)) == collision.Collision(0, 0, 1, "arm")
     # The world executes the same motion as one step (with its 0.02 rad clip lifted).
     task = tasks.Task("sweep", bases, q0, q1, kinematics.ee_pose(q1, bases), 0.5)
     with World(task, WorldConfig(max_joint_step=0.35)) as world:
@@ -200,14 +201,14 @@ def test_checker_appends_plans_and_finds_the_earliest_conflict_of_a_joint_plan()
     checker = collision.PairwiseChecker(q[:, 0], bases, horizon=q.shape[1] - 1)
     for i in range(4):
         checker.add_plans(i, q[i, 1:][None])
-    hit = checker.first_collision((0, 0, 0, 0))
+    hit = find_first_collision(checker, (0, 0, 0, 0))
     assert (hit.i, hit.j, hit.kind) == (2, 3, "arm")
     states_hit = collision.first_collision(collision.arm_segments(q, bases[:, None]))
     assert hit.step <= states_hit.step - 1  # motion t ends in state t + 1
     # Arm 3 gains a plan that stays where it starts: the joint plan (0, 0, 0, 1) is free.
     new = checker.add_plans(3, np.broadcast_to(q[3, 0], (1, q.shape[1] - 1, 6)))
     assert list(new) == [1]
-    assert checker.first_collision((0, 0, 0, 1)) is None
+    assert find_first_collision(checker, (0, 0, 0, 1)) is None
 
 
 def test_margin_turns_near_misses_into_collisions():

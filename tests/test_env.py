@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from dgmap import kinematics, observation, tasks, ur5
-from dgmap.env import SUBSTEPS, World, WorldConfig
+from dgmap.world import kinematics, observation, tasks, ur5
+from dgmap.world.env import SUBSTEPS, World, WorldConfig
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import random_poses
 
-from dgmap import collision, kinematics, sim, ur5
+from dgmap.world import collision, kinematics, sim, ur5
 
 
 def test_committed_urdf_is_the_one_generated_from_the_capsule_table():

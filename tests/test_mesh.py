@@ -5,7 +5,7 @@ import pybullet as pb
 import pytest
 from conftest import random_base_poses
 
-from dgmap import collision, kinematics, sim, ur5, ur5_mesh
+from dgmap.world import collision, kinematics, sim, ur5, ur5_mesh
 
 
 def _link_frames_from_pybullet(scene, arm: int) -> np.ndarray:

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from dgmap import train as tr
-from dgmap.diffusion import DiffusionPolicy, ModelConfig
-from dgmap.unet import ConditionalUnet1D
+from dgmap.experiments import profiles
+from dgmap.models import train as tr
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.models.unet import ConditionalUnet1D
 
 GOLDEN = Path(__file__).parent / "data" / "golden_unet.npz"
 SMALL = (16, 32, 64)
@@ -151,7 +152,7 @@ def test_bad_model_configs_are_named_errors():
 
 @pytest.fixture(scope="module")
 def tiny_single(tmp_path_factory):
-    from dgmap import collect
+    from dgmap.data import collect
 
     out = tmp_path_factory.mktemp("tiny")
     return collect.collect(collect.CollectConfig(kind="single", seed=2, shard_size=3), 3, out, progress=False)
@@ -160,7 +161,7 @@ def tiny_single(tmp_path_factory):
 def _trained(tiny_single, tmp_path, decay, name):
     from dataclasses import replace
 
-    cfg = replace(tr.profile("smoke", "single"), steps=8, ema_decay=decay, val_every=4)
+    cfg = replace(profiles.train("smoke", "single"), steps=8, ema_decay=decay, val_every=4)
     path = tmp_path / name
     tr.train(tiny_single, path, cfg, progress=False)
     return cfg, tr.load_checkpoint(path)
@@ -178,19 +179,19 @@ def test_the_checkpoint_holds_the_ema_weights(tiny_single, tmp_path):
 
 
 def test_training_on_data_of_the_wrong_kind_or_an_empty_dataset_is_a_named_error(tiny_single, tmp_path):
-    from dgmap import dataset
+    from dgmap.data import dataset
 
     with pytest.raises(dataset.DatasetError, match="other arm"):
-        tr.train(tiny_single, tmp_path / "x.safetensors", tr.profile("smoke", "dual"), progress=False)
+        tr.train(tiny_single, tmp_path / "x.safetensors", profiles.train("smoke", "dual"), progress=False)
     with pytest.raises(dataset.DatasetError, match="no dataset"):
-        tr.train(tmp_path / "nothing.zarr", tmp_path / "x.safetensors", tr.profile("smoke", "single"),
+        tr.train(tmp_path / "nothing.zarr", tmp_path / "x.safetensors", profiles.train("smoke", "single"),
                  progress=False)
 
 
 def test_a_checkpoint_records_its_quaternion_convention(tmp_path):
     from safetensors.torch import load_file, safe_open, save_file
 
-    from dgmap import observation
+    from dgmap.world import observation
 
     for conv in observation.QUAT_CONVENTIONS:
         policy = DiffusionPolicy(ModelConfig(down_dims=SMALL, quat_convention=conv), delta_max=0.02)
@@ -213,8 +214,9 @@ def test_a_checkpoint_records_its_quaternion_convention(tmp_path):
 def test_a_shipped_checkpoint_sees_the_observations_it_was_trained_on():
     """The shipped single-arm model (no convention recorded: w >= 0) gets the same condition and
     samples from the kit's new-convention observations as from the legacy ones."""
-    from dgmap import observation, profiles, tasks
-    from dgmap.env import World
+    from dgmap.world import observation, tasks
+    from dgmap.experiments import profiles
+    from dgmap.world.env import World
 
     policy = tr.load_checkpoint(profiles.shipped_checkpoints() / "single_cpu.safetensors")
     assert policy.config.quat_convention == observation.LEGACY_CONVENTION
@@ -230,8 +232,9 @@ def test_a_shipped_checkpoint_sees_the_observations_it_was_trained_on():
 
 
 def test_training_records_the_new_convention_and_re_signs_legacy_data(tiny_single, tmp_path):
-    from dgmap import dataset, observation
-    from dgmap.windows import Windows
+    from dgmap.data import dataset
+    from dgmap.world import observation
+    from dgmap.models.windows import Windows
 
     _, policy = _trained(tiny_single, tmp_path, 0.99, "new.safetensors")
     assert policy.config.quat_convention == observation.CONVENTION
@@ -242,5 +245,5 @@ def test_training_records_the_new_convention_and_re_signs_legacy_data(tiny_singl
         data.data["obs"], "paper", observation.LEGACY_CONVENTION)}, data.meta, data.attrs)
     assert not np.array_equal(old.data["obs"], data.data["obs"])
     idx = np.arange(len(Windows(data, policy.config)))
-    np.testing.assert_array_equal(tr._observations(Windows(old, policy.config), idx),
+    np.testing.assert_array_equal(tr.window_observations(Windows(old, policy.config), idx),
                                   Windows(data, policy.config).obs(idx))

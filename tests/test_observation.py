@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from dgmap import kinematics, observation, tasks, ur5
+from dgmap.world import kinematics, observation, tasks, ur5
 from conftest import random_base_poses
 
 QUATS = (observation.EE_QUAT, observation.TARGET_QUAT, observation.BASE_QUAT)

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 import torch
 
-from dgmap import kinematics, sim, tasks, ur5
-from dgmap.diffusion import DiffusionPolicy, ModelConfig
-from dgmap.env import World, WorldConfig
+from dgmap.world import kinematics, sim, tasks, ur5
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.world.env import World, WorldConfig
 from dgmap.planner import DGMAP, PlannerConfig, run_episode
-from dgmap.search import SearchConfig
+from dgmap.planner.search import SearchConfig
 
 T = 8
 LEAN = np.array(ur5.HOME)

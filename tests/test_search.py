@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from dgmap import kinematics, ur5
-from dgmap.search import Candidates, SearchConfig, dg_search
+from dgmap.world import kinematics, ur5
+from dgmap.planner.search import Candidates, SearchConfig, dg_search
 
 T = 8
 LEAN = np.array(ur5.HOME)

@@ -8,7 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from dgmap import cli, collision, io, kinematics, tasks
+from dgmap import cli, io
+from dgmap.world import collision, kinematics, tasks
 from dgmap.errors import TaskError
 
 
@@ -251,7 +252,7 @@ def test_ha_et_al_files_take_the_goal_from_start_goal_config(tmp_path):
 
 @pytest.mark.parametrize("start_goal", [KeyError, [None, None, None]])
 def test_a_goal_config_that_misses_the_target_is_replaced_by_ik_with_a_warning(tmp_path, start_goal):
-    from dgmap.env import World
+    from dgmap.world.env import World
 
     path, task, _ = _ha_file(tmp_path, "no_start_goal", start_goal_config=start_goal)
     with pytest.warns(UserWarning, match=rf"{path}: for arms \[0, 1, 2\] neither") as record:

@@ -5,7 +5,8 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from dgmap import collision, kinematics, tasks, ur5, viz
+from dgmap.world import collision, kinematics, tasks, ur5
+from dgmap.viz import recording
 
 
 def _ends_from_transforms(trans, quats, lengths):
@@ -22,7 +23,7 @@ def test_capsule_transforms_reproduce_end_points(rng):
     special = [(0, 0, -0.7), (0, 0, 0.4), (1e-9, 0, -0.2), (0, -1e-12, 1.0), (0.3, 0.1, 0.0)]
     segs[0, : len(special), 0] = a
     segs[0, : len(special), 1] = a + np.array(special)
-    trans, quats, lengths = viz.capsule_transforms(segs)
+    trans, quats, lengths = recording.capsule_transforms(segs)
     assert trans.shape == (4, 50, 3) and quats.shape == (4, 50, 4) and lengths.shape == (4, 50)
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-12)
     np.testing.assert_allclose(_ends_from_transforms(trans, quats, lengths), segs, atol=1e-9)
@@ -31,12 +32,12 @@ def test_capsule_transforms_reproduce_end_points(rng):
 def test_capsule_transforms_on_arm_segments_and_zero_length(rng):
     q = ur5.HOME + rng.uniform(-2, 2, (20, 6))
     segs = collision.arm_segments(q, kinematics.IDENTITY_POSE)
-    ends = _ends_from_transforms(*viz.capsule_transforms(segs))
+    ends = _ends_from_transforms(*recording.capsule_transforms(segs))
     np.testing.assert_allclose(ends, segs, atol=1e-9)
-    trans, quats, lengths = viz.capsule_transforms(np.ones((1, 2, 3)))
+    trans, quats, lengths = recording.capsule_transforms(np.ones((1, 2, 3)))
     assert lengths[0] == 0 and np.allclose(quats[0], [0, 0, 0, 1])
     with pytest.raises(ValueError, match=r"\(\.\.\., C, 2, 3\)"):
-        viz.capsule_transforms(np.ones((3, 3)))
+        recording.capsule_transforms(np.ones((3, 3)))
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def episode():
 def test_save_episode_writes_a_readable_recording(tmp_path, episode):
     task, traj = episode
     candidates = {"candidates": np.random.default_rng(0).uniform(-1, 1, (3, 7, 3))}
-    path = viz.save_episode(tmp_path / "sub" / "ep.rrd", task, traj, extra_paths=candidates)
+    path = recording.save_episode(tmp_path / "sub" / "ep.rrd", task, traj, extra_paths=candidates)
     assert path == tmp_path / "sub" / "ep.rrd" and path.stat().st_size > 0
     assert path.read_bytes()[:4] == b"RRF2"  # Rerun's RRD stream header (0.2x+)
     chunks = RrdReader(path).stream().to_chunks()
@@ -66,11 +67,11 @@ def test_log_markers_and_prefix(tmp_path, episode):
     task, traj = episode
     rec = rr.RecordingStream("dgmap-test")
     rec.save(tmp_path / "m.rrd")
-    viz.log_episode(rec, task, traj[:3], prefix="ep7", step_offset=100, color_by_arm=False)
-    viz.log_markers(rec, "ep7/conflicts", np.zeros((2, 3)), step=101)
-    viz.log_markers(rec, "ep7/static_marks", np.ones((1, 3)))
+    recording.log_episode(rec, task, traj[:3], prefix="ep7", step_offset=100, color_by_arm=False)
+    recording.log_markers(rec, "ep7/conflicts", np.zeros((2, 3)), step=101)
+    recording.log_markers(rec, "ep7/static_marks", np.ones((1, 3)))
     with pytest.raises(ValueError, match=r"\(K, 3\)"):
-        viz.log_markers(rec, "ep7/bad", np.zeros((2, 2)))
+        recording.log_markers(rec, "ep7/bad", np.zeros((2, 2)))
     rec.disconnect()
     chunks = RrdReader(tmp_path / "m.rrd").stream().to_chunks()
     by_path = {c.entity_path: c for c in chunks}
@@ -82,7 +83,7 @@ def test_wrong_arm_count_raises_naming_the_shapes(tmp_path, episode):
     task, traj = episode
     bad = np.concatenate([traj, traj[:, :1]], axis=1)  # (10, 3, 6) for a 2-arm task
     with pytest.raises(ValueError, match=r"\(T, 2, 6\).*\(10, 3, 6\)"):
-        viz.save_episode(tmp_path / "bad.rrd", task, bad)
+        recording.save_episode(tmp_path / "bad.rrd", task, bad)
     with pytest.raises(ValueError, match=r"\(10, 6\)"):
-        viz.save_episode(tmp_path / "bad2.rrd", task, traj[:, 0])
+        recording.save_episode(tmp_path / "bad2.rrd", task, traj[:, 0])
     assert not list(tmp_path.iterdir())  # no partial file left behind

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from dgmap import collect, dataset
-from dgmap.collect import CollectConfig
-from dgmap.diffusion import ModelConfig
-from dgmap.env import World
-from dgmap.windows import Windows, split_streams
+from dgmap.data import collect, dataset
+from dgmap.data.collect import CollectConfig
+from dgmap.models.diffusion import ModelConfig
+from dgmap.world.env import World
+from dgmap.models.windows import Windows, split_streams
 
 
 @pytest.fixture(scope="module")

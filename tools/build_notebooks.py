@@ -38,8 +38,11 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from dgmap import collect, dataset, expert, plots, profiles, tasks, viz
-from dgmap.env import World
+from dgmap.data import collect, dataset, expert
+from dgmap.viz import plots, recording
+from dgmap.experiments import profiles
+from dgmap.world import tasks
+from dgmap.world.env import World
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -101,7 +104,7 @@ are written as they finish, and rerunning this cell resumes. The same from a she
 `dgmap collect --kind dual --episodes 3000 --workers 2 --out data/cpu/dual`.
 """),
     ("code", """
-result = collect.collect_all(profile, data_dir, seed=seed, workers=workers, manifest=manifest or None)
+result = collect.collect_all(profiles.collect(profile), data_dir, seed=seed, workers=workers, manifest=manifest or None, name=profile)
 for kind, r in result.items():
     print(f"{kind:6s} {r['episodes']:7d} demonstrations in {r['seconds']:7.1f} s -> {r['path']}")
 """),
@@ -130,7 +133,7 @@ targets on a `step` timeline. Open it with `rerun <file>` (the viewer comes with
 """),
     ("code", """
 episodes = list(dual.demonstrations(limit=3))
-rrd = viz.save_episodes(out / "demos.rrd", episodes)
+rrd = recording.save_episodes(out / "demos.rrd", episodes)
 print("recording:", rrd, f"({rrd.stat().st_size / 1e3:.0f} kB)")
 """),
 ]
@@ -172,8 +175,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 
-from dgmap import collect, dataset, manifest as mf, plots, rollout, train, viz
-from dgmap.windows import Windows
+from dgmap.data import collect, dataset
+from dgmap import manifest as mf
+from dgmap.viz import plots, recording
+from dgmap.planner import cost
+from dgmap.experiments import evaluation, profiles
+from dgmap.models import train
+from dgmap.models.windows import Windows
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -181,8 +189,8 @@ ckpt_dir = Path(checkpoints_dir or out_dir)
 ckpt_dir.mkdir(parents=True, exist_ok=True)
 data_paths = {kind: Path(data_dir) / kind / "dataset.zarr" for kind in ("single", "dual")}
 if not all(p.exists() for p in data_paths.values()):
-    collect.collect_all(profile, data_dir, seed=seed)
-configs = {m: train.profile(profile, m) for m in ("single", "dual")}
+    collect.collect_all(profiles.collect(profile), data_dir, seed=seed, name=profile)
+configs = {m: profiles.train(profile, m) for m in ("single", "dual")}
 for m, c in configs.items():
     print(m, c)
 """),
@@ -226,8 +234,8 @@ for one held-out observation. The Rerun recording shows all B candidates as EE p
 arm's state.
 """),
     ("code", """
-from dgmap import tasks
-from dgmap.env import World
+from dgmap.world import tasks
+from dgmap.world.env import World
 
 task = next(tasks.generate_tasks(1, "easy", 1, seed=seed, split="test"))
 policy = policies["single"]
@@ -239,12 +247,12 @@ with World(task) as world:
     fig = plots.plot_denoising(trace, joint=0)
     fig.savefig(out / "denoising.png", dpi=110)
     plt.show()
-    states = rollout.segment_states(world.q[0], cands, world.config.max_joint_step)
-    from dgmap import kinematics
+    states = cost.segment_states(world.q[0], cands, world.config.max_joint_step)
+    from dgmap.world import kinematics
     ee_paths = kinematics.ee_pose(states, task.base_poses[0])[..., :3]
-    best = int(np.argmin(rollout.single_arm_cost(states, cands, task.base_poses[0], task.target_eff_poses[0])))
+    best = int(np.argmin(cost.single_arm_cost(world.q[0], states, cands, task.base_poses[0], task.target_eff_poses[0])))
     traj = np.concatenate([world.q[None], states[best][:, None]])
-rrd = viz.save_episode(out / "candidates.rrd", task, traj, extra_paths={"candidates": ee_paths})
+rrd = recording.save_episode(out / "candidates.rrd", task, traj, extra_paths={"candidates": ee_paths})
 print("cheapest candidate:", best, "| recording:", rrd)
 """),
     ("md", """
@@ -258,9 +266,9 @@ it observes and samples again, for at most 400 steps. Tasks come from the test s
 near-perfect.
 """),
     ("code", """
-reach = rollout.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=samples,
+reach = evaluation.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=samples,
                                     denoise_steps=denoise_steps)
-reach1 = rollout.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=1,
+reach1 = evaluation.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=1,
                                      denoise_steps=denoise_steps)
 for name, r in (("best of %d" % samples, reach), ("one sample", reach1)):
     lo, hi = r["wilson95"]
@@ -274,8 +282,8 @@ the share of the ego arm's sampled segments that hit the other arm (which follow
 demonstration meanwhile), from the single-arm model and from the dual-arm model.
 """),
     ("code", """
-picks = rollout.conflict_states(dataset.load_dataset(data_paths["dual"]), conflict_states, seed=seed)
-rates = rollout.collision_rates(policies["single"], policies["dual"], picks, samples=samples,
+picks = evaluation.conflict_states(dataset.load_dataset(data_paths["dual"]), conflict_states, seed=seed)
+rates = evaluation.collision_rates(policies["single"], policies["dual"], picks, samples=samples,
                                 denoise_steps=denoise_steps, seed=seed)
 print(f"collision rate with the other arm: single-arm model {rates['single']:.3f}, "
       f"dual-arm model {rates['dual']:.3f} ({rates['samples']} samples each)")

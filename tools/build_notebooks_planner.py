@@ -33,8 +33,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import rerun as rr
 
-from dgmap import benchmark, plots, profiles, search, tasks, viz
-from dgmap.env import World
+from dgmap.experiments import benchmark, profiles
+from dgmap.viz import plots, recording
+from dgmap.planner import search
+from dgmap.world import tasks
+from dgmap.world.env import World
 from dgmap.planner import run_episode
 
 out = Path(out_dir)
@@ -59,17 +62,17 @@ task = list(tasks.generate_tasks(4, "hard", task_index + 1, seed=seed, split="te
 spotted = {}
 
 def on_call(world, planner, record):
-    viz.log_planning_call(rec, world, planner.last, world.steps)
+    recording.log_planning_call(rec, world, planner.last, world.steps)
     hit = planner.last.root_hit
     if not spotted and hit is not None and hit.kind == "arm":
-        spotted.update(last=planner.last, history=np.array(world._history[-2:]), step=world.steps)
+        spotted.update(last=planner.last, history=world.recent_states(), step=world.steps)
 
 rec = rr.RecordingStream("dgmap-walkthrough")
 rrd = out / "walkthrough.rrd"
 rec.save(rrd)
 try:
     episode = run_episode(planner, task, on_call=on_call)
-    viz.log_episode(rec, task, episode.trajectory)
+    recording.log_episode(rec, task, episode.trajectory)
 finally:
     rec.disconnect()
 print(f"{task.id}: success {episode.success}, collision {episode.collision}, {episode.steps} steps, "
@@ -119,7 +122,7 @@ with World(task) as world:
         fresh.add(i, cands.actions[i][:samples + 1])
     other_plan = last.root[hit.j]
     pair_obs = world.observe_pair(hit.i, hit.j, planner.dual.config.layout)
-    new = planner._sample(planner.dual, np.repeat(pair_obs[None], samples, axis=0))
+    new = planner.sample(planner.dual, np.repeat(pair_obs[None], samples, axis=0))
     idx = fresh.add(hit.i, new)
 single_clear = np.mean([fresh.checker.pair(hit.i, b, hit.j, other_plan) == -1 for b in range(samples)])
 repair_clear = np.mean([fresh.checker.pair(hit.i, b, hit.j, other_plan) == -1 for b in idx])
@@ -164,7 +167,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Markdown, display
 
-from dgmap import baselines, benchmark, profiles, tables, viz
+from dgmap.experiments import baselines, benchmark, profiles, tables
+from dgmap.viz import recording
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -182,7 +186,7 @@ print(len(list(task_dir.glob("*.json"))), "tasks in", task_dir)
 for name in ("baseline-ld", "baseline-ed"):
     path = benchmark.checkpoint_paths(ckpt, checkpoints_profile)[name]
     if train_baselines or not path.exists():
-        log = baselines.train_bc(data_dir, path, baselines.bc_profile(profile, name))
+        log = baselines.train_bc(data_dir, path, profiles.baseline(profile, name))
         print(name, baselines.describe(log))
     print(name, path)
 """),
@@ -223,12 +227,12 @@ for name, path in runs.items():
     for r in rs:
         saved = Path(path).parent / "trajectories" / f"{r['task_id']}.npz"
         if saved.exists():
-            from dgmap import tasks as tk
+            from dgmap.world import tasks as tk
             task = tk.load_task(task_dir / f"{r['task_id']}.json") if (task_dir / f"{r['task_id']}.json").exists() \\
                 else tk.load_task(rrt_tasks / f"{r['task_id']}.json")
             picked.append((task, np.load(saved)["trajectory"]))
             print(name, r["task_id"], "success" if r["success"] else f"failed: {r['collision'] or r['error']}")
-viz.save_episodes(out / "episodes.rrd", picked)
+recording.save_episodes(out / "episodes.rrd", picked)
 """),
 ]
 
@@ -255,8 +259,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from dgmap import benchmark, profiles, tables
-from dgmap.stats import wilson
+from dgmap.experiments import benchmark, profiles, tables
+from dgmap.experiments.stats import wilson
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -343,7 +347,7 @@ from pathlib import Path
 
 from IPython.display import Image, Markdown, display
 
-from dgmap import tables
+from dgmap.experiments import tables
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from dgmap import ur5, ur5_mesh  # noqa: E402
+from dgmap.world import ur5, ur5_mesh
 
 PAD = 0.001
 """Metres added to every fitted radius: room for PyBullet's convex-shape margin and rounding."""

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import pybullet as pb  # noqa: E402
 
-from dgmap import collision, kinematics, sim, ur5, ur5_mesh  # noqa: E402
+from dgmap.world import collision, kinematics, sim, ur5, ur5_mesh
 
 
 def _random_bases(rng, n, spread):

@@ -2,8 +2,8 @@
 
 Each :class:`BulletScene` owns its own DIRECT client, so several worlds in one process never
 interfere (no global client, unlike many PyBullet helpers). Arms are loaded from the same URDF
-whose capsules the fast checker uses (:mod:`dgmap.ur5`); :class:`PyBulletChecker` answers the same
-questions as :mod:`dgmap.collision` with PyBullet's ``getClosestPoints``, to test it against.
+whose capsules the fast checker uses (:mod:`dgmap.world.ur5`); :class:`PyBulletChecker` answers the same
+questions as :mod:`dgmap.world.collision` with PyBullet's ``getClosestPoints``, to test it against.
 
 PyBullet link index = our link index - 1 (the base link is -1).
 """
@@ -13,12 +13,12 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from dgmap import kinematics, ur5, ur5_mesh
+from dgmap.world import kinematics, ur5, ur5_mesh
 
 
 MODELS = ("capsules", "meshes")
 """Arm models a scene can load: the kit's capsules (``dgmap/assets/ur5.urdf``) or the real UR5's
-collision meshes (:mod:`dgmap.ur5_mesh`, one convex piece per capsule, plus the kit's tool)."""
+collision meshes (:mod:`dgmap.world.ur5_mesh`, one convex piece per capsule, plus the kit's tool)."""
 
 _TURN_Z = np.array([0.0, 0.0, 1.0, 0.0])  # quaternion of a half turn about z
 
@@ -95,7 +95,7 @@ class PyBulletChecker(BulletScene):
     """Reference collision checks by PyBullet's closest-point queries: on the same capsules as
     the compiled checker (``model="capsules"``, to test the kernels), or on the real UR5's
     meshes (``model="meshes"``, the independent reference the capsules must be conservative
-    against). Self-collision is checked on :data:`dgmap.ur5.SELF_LINK_PAIRS` in both."""
+    against). Self-collision is checked on :data:`dgmap.world.ur5.SELF_LINK_PAIRS` in both."""
 
     def _min_distance(self, body_a, body_b, horizon, link_a=None, link_b=None) -> float:
         kwargs = {} if link_a is None else {"linkIndexA": link_a}
@@ -138,7 +138,7 @@ class PyBulletChecker(BulletScene):
 class PyBulletPairChecker(PyBulletChecker):
     """The released code's way of checking candidate plans: PyBullet, one arm pair at a time,
     step by step. Same interface and cache key (i, b_i, j, b_j) as
-    :class:`dgmap.collision.PairwiseChecker`, but plans are joint trajectories ``(B, T, 6)``.
+    :class:`dgmap.world.collision.PairwiseChecker`, but plans are joint trajectories ``(B, T, 6)``.
     Only the ``reference`` planner configuration uses it, for the latency comparison."""
 
     def __init__(self, base_poses: np.ndarray, horizon: int, margin: float = 0.0):
@@ -162,7 +162,7 @@ class PyBulletPairChecker(PyBulletChecker):
             pb.resetJointState(self.arms[i], k, float(q[k]), 0.0, physicsClientId=self.client)
 
     def solo(self, i: int, b: int):
-        from dgmap.collision import Collision
+        from dgmap.world.collision import Collision
 
         while len(self._solo[i]) <= b:
             plan, hit = self._states[i][len(self._solo[i])], None
@@ -197,9 +197,3 @@ class PyBulletPairChecker(PyBulletChecker):
                 break
         self.cache[key] = hit
         return hit
-
-    def first_collision(self, plan_index: tuple[int, ...]):
-        """Earliest contact over all pairs, ties as in the compiled checker."""
-        from dgmap.collision import earliest_contact
-
-        return earliest_contact(self, plan_index)

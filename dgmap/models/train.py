@@ -9,7 +9,7 @@ Checkpoints are safetensors files; their metadata holds the model config, ``delt
 dataset's manifest id and sha256, the git revision and the kit's checkpoint version, and loading
 checks them and names what does not match. The config's ``quat_convention`` is the observation
 quaternions' sign the model was trained with; a checkpoint written before it existed (the shipped
-``checkpoints/``) loads as :data:`dgmap.observation.LEGACY_CONVENTION`, so it keeps seeing what
+``checkpoints/``) loads as :data:`dgmap.world.observation.LEGACY_CONVENTION`, so it keeps seeing what
 it was trained on.
 """
 
@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dgmap import dataset as ds
-from dgmap import observation
-from dgmap.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.data import dataset as ds
+from dgmap.world import observation
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
 from dgmap.errors import DgmapError
-from dgmap.windows import Windows, split_streams
+from dgmap.models.windows import Windows, split_streams
 
 CHECKPOINT_VERSION = 1
 
@@ -63,31 +63,11 @@ class TrainConfig:
         return d
 
 
-def profile(name: str, model: str) -> TrainConfig:
-    """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
-    from dgmap.profiles import _check
-
-    _check(name)
-    if name == "smoke":
-        return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
-                           steps=40, warmup_steps=5, val_every=20)
-    if name == "cpu":
-        # The largest network and schedule that trains in under 30 minutes on 2 cores
-        # (DESIGN.md section 7: [64, 128, 256] forward at batch 80 in ~29 ms).
-        # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
-        # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
-        return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=4500, lr=5e-4, warmup_steps=300)
-    # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
-    return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
-                       batch_size=4096, epochs=100, warmup_steps=500)
-
-
 def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
     return max(1, int(math.ceil(epochs * windows / batch_size)))
 
 
-def _observations(windows: Windows, idx: np.ndarray) -> np.ndarray:
+def window_observations(windows: Windows, idx: np.ndarray) -> np.ndarray:
     """Windows' observations in the kit's quaternion convention: a dataset collected before it
     holds w >= 0 quaternions (the model then re-signs them to its own, see DiffusionPolicy)."""
     return observation.to_convention(windows.obs(idx), windows.config.layout)
@@ -126,7 +106,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
     dev = device()
     policy = DiffusionPolicy(config.model, delta_max).to(dev)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
-    policy.fit_normaliser(torch.from_numpy(_observations(windows, sample_idx)).to(dev))
+    policy.fit_normaliser(torch.from_numpy(window_observations(windows, sample_idx)).to(dev))
     ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
@@ -140,7 +120,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
     t0 = time.perf_counter()
     for step in range(config.steps):
         idx = rng.integers(0, len(windows), config.batch_size)
-        obs = torch.from_numpy(_observations(windows, idx)).to(dev)
+        obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
         act = torch.from_numpy(windows.actions(idx)).to(dev)
         loss = policy.compute_loss(obs, act)
         opt.zero_grad(set_to_none=True)
@@ -170,7 +150,7 @@ def validation_loss(policy: DiffusionPolicy, windows: Windows, n: int = 2048, se
     idx = rng.choice(len(windows), min(n, len(windows)), replace=False)
     dev = policy.delta_max.device
     g = torch.Generator(device=dev).manual_seed(seed)
-    obs = torch.from_numpy(_observations(windows, idx)).to(dev)
+    obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
     act = torch.from_numpy(windows.actions(idx)).to(dev)
     return float(policy.compute_loss(obs, act, generator=g))
 

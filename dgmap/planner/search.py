@@ -30,8 +30,9 @@ from typing import Callable
 
 import numpy as np
 
-from dgmap import collision
-from dgmap.rollout import COLLISION_PENALTY, segment_states, unary_cost
+from dgmap.world import collision
+from dgmap.planner.conflicts import find_first_collision
+from dgmap.planner.cost import COLLISION_PENALTY, segment_states, unary_cost
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,7 @@ class Candidates:
         if checker == "compiled":
             self.checker = collision.PairwiseChecker(q0, base_poses, horizon, margin)
         elif checker == "pybullet":  # the reference configuration: the released code's way
-            from dgmap import sim
+            from dgmap.world import sim
 
             self.checker = sim.PyBulletPairChecker(base_poses, horizon, margin)
         else:
@@ -90,7 +91,8 @@ class Candidates:
             self.checker.close()
 
     def first_collision(self, b: tuple[int, ...]) -> collision.Collision | None:
-        return self.checker.first_collision(b)
+        """FindFirstCollision of the joint plan ``b`` (:mod:`dgmap.planner.conflicts`)."""
+        return find_first_collision(self.checker, b)
 
     def cost(self, b: tuple[int, ...], hit: collision.Collision | None) -> float:
         return float(sum(self.unary[i][bi] for i, bi in enumerate(b))

@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from dgmap import collision
-from dgmap.env import World, WorldConfig
-from dgmap.search import Candidates, SearchConfig, SearchResult, dg_search
-from dgmap.tasks import Task
+from dgmap.world import collision
+from dgmap.world.env import World, WorldConfig
+from dgmap.planner.search import Candidates, SearchConfig, SearchResult, dg_search
+from dgmap.world.tasks import Task
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,15 @@ class PlannerConfig:
 REFERENCE = PlannerConfig(sampler="ddpm", denoise_steps=100, per_arm=True, checker="pybullet")
 """The released code's way of planning with the same networks: DDPM 100, arms sampled one
 after another, PyBullet checks pair by pair. For the latency comparison (bench/planning.py)."""
+
+
+def sample_segments(policy, obs: np.ndarray, config: PlannerConfig,
+                    generator: torch.Generator) -> np.ndarray:
+    """Segments ``(M, T_p, 6)`` from ``policy`` for observations ``(M, W)``: ``config``'s sampler
+    and denoising steps, drawn from ``generator``."""
+    obs = torch.as_tensor(obs, dtype=torch.float32)
+    return policy.sample(obs, sampler=config.sampler, steps=config.denoise_steps,
+                         generator=generator).double().numpy()
 
 
 @dataclass
@@ -113,20 +122,20 @@ class DGMAP:
         self.generator.manual_seed(int(seed) ^ self.config.seed)
         self._held, self._last_step = set(), -1
 
-    def _sample(self, policy, obs: np.ndarray) -> np.ndarray:
-        obs = torch.as_tensor(obs, dtype=torch.float32)
-        return policy.sample(obs, sampler=self.config.sampler, steps=self.config.denoise_steps,
-                             generator=self.generator).double().numpy()
+    def sample(self, policy, obs: np.ndarray) -> np.ndarray:
+        """Segments ``(M, T_p, 6)`` (delta actions, radians) from ``policy`` (the single- or the
+        dual-arm model) for observations ``(M, W)``, with this planner's sampler and generator."""
+        return sample_segments(policy, obs, self.config, self.generator)
 
     def plan(self, world: World) -> tuple[np.ndarray, int, CallRecord]:
         cfg, n, horizon = self.config, world.n_arms, self.single.config.horizon
         t0 = time.perf_counter()
         obs = world.observe(self.single.config.layout)                      # (N, cond)
         if cfg.per_arm:
-            acts = np.stack([self._sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
+            acts = np.stack([self.sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
                              for i in range(n)])
         else:
-            acts = self._sample(self.single, np.repeat(obs, cfg.samples, axis=0))
+            acts = self.sample(self.single, np.repeat(obs, cfg.samples, axis=0))
             acts = acts.reshape(n, cfg.samples, horizon, 6)
         sample_seconds = time.perf_counter() - t0
         cands = Candidates(world.q, world.base_poses, world.targets, horizon,
@@ -157,9 +166,9 @@ class DGMAP:
             def repair(requests, node):
                 pairs = np.stack([world.observe_pair(ego, other, layout) for ego, other in requests])
                 if cfg.per_arm:
-                    return [self._sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
+                    return [self.sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
                             for p in pairs]
-                plans = self._sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
+                plans = self.sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
                 return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
 
         # Deadlock breaker: an arm short of its target that held still in the previous call may
@@ -238,11 +247,13 @@ class NoSearch:
     def reset(self, seed: int) -> None:
         self.generator.manual_seed(int(seed) ^ self.config.seed)
 
-    _sample = DGMAP._sample
+    def sample(self, policy, obs: np.ndarray) -> np.ndarray:
+        """As :meth:`DGMAP.sample`."""
+        return sample_segments(policy, obs, self.config, self.generator)
 
     def plan(self, world: World):
         t0 = time.perf_counter()
-        acts = self._sample(self.single, world.observe(self.single.config.layout))
+        acts = self.sample(self.single, world.observe(self.single.config.layout))
         seconds = time.perf_counter() - t0
         horizon = acts.shape[1]
         return acts, horizon, CallRecord(world.steps, seconds, horizon, False, "no-search",

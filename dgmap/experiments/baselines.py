@@ -12,7 +12,7 @@ the observation quaternions' sign it was trained with (``BCConfig.quat_conventio
 legacy w >= 0 one, as for the shipped ``checkpoints/``), and the policy re-signs its input to it.
 
 **birrt-centralized.** RRT-Connect in the joint space of all arms (the expert of
-:mod:`dgmap.expert`) under an iteration cap, executed open-loop.
+:mod:`dgmap.data.expert`) under an iteration cap, executed open-loop.
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from dgmap import expert, observation
-from dgmap.dataset import Dataset, load_dataset
+from dgmap.data import expert
+from dgmap.world import observation
+from dgmap.data.dataset import Dataset, load_dataset
 from dgmap.errors import DgmapError
 
 W = observation.LAYOUTS["goal"]
@@ -56,17 +57,6 @@ class BCConfig:
         if self.quat_convention not in observation.QUAT_CONVENTIONS:
             raise ValueError(f"unknown quaternion convention {self.quat_convention!r}: expected "
                              f"one of {observation.QUAT_CONVENTIONS}")
-
-
-def bc_profile(name: str, model: str) -> BCConfig:
-    from dgmap.profiles import _check
-
-    _check(name)
-    if name == "smoke":
-        return BCConfig(model, hidden=32, mlp=32, steps=30, batch_size=64)
-    if name == "cpu":
-        return BCConfig(model)
-    return BCConfig(model, steps=60000, batch_size=2048)
 
 
 class LSTMPolicy(nn.Module):
@@ -219,7 +209,7 @@ class BCPlanner:
     def sequences(self, world) -> np.ndarray:
         """``(N, N, ELEMENT)``: per ego, the other arms far to near, then the ego itself."""
         n = world.n_arms
-        hist = world._history[-observation.N_FRAMES:]
+        hist = world.recent_states()
         hist = [hist[0]] * (observation.N_FRAMES - len(hist)) + list(hist)
         frames = [self._frames(world, q) for q in hist]          # each (ref, arm, W), oldest first
         elem = np.concatenate(frames, -1)                         # (ref, arm, 2 W)

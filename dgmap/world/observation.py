@@ -26,7 +26,7 @@ should not jump between nearly equal poses):
   orientation at ``ur5.HOME`` in the arm's own base frame (tool straight down). For the arm's own
   frame b is the identity, so its EE and target satisfy ``<q, q_home> >= 0``; a neighbour's are
   the product of its base quaternion and its own-frame ones, so they move continuously with it.
-  No task target lies within 0.1 of this boundary (``python -m dgmap.tasks --quat-boundary``).
+  No task target lies within 0.1 of this boundary (``python -m dgmap.world.tasks --quat-boundary``).
 * ``w-positive`` (:data:`LEGACY_CONVENTION`, the kit's first): every quaternion has w >= 0.
   Every tool-down orientation has w = 0, so about a fifth of task targets have |w| < 0.1 and the
   sign flips between nearly equal poses. Checkpoints that record no convention used this one.
@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dgmap import kinematics, ur5
+from dgmap.world import kinematics, ur5
 
 LAYOUTS = {"paper": 57, "goal": 63}
 """Observation layouts and their per-frame width."""
@@ -74,7 +74,7 @@ def _quat_product(a, b):
     """Hamilton product ``a b`` of quaternions ``(..., 4)`` xyzw, numpy or torch."""
     ax, ay, az, aw = (a[..., i] for i in range(4))
     bx, by, bz, bw = (b[..., i] for i in range(4))
-    return kinematics._xp(a).stack([
+    return kinematics.array_module(a).stack([
         aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], -1)
 
@@ -92,7 +92,7 @@ def to_convention(obs, layout: str, convention: str = CONVENTION):
     if obs.shape[-1] % width:
         raise ValueError(f"observations of width {obs.shape[-1]} are not frames of layout "
                          f"{layout!r} ({width} numbers each)")
-    xp = kinematics._xp(obs)
+    xp = kinematics.array_module(obs)
     f = obs.reshape(*obs.shape[:-1], obs.shape[-1] // width, width)
 
     def signed(quat, flip):  # where, not a product with +-1.0: keeps float32 float32
@@ -102,7 +102,7 @@ def to_convention(obs, layout: str, convention: str = CONVENTION):
     if convention == LEGACY_CONVENTION:
         ee, target = (signed(f[..., s], f[..., s.stop - 1:s.stop] < 0) for s in (EE_QUAT, TARGET_QUAT))
     else:
-        ref = _quat_product(base, kinematics._const(HOME_EE_QUAT, base))
+        ref = _quat_product(base, kinematics.as_like(HOME_EE_QUAT, base))
         ee, target = (signed(f[..., s], (f[..., s] * ref).sum(-1, keepdims=True) < 0)
                       for s in (EE_QUAT, TARGET_QUAT))
     parts = [f[..., :EE_QUAT.start], ee, f[..., EE_QUAT.stop:TARGET_QUAT.start], target,

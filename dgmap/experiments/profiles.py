@@ -12,29 +12,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
+from dgmap.experiments.baselines import BCConfig
+from dgmap.models.train import ModelConfig, TrainConfig
 
 PROFILES = ("smoke", "cpu", "paper")
 
 
-def _check(profile: str) -> str:
+def check(profile: str) -> str:
+    """``profile`` itself, or a DgmapError naming the profiles there are."""
     if profile not in PROFILES:
         raise DgmapError(f"unknown profile {profile!r}: expected one of {', '.join(PROFILES)}")
     return profile
-
-
-@dataclass(frozen=True)
-class CollectProfile:
-    """Expert data: kept demonstrations per kind, and where the work runs."""
-
-    single: int
-    """Single-arm demonstrations (the single-arm model's data), recovery episodes included."""
-    dual: int
-    """Dual-arm demonstrations (two streams each: the dual-arm model's data)."""
-    multi: int
-    """3-4 arm demonstrations, for the extended-data baseline only."""
-    workers: int
-    backend: str = "process"
 
 
 COLLECT = {
@@ -47,7 +37,7 @@ COLLECT = {
 
 
 def collect(profile: str) -> CollectProfile:
-    return COLLECT[_check(profile)]
+    return COLLECT[check(profile)]
 
 
 @dataclass(frozen=True)
@@ -89,11 +79,39 @@ BENCHMARK = {
 
 
 def benchmark(profile: str) -> BenchmarkProfile:
-    return BENCHMARK[_check(profile)]
+    return BENCHMARK[check(profile)]
+
+
+def train(name: str, model: str) -> TrainConfig:
+    """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
+    check(name)
+    if name == "smoke":
+        return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
+                           steps=40, warmup_steps=5, val_every=20)
+    if name == "cpu":
+        # The largest network and schedule that trains in under 30 minutes on 2 cores
+        # (DESIGN.md section 7: [64, 128, 256] forward at batch 80 in ~29 ms).
+        # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
+        # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
+        return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
+                           steps=4500, lr=5e-4, warmup_steps=300)
+    # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
+    return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
+                       batch_size=4096, epochs=100, warmup_steps=500)
+
+
+def baseline(name: str, model: str) -> BCConfig:
+    """The behaviour-cloning profile of Ha et al.'s baseline ``model`` (baseline-ld|-ed)."""
+    check(name)
+    if name == "smoke":
+        return BCConfig(model, hidden=32, mlp=32, steps=30, batch_size=64)
+    if name == "cpu":
+        return BCConfig(model)
+    return BCConfig(model, steps=60000, batch_size=2048)
 
 
 def shipped_checkpoints() -> "Path":
     """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
     from pathlib import Path
 
-    return Path(__file__).resolve().parents[1] / "checkpoints"
+    return Path(__file__).resolve().parents[2] / "checkpoints"

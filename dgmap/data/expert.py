@@ -3,7 +3,7 @@
 Every edge is checked at the resolution of the world's action clip (``max_joint_step`` on every
 joint), and a demonstration moves along the path at exactly those states, so each state the
 replayed demonstration passes through has been checked. An edge's states are checked in one call
-of the compiled checker (:func:`dgmap.collision.first_collision`), which stops at the first
+of the compiled checker (:func:`dgmap.world.collision.first_collision`), which stops at the first
 contact. Caps are iteration counts, not seconds, so data never depends on machine load.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgmap import collision, ur5
+from dgmap.world import collision, ur5
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ class JointSpace:
         """Index of the first state ``(M, k, 6)`` in collision or off the joint limits; -1 if none.
 
         With ``start`` ``(k, 6)``, the motions start -> states[0] -> states[1] ... are checked
-        too (continuously, :func:`dgmap.collision.first_motion_collision`), and the index is that
+        too (continuously, :func:`dgmap.world.collision.first_motion_collision`), and the index is that
         of the first state the arms cannot reach safely."""
         self.stats.states_checked += len(states)
         off = ~ur5.check_limits(states).all(-1)

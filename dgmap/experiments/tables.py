@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap.benchmark import read_results
-from dgmap.stats import wilson
+from dgmap.experiments.benchmark import read_results
+from dgmap.experiments.stats import wilson
 
 BUCKETS = ("easy", "medium", "hard")
 ARMS = (3, 4, 5, 6, 7, 8)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dgmap import ur5
+from dgmap.world import ur5
 
 IDENTITY_POSE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 
@@ -19,7 +19,7 @@ def _is_torch(x) -> bool:
     return type(x).__module__.startswith("torch")
 
 
-def _const(x, like):
+def as_like(x, like):
     """``x`` (numpy) as an array of ``like``'s backend, dtype and device."""
     if _is_torch(like):
         import torch
@@ -28,7 +28,7 @@ def _const(x, like):
     return np.asarray(x, dtype=like.dtype)
 
 
-def _xp(x):
+def array_module(x):
     if _is_torch(x):
         import torch
 
@@ -42,7 +42,7 @@ def _xp(x):
 
 def quat_to_matrix(quat):
     """``(..., 3, 3)`` rotation matrices of unit quaternions ``quat`` ``(..., 4)`` (xyzw)."""
-    xp = _xp(quat)
+    xp = array_module(quat)
     x, y, z, w = (quat[..., i] for i in range(4))
     rows = [
         1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
@@ -57,7 +57,7 @@ def matrix_to_quat(rot):
 
     Shepperd's method: pick the largest of (w, x, y, z) to divide by, so it is stable everywhere.
     """
-    xp = _xp(rot)
+    xp = array_module(rot)
     m = rot
     tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
     cand = xp.stack([
@@ -84,22 +84,22 @@ def matrix_to_quat(rot):
 
 def canonical_quat(quat):
     """Quaternions ``(..., 4)`` xyzw with the sign chosen so that w >= 0."""
-    xp = _xp(quat)
+    xp = array_module(quat)
     return quat * xp.where(quat[..., 3:4] < 0, -1.0, 1.0)
 
 
 def pose_to_matrix(pose):
     """``(..., 4, 4)`` homogeneous transforms of poses ``(..., 7)`` (xyz, xyzw)."""
-    xp = _xp(pose)
+    xp = array_module(pose)
     rot = quat_to_matrix(pose[..., 3:7])
     top = xp.concatenate([rot, pose[..., :3, None]], -1)
-    bottom = xp.broadcast_to(_const(np.array([0.0, 0.0, 0.0, 1.0]), pose), (*pose.shape[:-1], 1, 4))
+    bottom = xp.broadcast_to(as_like(np.array([0.0, 0.0, 0.0, 1.0]), pose), (*pose.shape[:-1], 1, 4))
     return xp.concatenate([top, bottom], -2)
 
 
 def matrix_to_pose(mat):
     """Poses ``(..., 7)`` (xyz, xyzw with w >= 0) of transforms ``(..., 4, 4)``."""
-    xp = _xp(mat)
+    xp = array_module(mat)
     return xp.concatenate([mat[..., :3, 3], matrix_to_quat(mat[..., :3, :3])], -1)
 
 
@@ -137,7 +137,7 @@ def compose_poses(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def rotation_distance(qa, qb):
     """Angle (radians) between orientations ``(..., 4)``: 2 arccos |<qa, qb>|."""
-    xp = _xp(qa)
+    xp = array_module(qa)
     dot = xp.abs((qa * qb).sum(-1))
     return 2 * xp.arccos(xp.clip(dot, 0.0, 1.0))
 
@@ -146,19 +146,19 @@ def rotation_distance(qa, qb):
 # Forward kinematics
 
 # Fixed transform of DH row k: Tz(d_k) Tx(a_k) Rx(alpha_k); and the tool offset.
-_DH_FIXED = np.zeros((6, 4, 4))
+DH_FIXED = np.zeros((6, 4, 4))
 for _k in range(6):
     _ca, _sa = np.cos(ur5.DH_ALPHA[_k]), np.sin(ur5.DH_ALPHA[_k])
-    _DH_FIXED[_k] = [[1, 0, 0, ur5.DH_A[_k]], [0, _ca, -_sa, 0], [0, _sa, _ca, ur5.DH_D[_k]],
+    DH_FIXED[_k] = [[1, 0, 0, ur5.DH_A[_k]], [0, _ca, -_sa, 0], [0, _sa, _ca, ur5.DH_D[_k]],
                      [0, 0, 0, 1]]
-_DH_FIXED[np.abs(_DH_FIXED) < 1e-15] = 0.0
+DH_FIXED[np.abs(DH_FIXED) < 1e-15] = 0.0
 _TOOL = np.eye(4)
 _TOOL[2, 3] = ur5.TOOL_LENGTH
 
 
 def _rotate_z(frame, c, s):
     """``frame @ Rz(theta)`` for ``frame`` ``(..., 4, 4)``, given cos and sin ``(...)``."""
-    xp = _xp(frame)
+    xp = array_module(frame)
     x, y = frame[..., :, 0], frame[..., :, 1]
     cols = [x * c[..., None] + y * s[..., None], y * c[..., None] - x * s[..., None],
             frame[..., :, 2], frame[..., :, 3]]
@@ -170,21 +170,21 @@ def link_frames(q, base_pose=None):
 
     q: ``(..., 6)`` joint values (radians). base_pose: ``(..., 7)`` or ``(7,)``; identity if None.
     """
-    xp = _xp(q)
+    xp = array_module(q)
     batch = q.shape[:-1]
     if base_pose is None:
-        base_pose = _const(IDENTITY_POSE, q)
-    base = xp.broadcast_to(pose_to_matrix(_const(base_pose, q)), (*batch, 4, 4))
+        base_pose = as_like(IDENTITY_POSE, q)
+    base = xp.broadcast_to(pose_to_matrix(as_like(base_pose, q)), (*batch, 4, 4))
     cos, sin = xp.cos(q), xp.sin(q)
     frames = [base]
-    dh = _const(_DH_FIXED, q)
+    dh = as_like(DH_FIXED, q)
     current = base
     for k in range(6):
         link = _rotate_z(current, cos[..., k], sin[..., k])
         frames.append(link)
         current = link @ dh[k]
     frames.append(current)  # flange = DH frame 6
-    frames.append(current @ _const(_TOOL, q))
+    frames.append(current @ as_like(_TOOL, q))
     return xp.stack(frames, -3)
 
 
@@ -196,15 +196,15 @@ def ee_pose(q, base_pose=None):
 def capsule_segments(frames):
     """Capsule end points in the world: ``(..., C, 2, 3)`` from link frames ``(..., 9, 4, 4)``."""
     f = frames[..., ur5.CAPSULE_LINKS, :, :]  # (..., C, 4, 4)
-    ends = _const(np.stack([ur5.CAPSULE_A, ur5.CAPSULE_B], 1), frames)  # (C, 2, 3)
+    ends = as_like(np.stack([ur5.CAPSULE_A, ur5.CAPSULE_B], 1), frames)  # (C, 2, 3)
     rot, trans = f[..., None, :3, :3], f[..., None, :3, 3]
     return (rot @ ends[..., None])[..., 0] + trans
 
 
 def link_points(frames):
-    """The 10 observation points ``(..., 10, 3)`` (:data:`dgmap.ur5.OBS_POINT_OFFSETS`)."""
+    """The 10 observation points ``(..., 10, 3)`` (:data:`dgmap.world.ur5.OBS_POINT_OFFSETS`)."""
     f = frames[..., ur5.OBS_POINT_LINKS, :, :]  # (..., 10, 4, 4)
-    offsets = _const(ur5.OBS_POINT_OFFSETS, frames)
+    offsets = as_like(ur5.OBS_POINT_OFFSETS, frames)
     return (f[..., :3, :3] @ offsets[..., None])[..., 0] + f[..., :3, 3]
 
 
@@ -235,7 +235,7 @@ def solve_ik(target_pos: np.ndarray, base_pose: np.ndarray, q0: np.ndarray | Non
     q0: seed ``(..., 6)`` (home if None). target_quat: ``(..., 4)`` xyzw, or None for
     position-only IK (Ha et al.'s task generator). Returns ``(q, converged)``: ``(..., 6)``
     radians and ``(...)`` bool. A converged solution may still violate the joint limits; see
-    :func:`dgmap.ur5.check_limits`.
+    :func:`dgmap.world.ur5.check_limits`.
     """
     target_pos = np.asarray(target_pos, dtype=np.float64)
     batch = target_pos.shape[:-1]

@@ -1,10 +1,10 @@
 """Fast capsule collision checking: compiled kernels and the planner's two entry points.
 
 An arm's state is the ``(C, 2, 3)`` array of its capsules' end points in the world
-(:func:`arm_segments`), with radii from :data:`dgmap.ur5.CAPSULE_RADII`. Two capsules collide when
+(:func:`arm_segments`), with radii from :data:`dgmap.world.ur5.CAPSULE_RADII`. Two capsules collide when
 the distance between their surfaces is below ``margin`` (metres; 0 = touching counts only when
 they overlap). Three kinds of contact: ``self`` (capsules of one arm on links at least two joints
-apart, :data:`dgmap.ur5.SELF_PAIRS`), ``ground`` (the floor z = 0) and ``arm`` (any capsule of one
+apart, :data:`dgmap.world.ur5.SELF_PAIRS`), ``ground`` (the floor z = 0) and ``arm`` (any capsule of one
 arm against any of another).
 
 Entry points:
@@ -27,7 +27,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from dgmap import kinematics, ur5
+from dgmap.world import kinematics, ur5
 
 NO_HIT = -1
 """Returned as the step of a pair or plan that never collides within the horizon."""
@@ -63,7 +63,7 @@ def arm_segments(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
     q = np.ascontiguousarray(np.broadcast_to(q, (*shape, 6))).reshape(-1, 6)
     base = np.ascontiguousarray(np.broadcast_to(base, (*shape, 4, 4))).reshape(-1, 4, 4)
     out = np.empty((q.shape[0], ur5.N_CAPSULES, 2, 3))
-    _segments_kernel(q, base, kinematics._DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A,
+    _segments_kernel(q, base, kinematics.DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A,
                      ur5.CAPSULE_B, out)
     return out.reshape(*shape, ur5.N_CAPSULES, 2, 3)
 
@@ -115,7 +115,7 @@ def _clamp01(x):
 
 
 @numba.njit(cache=True)
-def _segment_distance(p1, q1, p2, q2):
+def segment_distance(p1, q1, p2, q2):
     """Distance between segments p1-q1 and p2-q2 (Ericson, Real-Time Collision Detection 5.1.9)."""
     d1x, d1y, d1z = q1[0] - p1[0], q1[1] - p1[1], q1[2] - p1[2]
     d2x, d2y, d2z = q2[0] - p2[0], q2[1] - p2[1], q2[2] - p2[2]
@@ -223,7 +223,7 @@ def _arm_arm_distance(sa, ca, ra, sb, cb, rb, stop_below, cull_above):
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[i + 1, 3] - cb[j + 1, 3]
             if lower >= best or lower >= cull_above:
                 continue
-            d = _segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - ra[i] - rb[j]
+            d = segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - ra[i] - rb[j]
             if d < best:
                 best = d
                 if best < stop_below:
@@ -243,7 +243,7 @@ def _self_distance(seg, radii, pairs, stop_below):
     best = np.inf
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
-        d = _segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+        d = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
         if d < best:
             best = d
             if best < stop_below:
@@ -385,7 +385,7 @@ def _kind_distance(kind, sa, ra, sb, rb, radii, grow, pairs, caps, stop_below):
         best = np.inf
         for k in range(pairs.shape[0]):
             a, b = pairs[k, 0], pairs[k, 1]
-            d = (_segment_distance(sa[a, 0], sa[a, 1], sa[b, 0], sa[b, 1]) - radii[a] - radii[b]
+            d = (segment_distance(sa[a, 0], sa[a, 1], sa[b, 0], sa[b, 1]) - radii[a] - radii[b]
                  - grow[k])
             if d < best:
                 best = d
@@ -611,7 +611,7 @@ def _reach_table() -> np.ndarray:
     point of the capsule in every pose (0 where the joint does not move it): the joint's link
     origin to the capsule's link origin along the chain's fixed offsets, plus the farther end
     point and the radius."""
-    offsets = np.linalg.norm(kinematics._DH_FIXED[:, :3, 3], axis=-1)  # link k+1 -> k+2
+    offsets = np.linalg.norm(kinematics.DH_FIXED[:, :3, 3], axis=-1)  # link k+1 -> k+2
     out = np.zeros((ur5.N_CAPSULES, ur5.N_JOINTS))
     for c, cap in enumerate(ur5.CAPSULES):
         tip = max(np.linalg.norm(cap.a), np.linalg.norm(cap.b)) + cap.radius
@@ -623,7 +623,7 @@ def _reach_table() -> np.ndarray:
 
 REACH = _reach_table()
 """``(C, 6)`` metres: the lever of joint k on capsule c (:func:`_reach_table`)."""
-_MODEL = (kinematics._DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A, ur5.CAPSULE_B, _RADII, REACH,
+_MODEL = (kinematics.DH_FIXED, ur5.CAPSULE_LINKS, ur5.CAPSULE_A, ur5.CAPSULE_B, _RADII, REACH,
           _SELF, _GROUND)
 
 
@@ -852,28 +852,4 @@ class PairwiseChecker:
         return {(i, j): self.table(i, j) for i in range(self.n_arms)
                 for j in range(i + 1, self.n_arms)}
 
-    def first_collision(self, plan_index: tuple[int, ...]) -> Collision | None:
-        """Earliest contact of the joint plan ``plan_index`` (one plan per arm), over all pairs.
 
-        Ties at one step go to self/ground before arm pairs, then to the lower (i, j).
-        """
-        if len(plan_index) != self.n_arms:
-            raise ValueError(f"plan_index has {len(plan_index)} entries for {self.n_arms} arms")
-        return earliest_contact(self, plan_index)
-
-
-def earliest_contact(checker, plan_index: tuple[int, ...]) -> Collision | None:
-    """FindFirstCollision over a checker's ``solo(i, b)`` and cached ``pair(i, bi, j, bj)``:
-    the earliest contact of the joint plan, ties to self/ground first, then the lower (i, j)."""
-    best: Collision | None = None
-    for i, b in enumerate(plan_index):
-        hit = checker.solo(i, b)
-        if hit is not None and (best is None or hit.step < best.step):
-            best = hit
-    n = len(plan_index)
-    for i in range(n):
-        for j in range(i + 1, n):
-            t = checker.pair(i, plan_index[i], j, plan_index[j])
-            if t != NO_HIT and (best is None or t < best.step):
-                best = Collision(t, i, j, "arm")
-    return best

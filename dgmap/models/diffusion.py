@@ -15,8 +15,8 @@ Normalisation: observations min-max to [-1, 1] per dimension, fitted on the trai
 ``delta_max`` (so every motion the world allows is representable, DESIGN.md section 8).
 
 Quaternion sign: a model sees its observations' quaternions in the convention it was trained
-with (``ModelConfig.quat_convention``, see :mod:`dgmap.observation`). Observations come in the
-kit's :data:`dgmap.observation.CONVENTION`; a model of another convention re-signs them first.
+with (``ModelConfig.quat_convention``, see :mod:`dgmap.world.observation`). Observations come in the
+kit's :data:`dgmap.world.observation.CONVENTION`; a model of another convention re-signs them first.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from dgmap import observation
-from dgmap.unet import ConditionalUnet1D
+from dgmap.world import observation
+from dgmap.models.unet import ConditionalUnet1D
 
 MODELS = ("single", "dual")
 SAMPLERS = ("ddpm", "ddim")
@@ -48,7 +48,7 @@ class ModelConfig:
     action_dim: int = 6
     quat_convention: str = observation.CONVENTION
     """Sign of the observation's quaternions the model was trained with (a checkpoint that
-    records none: :data:`dgmap.observation.LEGACY_CONVENTION`)."""
+    records none: :data:`dgmap.world.observation.LEGACY_CONVENTION`)."""
 
     def __post_init__(self):
         if self.model not in MODELS:

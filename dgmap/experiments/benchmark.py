@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap import tasks as tasks_mod
+from dgmap.world import tasks as tasks_mod
 from dgmap.errors import DgmapError, TaskError
 from dgmap.io import atomic_write_json
 
@@ -46,8 +46,10 @@ def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: st
                  options: dict | None = None):
     """The planner called ``name``. ``options``: PlannerConfig fields (samples, sampler,
     denoise_steps, hold_plan, seed) and SearchConfig fields (timeout, max_nodes, margin)."""
-    from dgmap import baselines, planner, search
-    from dgmap.train import load_checkpoint
+    from dgmap.experiments import baselines
+    from dgmap import planner
+    from dgmap.planner import search
+    from dgmap.models.train import load_checkpoint
 
     if name not in PLANNERS:
         raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}")
@@ -56,7 +58,7 @@ def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: st
     if name in ("baseline-ld", "baseline-ed"):
         return baselines.BCPlanner(baselines.load_bc(paths[name]))
     if name == "birrt-centralized":
-        from dgmap.expert import BiRRTConfig
+        from dgmap.data.expert import BiRRTConfig
 
         return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500)),
                                                       margin=0.0),
@@ -125,7 +127,7 @@ def _planner_for(spec: dict):
 
 def run_one(spec: dict, task_path: str) -> dict:
     """Plan one task; writes its trajectory file and returns its record."""
-    from dgmap.env import WorldConfig
+    from dgmap.world.env import WorldConfig
     from dgmap.planner import run_episode
 
     task = tasks_mod.load_task(task_path)
@@ -138,7 +140,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     wall = time.perf_counter() - t0
     recheck = None
     if spec.get("recheck", True) and ep.steps:
-        from dgmap import sim
+        from dgmap.world import sim
 
         # The independent re-check: PyBullet on the real UR5's meshes, state by state.
         with sim.PyBulletChecker(task.base_poses, model="meshes") as checker:
@@ -231,7 +233,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     results file. Resumes a run already in ``out``."""
     from tqdm import tqdm
 
-    from dgmap.env import WorldConfig
+    from dgmap.world.env import WorldConfig
 
     if planner not in PLANNERS:
         raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")

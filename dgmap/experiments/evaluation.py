@@ -1,14 +1,5 @@
-"""Closed-loop use of a diffusion policy: candidate segments, their cost, and episodes.
-
-The cost of a candidate segment (the paper's appendix, per arm)::
-
-    g = ||dq(t)||                       magnitude of the segment's first action
-      + d_pos(FK(q(t + T_p)), goal)     position residual at the END of the segment (metres)
-      + d_rot(FK(q(t + T_p)), goal)     orientation residual there (radians)
-      + 10 if the segment collides      (here: with the arm itself or the floor)
-
-predicted by forward kinematics from the current state; the released code scored residuals at
-the current state, which makes them the same for every candidate.
+"""Closed-loop use of a diffusion policy on its own: single-arm episodes, held-out reaching, and
+how often sampled segments hit the other arm on conflict states (the models' figures).
 """
 
 from __future__ import annotations
@@ -18,42 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dgmap import collision, kinematics, ur5
-from dgmap.env import World, WorldConfig
-from dgmap.tasks import Task
-
-COLLISION_PENALTY = 10.0
-
-
-def segment_states(q0: np.ndarray, actions: np.ndarray, max_step: float) -> np.ndarray:
-    """States after each action ``(..., T, 6)`` from ``q0`` ``(..., 6)``, with the world's clip
-    and joint limits applied step by step."""
-    steps = np.clip(actions, -max_step, max_step)
-    out = np.empty_like(steps)
-    q = np.broadcast_to(q0, steps[..., 0, :].shape).copy()
-    for t in range(steps.shape[-2]):
-        q = np.clip(q + steps[..., t, :], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
-        out[..., t, :] = q
-    return out
-
-
-def unary_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,
-               target: np.ndarray) -> np.ndarray:
-    """The collision-free part of the cost ``(B,)`` of B segments of one arm (states and actions
-    ``(B, T, 6)``): first action's size + position and orientation residuals at the end."""
-    ee = kinematics.ee_pose(states[:, -1], base_pose)
-    pos = np.linalg.norm(ee[:, :3] - target[:3], axis=-1)
-    rot = kinematics.rotation_distance(ee[:, 3:], target[3:])
-    return np.linalg.norm(actions[:, 0], axis=-1) + pos + rot
-
-
-def single_arm_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,
-                    target: np.ndarray) -> np.ndarray:
-    """Cost ``(B,)`` of B candidate segments of one arm alone: the unary cost plus the penalty
-    for segments that hit the arm itself or the floor."""
-    solo = collision.solo_first_hit(collision.arm_segments(states, base_pose))[:, 0]
-    return (unary_cost(states, actions, base_pose, target)
-            + COLLISION_PENALTY * (solo != collision.NO_HIT))
+from dgmap.planner.cost import segment_states, single_arm_cost
+from dgmap.world import collision, kinematics, ur5
+from dgmap.world.env import World, WorldConfig
+from dgmap.world.tasks import Task
 
 
 @dataclass
@@ -84,7 +43,7 @@ def single_arm_episode(policy, task: Task, samples: int = 10, sampler: str = "dd
                                  generator=g).double().numpy()
             calls += 1
             states = segment_states(world.q[0], acts, world_config.max_joint_step)
-            best = int(np.argmin(single_arm_cost(states, acts, task.base_poses[0],
+            best = int(np.argmin(single_arm_cost(world.q[0], states, acts, task.base_poses[0],
                                                  task.target_eff_poses[0])))
             roll = world.rollout(acts[best, :execute, None, :])
             done = roll.success or roll.collision is not None or world.steps >= world_config.max_steps
@@ -150,8 +109,8 @@ def evaluate_single_arm(policy, count: int, seed: int = 0, samples: int = 10, ex
     """Closed-loop single-arm reaching on ``count`` held-out tasks (split 'test', a seed
     namespace apart from the training data): success rate with its Wilson interval, median
     steps, final errors."""
-    from dgmap import tasks as tk
-    from dgmap.stats import wilson
+    from dgmap.world import tasks as tk
+    from dgmap.experiments.stats import wilson
 
     made = tk.generate_tasks(1, "easy", count, seed=seed, split="test")
     if progress:

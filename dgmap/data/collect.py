@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap import collision, dataset, observation, tasks
-from dgmap.env import World, WorldConfig
+from dgmap.world import collision, observation, tasks
+from dgmap.data import dataset
+from dgmap.world.env import World, WorldConfig
 from dgmap.errors import DgmapError, TaskError
-from dgmap.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
+from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
 from dgmap.io import atomic_write_json
 
 KINDS = ("single", "dual", "multi")
@@ -541,22 +542,36 @@ class _Runner:
             self._pool.join()
 
 
-def collect_all(profile: str, data_dir: str | Path, seed: int = 0, workers: int | None = None,
-                manifest: str | Path | None = None, progress: bool = True) -> dict[str, dict]:
-    """Collect the three datasets of a profile (:mod:`dgmap.profiles`) into ``data_dir/<kind>``.
+@dataclass(frozen=True)
+class CollectProfile:
+    """Expert data: kept demonstrations per kind, and where the work runs."""
+
+    single: int
+    """Single-arm demonstrations (the single-arm model's data), recovery episodes included."""
+    dual: int
+    """Dual-arm demonstrations (two streams each: the dual-arm model's data)."""
+    multi: int
+    """3-4 arm demonstrations, for the extended-data baseline only."""
+    workers: int
+    backend: str = "process"
+
+
+
+def collect_all(plan: CollectProfile, data_dir: str | Path, seed: int = 0,
+                workers: int | None = None, manifest: str | Path | None = None,
+                progress: bool = True, name: str = "") -> dict[str, dict]:
+    """Collect the three datasets of a profile's ``plan`` (``dgmap.experiments.profiles.collect``)
+    into ``data_dir/<kind>``; ``name`` (the profile's) goes into the manifest's command.
 
     Returns per kind: ``{"path", "seconds", "episodes"}``. Reruns resume.
     """
-    from dgmap import profiles
-
-    prof = profiles.collect(profile)
     out = {}
     for kind in KINDS:
-        episodes = getattr(prof, kind)
+        episodes = getattr(plan, kind)
         t0 = time.perf_counter()
         path = collect(CollectConfig(kind=kind, seed=seed), episodes, Path(data_dir) / kind,
-                       workers=workers or prof.workers, backend=prof.backend, manifest=manifest,
-                       command=f"dgmap.collect.collect_all(profile={profile!r}, seed={seed})",
+                       workers=workers or plan.workers, backend=plan.backend, manifest=manifest,
+                       command=f"dgmap.data.collect.collect_all(profiles.collect({name!r}), seed={seed})",
                        progress=progress)
         out[kind] = {"path": path, "seconds": time.perf_counter() - t0, "episodes": episodes}
     return out

@@ -9,15 +9,15 @@ episodes are context, not labels)::
 
 A frame is one arm's observation in the chosen layout ('paper' 57 or 'goal' 63 numbers), or, for
 the dual-arm model, the pair [other seen from the ego | ego] (2 x 57 or 2 x 63), oldest frame
-first: the same layout as :meth:`dgmap.env.World.observe_pair`.
+first: the same layout as :meth:`dgmap.world.env.World.observe_pair`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dgmap.dataset import Dataset, DatasetError
-from dgmap.diffusion import ModelConfig
+from dgmap.data.dataset import Dataset, DatasetError
+from dgmap.models.diffusion import ModelConfig
 
 
 def frames(data: Dataset, config: ModelConfig) -> np.ndarray:

@@ -72,7 +72,7 @@ class Dataset:
         """Yield ``(task, states)`` per demonstration (in slot order, or of the given
         ``sources``): the task as recorded (start = the demonstration's first state) and the
         executed joint states ``(T + 1, N, 6)``, rebuilt from the start and the actions."""
-        from dgmap.tasks import Task
+        from dgmap.world.tasks import Task
 
         if sources is None:
             sources = np.unique(self.meta["source"])[:limit]

@@ -1,6 +1,6 @@
 """Rerun logging of multi-arm episodes, saved as ``.rrd`` recordings.
 
-Every arm is drawn from :data:`dgmap.ur5.CAPSULES` (the one capsule table), so the recording
+Every arm is drawn from :data:`dgmap.world.ur5.CAPSULES` (the one capsule table), so the recording
 shows the very geometry the collision checker tests. Entities, under ``prefix``:
 ``arm{i}/capsules`` and ``arm{i}/ee_path`` on the ``"step"`` timeline; ``targets`` (static).
 Open a saved file with ``rerun episode.rrd``.
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
-from dgmap import collision, kinematics, ur5
+from dgmap.world import collision, kinematics, ur5
 
 PALETTE = np.array([
     (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),

@@ -7,8 +7,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from dgmap import collect, dataset, ur5
-from dgmap.tasks import REACH, Task
+from dgmap.data import collect, dataset
+from dgmap.world import ur5
+from dgmap.world.tasks import REACH, Task
 
 
 def plot_layout(task: Task, ax=None):
@@ -108,7 +109,7 @@ def plot_denoising(trace: list, joint: int = 0, every: int = 1):
 def plot_candidates(task: Task, last, ax=None):
     """Top view of one replanning call: every arm's candidate EE paths (grey; the chosen plan in
     the arm's colour; repaired plans included) and the root node's first conflict (red cross)."""
-    from dgmap import kinematics
+    from dgmap.world import kinematics
 
     ax = ax or plt.gca()
     plot_layout(task, ax)

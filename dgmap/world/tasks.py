@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap import collision, kinematics, ur5
+from dgmap.world import collision, kinematics, ur5
 from dgmap.errors import TaskError
 from dgmap.io import atomic_write_json
 
@@ -51,7 +51,7 @@ SPLITS = ("train", "val", "test")
 
 # Step scale of the random walk per (arm count, bucket): the smallest scale (the most compact
 # layouts, where arms interact most) whose acceptance is at least half the best one seen over
-# scales 0.75..4, measured with 400 layouts per scale: `python -m dgmap.tasks --calibrate`.
+# scales 0.75..4, measured with 400 layouts per scale: `python -m dgmap.world.tasks --calibrate`.
 # Acceptance at the chosen scale: 4% to 63%. Other arm counts use Ha et al.'s plain walk (s = 1).
 STEP_SCALES: dict[tuple[int, str], float] = {
     (3, "easy"): 2.0, (3, "medium"): 1.0, (3, "hard"): 1.0,
@@ -208,7 +208,7 @@ def _optional_configs(raw: dict, key: str, n: int, path: str) -> np.ndarray | No
 def _reaches(q: np.ndarray | None, base: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``(N,)`` whether each arm's configuration puts its EE at its target, within the world's
     success tolerance (False for a missing configuration or a NaN row)."""
-    from dgmap.env import WorldConfig  # here: env imports this module
+    from dgmap.world.env import WorldConfig  # here: env imports this module
 
     if q is None:
         return np.zeros(len(base), dtype=bool)
@@ -454,7 +454,7 @@ if __name__ == "__main__":
     import sys
 
     if "--reach" in sys.argv:
-        from dgmap.env import WorldConfig
+        from dgmap.world.env import WorldConfig
 
         step = WorldConfig().max_joint_step
         for n, bucket in ((1, "easy"), (3, "medium"), (8, "hard")):
@@ -465,7 +465,7 @@ if __name__ == "__main__":
             print(f"{n} arms {bucket}: straight reach at {step} rad/step takes {mid:.0f} steps "
                   f"(10%-90%: {lo:.0f}-{hi:.0f}) over {len(steps)} arms")
     if "--quat-boundary" in sys.argv:
-        from dgmap import observation
+        from dgmap.world import observation
 
         # How close the observation's target quaternions come to each sign convention's boundary
         # (dgmap/observation.py), on the cpu test task set (34 per cell, seed 0).

@@ -4,7 +4,7 @@ Two dynamics modes:
 
 * ``kinematic`` (default): each joint moves by the action clipped to +-``max_joint_step``
   (0.02 rad per step, 0.4 rad/s: a straight reach of a benchmark task takes a median of 63
-  steps, 33 to 113 for the middle 80%, of the 400 allowed; ``python -m dgmap.tasks --reach``).
+  steps, 33 to 113 for the middle 80%, of the 400 allowed; ``python -m dgmap.world.tasks --reach``).
 * ``position_control`` (Ha et al.): the clipped action sets PyBullet POSITION_CONTROL targets,
   then 12 physics sub-steps at 240 Hz; collisions are checked at every sub-step.
 
@@ -12,8 +12,8 @@ Criteria (the paper's): an arm is at its target within 0.03 m and 0.1 rad; succe
 step at which all arms are at their targets together; any self, ground or arm-arm contact
 (margin 0) is a collision, at a state **or on the way between two states** (the straight joint
 motion of a step, or of a physics sub-step, is checked continuously:
-:func:`dgmap.collision.first_motion_collision`). Collision checks use the capsule checker of
-:mod:`dgmap.collision`, whose capsules hold the real UR5's meshes (:mod:`dgmap.ur5_mesh`);
+:func:`dgmap.world.collision.first_motion_collision`). Collision checks use the capsule checker of
+:mod:`dgmap.world.collision`, whose capsules hold the real UR5's meshes (:mod:`dgmap.world.ur5_mesh`);
 :meth:`World.recheck` replays the trajectory's states through PyBullet's own queries on the
 real meshes.
 """
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet as pb
 
-from dgmap import collision, kinematics, observation, sim, ur5
-from dgmap.tasks import Task
+from dgmap.world import collision, kinematics, observation, sim, ur5
+from dgmap.world.tasks import Task
 
 DYNAMICS = ("kinematic", "position_control")
 CONTROL_HZ = 20
@@ -144,7 +144,13 @@ class World:
 
     @property
     def trajectory(self) -> np.ndarray:
+        """``(T + 1, N, 6)``: every state of the episode so far, the start first."""
         return np.array(self._history)
+
+    def recent_states(self, k: int = observation.N_FRAMES) -> np.ndarray:
+        """``(<= k, N, 6)``: the last ``k`` states, oldest first: what the observation's frames
+        are made of (and what :meth:`set_history` takes back)."""
+        return np.array(self._history[-k:])
 
     # ----------------------------------------------------------------------------------------
     # Criteria
@@ -163,7 +169,7 @@ class World:
 
     def motion_collision(self, path: np.ndarray) -> collision.Collision | None:
         """The first contact on the way through states ``path`` ``(S + 1, N, 6)``, motions
-        between them included (:func:`dgmap.collision.first_motion_collision`); its step is the
+        between them included (:func:`dgmap.world.collision.first_motion_collision`); its step is the
         index of the motion (path[k] -> path[k + 1])."""
         return collision.first_motion_collision(np.swapaxes(path, 0, 1), self.base_poses,
                                                 self.config.margin)

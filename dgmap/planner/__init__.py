@@ -1,0 +1,9 @@
+"""The DG-MAP planner, in the paper's order: the segment ``cost``, FindFirstCollision
+(``conflicts``), the ``search`` (Algorithm 1 with Rebranch and Repair) and the receding-horizon
+``loop`` (the planners and ``run_episode``), whose names are re-exported here."""
+
+from dgmap.planner.loop import (REFERENCE, CallRecord, DGMAP, Episode, LastCall, NoSearch,
+                                PlannerConfig, run_episode)
+
+__all__ = ["REFERENCE", "CallRecord", "DGMAP", "Episode", "LastCall", "NoSearch", "PlannerConfig",
+           "run_episode"]

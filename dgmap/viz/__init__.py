@@ -1,0 +1,1 @@
+"""Pictures: matplotlib figures (``plots``) and Rerun recordings (``recording``)."""
