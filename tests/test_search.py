@@ -73,6 +73,28 @@ def test_search_finds_the_solution_that_only_repair_reaches():
     assert not none.collision_free and none.reason == "frontier"
 
 
+def test_the_tree_holds_every_node_made_with_its_parent_and_how_it_was_made():
+    # Repair answers GO (still colliding) for both arms first, then HOLD: the solution is a
+    # grandchild of the root, made by Repair from the root's Rebranch child
+    answers = iter([GO, GO, HOLD, HOLD])
+
+    def repair(requests, node):
+        return [np.stack([next(answers)]) for _ in requests]
+
+    res = dg_search(_cands([[GO, GO], [GO], [HOLD]]), repair=repair)
+    made = [(t.parent, t.b, t.made_by) for t in res.tree]
+    assert made == [(-1, (0, 0, 0), "root"),
+                    (0, (1, 0, 0), "rebranch"),   # arm 0's other sampled plan
+                    (0, (2, 0, 0), "repair"),     # the repaired plans join P_0 and P_1
+                    (0, (0, 1, 0), "repair"),
+                    (1, (1, 1, 0), "rebranch"),   # arm 1's repaired plan, from node 1
+                    (1, (3, 0, 0), "repair"),
+                    (1, (1, 2, 0), "repair")]
+    assert [t.hit is None for t in res.tree] == [False] * 5 + [True] * 2
+    assert res.tree[0].hit.kind == "arm" and res.tree[0].cost > 10.0  # the collision penalty
+    assert res.reason == "solution" and res.plan == (3, 0, 0)
+
+
 def test_conflicts_between_later_pairs_are_found_and_resolved():
     # arms 1 and 2 are the close pair here: a checker of (0, 1) only would miss it
     c = _cands([[HOLD], [GO, HOLD], [GO]], xs=(-5.0, 0.0, 1.3), flip=(2,))

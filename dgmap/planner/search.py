@@ -9,13 +9,14 @@ order of the appendix cost::
          + 10 if the combined segment has any collision
 
 Expanding a node: FindFirstCollision over ALL arm pairs -> (i, j, t_hat); t* = min(t*, t_hat);
-then, for both arms of the conflict, Rebranch (children with each other existing plan of the
-arm not in its conflict set) and Repair (the dual-arm model, conditioned on the pair, samples B
-new plans for the arm; they join P_i and give children). A collision-free node ends the search;
+then, for both arms of the conflict, ``rebranch`` (Algorithm 2: children with each other
+existing plan of the arm not in its conflict set) and ``repair`` (Algorithm 3: the dual-arm model,
+conditioned on the pair, samples B new plans for the arm; they join P_i and give children). A collision-free node ends the search;
 so do an empty frontier, the node budget and the timeout, which return the best node made so
 far, expanded or still in the frontier: a collision-free one first (the cheapest), else the one
 whose first collision comes latest (then the cheapest). Every node is collision-checked when it
 is made, so a child waiting in the frontier is ranked on what is known of it, not on a guess.
+The result carries the search tree: every node made, with its parent and how it was made.
 
 The models are outside this module: the caller gives the initial candidates and a ``repair``
 function, so the search can be tested on hand-built candidate sets.
@@ -103,9 +104,25 @@ class Candidates:
 class Node:
     cost: float
     order: int
+    """The node's index in the search's tree (the heap's tie-breaker: the older node first)."""
     b: tuple[int, ...] = field(compare=False)
     conflicts: tuple[frozenset, ...] = field(compare=False)
     hit: collision.Collision | None = field(compare=False, default=None)
+
+
+@dataclass(frozen=True)
+class TreeNode:
+    """One node of the search tree as it was made (no arrays: a notebook draws the tree)."""
+
+    parent: int
+    """The index of the node it was made from in ``SearchResult.tree``; -1 for the root."""
+    b: tuple[int, ...]
+    """The plan index per arm."""
+    cost: float
+    hit: collision.Collision | None
+    """Its first collision (FindFirstCollision when it was made), None when collision-free."""
+    made_by: str
+    """'root', 'rebranch' or 'repair'."""
 
 
 @dataclass
@@ -120,6 +137,8 @@ class SearchResult:
     """'solution', 'frontier', 'nodes' or 'timeout'. After 'nodes' or 'timeout' the plan can still
     be collision-free: a child found free but not yet expanded."""
     stats: dict
+    tree: list[TreeNode] = field(default_factory=list)
+    """Every node made, in the order made (a node's ``order`` is its index here)."""
 
 
 RepairFn = Callable[[list[tuple[int, int]], Node], list[np.ndarray | None]]
@@ -127,81 +146,121 @@ RepairFn = Callable[[list[tuple[int, int]], Node], list[np.ndarray | None]]
 asks for both arms of a conflict in one call, so that a model can sample them in one batch."""
 
 
+class Search:
+    """The state of one search: the frontier (a min-heap of nodes), the index tuples seen, the
+    tree of every node made, the best node so far and the statistics."""
+
+    def __init__(self, cands: Candidates):
+        self.cands = cands
+        self.frontier: list[Node] = []
+        self.seen: set[tuple[int, ...]] = set()
+        self.tree: list[TreeNode] = []
+        self.best: Node | None = None
+        self.stats = {"expanded": 0, "pushed": 0, "repairs": 0, "rebranches": 0,
+                      "repair_seconds": 0.0, "check_seconds": 0.0}
+
+    def make(self, b: tuple[int, ...], conflicts: tuple[frozenset, ...], parent: int,
+             made_by: str) -> Node:
+        """The node ``b`` with conflict sets ``conflicts``, collision-checked, into the tree and
+        the frontier."""
+        t = time.perf_counter()
+        hit = self.cands.first_collision(b)
+        self.stats["check_seconds"] += time.perf_counter() - t
+        node = Node(self.cands.cost(b, hit), len(self.tree), b, conflicts, hit)
+        self.tree.append(TreeNode(parent, b, node.cost, hit, made_by))
+        self.seen.add(b)
+        heapq.heappush(self.frontier, node)
+        horizon = self.cands.horizon
+        if self.best is None or _rank(node, horizon) < _rank(self.best, horizon):
+            self.best = node  # the best effort covers the frontier too, not only expanded nodes
+        return node
+
+    def children(self, node: Node, ego: int, plans, kappa: frozenset, made_by: str) -> None:
+        """The children of ``node`` that give arm ``ego`` each plan of ``plans`` and the conflict
+        set ``kappa``; an index tuple already seen is not made again."""
+        for m in plans:
+            b = node.b[:ego] + (m,) + node.b[ego + 1:]
+            if b in self.seen:
+                continue  # duplicate index tuples are explored once
+            conflicts = node.conflicts[:ego] + (kappa,) + node.conflicts[ego + 1:]
+            self.make(b, conflicts, node.order, made_by)
+            self.stats["pushed"] += 1
+
+    def expand(self, node: Node, config: SearchConfig, sample: RepairFn | None) -> None:
+        """Algorithm 1's expansion of a colliding node: kappa_i = K_i + {b_i} for each arm of its
+        first collision (one arm for a self or floor contact), then Rebranch for both arms and,
+        for a contact between arms, Repair for both (in one model call)."""
+        hit = node.hit
+        pair = (hit.i,) if hit.kind != "arm" else (hit.i, hit.j)
+        kappas = {ego: node.conflicts[ego] | {node.b[ego]} for ego in pair}
+        if config.rebranch:
+            for ego in pair:
+                rebranch(self, node, ego, kappas[ego])
+        if config.repair and sample is not None and hit.kind == "arm":
+            repair(self, node, [(hit.i, hit.j, kappas[hit.i]), (hit.j, hit.i, kappas[hit.j])],
+                   sample)
+
+
+def rebranch(search: Search, node: Node, ego: int, kappa: frozenset) -> None:
+    """Rebranch(ego, kappa), Algorithm 2: the children of ``node`` with each existing plan of
+    arm ``ego`` (in P_ego) that is not in its conflict set ``kappa``."""
+    search.stats["rebranches"] += 1
+    others = [m for m in range(len(search.cands.unary[ego])) if m not in kappa]
+    search.children(node, ego, others, kappa, "rebranch")
+
+
+def repair(search: Search, node: Node, requests: list[tuple[int, int, frozenset]],
+           sample: RepairFn) -> None:
+    """Repair(ego, other, kappa), Algorithm 3, for each request: the dual-arm model, conditioned
+    on the pair's observation, samples B new plans for ``ego``; they are appended to P_ego and
+    give the children of ``node`` with conflict set ``kappa``. ``sample`` serves every request
+    in one call (one batch)."""
+    t = time.perf_counter()
+    news = sample([(ego, other) for ego, other, _ in requests], node)
+    search.stats["repair_seconds"] += time.perf_counter() - t
+    for (ego, _, kappa), new in zip(requests, news):
+        if new is not None and len(new):
+            search.stats["repairs"] += 1
+            search.children(node, ego, list(search.cands.add(ego, new)), kappa, "repair")
+
+
 def dg_search(cands: Candidates, repair: RepairFn | None = None,
               config: SearchConfig = SearchConfig(), initial: tuple[int, ...] | None = None,
               excluded: dict[int, set] | None = None) -> SearchResult:
-    """Algorithm 1. ``initial``: the root's plan per arm (the first candidate of each if None).
-    ``excluded``: plan indices per arm that start in the root's conflict sets K (so no node
-    of the search uses them)."""
+    """Algorithm 1. ``repair``: the dual-arm model's sampler for Repair (None: no Repair).
+    ``initial``: the root's plan per arm (the first candidate of each if None). ``excluded``:
+    plan indices per arm that start in the root's conflict sets K (so no node of the search
+    uses them)."""
     t0 = time.perf_counter()
     n = cands.n_arms
-    stats = {"expanded": 0, "pushed": 0, "repairs": 0, "rebranches": 0, "repair_seconds": 0.0,
-             "check_seconds": 0.0}
-    counter = 0
-    best: Node | None = None
-
-    def make(b, conflicts):
-        nonlocal counter, best
-        t = time.perf_counter()
-        hit = cands.first_collision(b)
-        stats["check_seconds"] += time.perf_counter() - t
-        counter += 1
-        node = Node(cands.cost(b, hit), counter, b, conflicts, hit)
-        if best is None or _rank(node, cands.horizon) < _rank(best, cands.horizon):
-            best = node  # the best effort covers the frontier too, not only expanded nodes
-        return node
-
-    root_b = tuple(initial) if initial is not None else (0,) * n
+    search = Search(cands)
     excluded = excluded or {}
-    frontier = [make(root_b, tuple(frozenset(excluded.get(i, ())) for i in range(n)))]
-    seen = {root_b}
+    search.make(tuple(initial) if initial is not None else (0,) * n,
+                tuple(frozenset(excluded.get(i, ())) for i in range(n)), -1, "root")
+    stats = search.stats
     t_star = cands.horizon
     reason = "frontier"
-
-    def push(node, ego, plans, kappa):
-        for p in plans:
-            b = node.b[:ego] + (p,) + node.b[ego + 1:]
-            if b in seen:
-                continue  # duplicate index tuples are explored once
-            seen.add(b)
-            conflicts = node.conflicts[:ego] + (kappa,) + node.conflicts[ego + 1:]
-            heapq.heappush(frontier, make(b, conflicts))
-            stats["pushed"] += 1
-
-    while frontier:
+    while search.frontier:
         if time.perf_counter() - t0 > config.timeout:
             reason = "timeout"
             break
         if stats["expanded"] >= config.max_nodes:
             reason = "nodes"
             break
-        node = heapq.heappop(frontier)
+        node = heapq.heappop(search.frontier)
         stats["expanded"] += 1
         if node.hit is None:
-            best, reason = node, "solution"
+            search.best, reason = node, "solution"
             break
-        hit = node.hit
-        t_star = min(t_star, hit.step)
-        pair = (hit.i,) if hit.kind != "arm" else (hit.i, hit.j)
-        kappas = {ego: node.conflicts[ego] | {node.b[ego]} for ego in pair}
-        if config.rebranch:
-            for ego in pair:
-                stats["rebranches"] += 1
-                push(node, ego, [p for p in range(len(cands.unary[ego])) if p not in kappas[ego]],
-                     kappas[ego])
-        if config.repair and repair is not None and hit.kind == "arm":
-            t = time.perf_counter()
-            news = repair([(hit.i, hit.j), (hit.j, hit.i)], node)  # both arms in one model call
-            stats["repair_seconds"] += time.perf_counter() - t
-            for ego, new in zip(pair, news):
-                if new is not None and len(new):
-                    stats["repairs"] += 1
-                    push(node, ego, list(cands.add(ego, new)), kappas[ego])
+        t_star = min(t_star, node.hit.step)
+        search.expand(node, config, repair)
     stats["seconds"] = time.perf_counter() - t0
     stats["checks"], stats["cache_hits"] = cands.checker.checks, cands.checker.hits
     stats["t_star"] = t_star
+    best = search.best
     free = best.hit is None
-    return SearchResult(best.b, cands.horizon if free else max(best.hit.step, 0), free, reason, stats)
+    return SearchResult(best.b, cands.horizon if free else max(best.hit.step, 0), free, reason,
+                        stats, search.tree)
 
 
 def _rank(node: Node, horizon: int) -> tuple[int, float]:
