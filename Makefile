@@ -35,7 +35,10 @@ bench: venv
 	$(PY) bench/sampling.py
 	$(PY) bench/planning.py
 
-# Each notebook runs headless with papermill: notebooks/NN_name.ipynb -> $(RUNS)/NN_name.ipynb,
+# Each notebook's source is notebooks/NN_name.py (py:percent). The notebook papermill runs is built
+# from it first (jupytext; --update keeps the committed .ipynb's cell ids, so an unchanged source
+# leaves the committed, output-free file byte-identical), then runs headless with papermill:
+# notebooks/NN_name.ipynb -> $(RUNS)/NN_name.ipynb,
 # its figures, tables and recordings in $(RUNS)/NN_name/, data in $(DATA)/. Profiles other than
 # smoke record their artifacts in data_manifest.json and train/read the models in checkpoints/
 # (smoke reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
@@ -46,6 +49,7 @@ MODELS := $(if $(FULL),-p checkpoints_dir checkpoints -p checkpoints_profile $(P
 
 define notebook
 	mkdir -p $(RUNS)
+	$(PY) -m jupytext --quiet --to ipynb --update notebooks/$(1).py
 	start=$$(date +%s); \
 	$(PY) -m papermill notebooks/$(1).ipynb $(RUNS)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
 	  -p profile $(PROFILE) -p data_dir $(DATA) -p out_dir $(RUNS)/$(1) $(2) && \

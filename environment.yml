@@ -13,6 +13,7 @@ dependencies:
       - matplotlib==3.11.2
       - rerun-sdk==0.41.0
       - papermill==2.7.0
+      - jupytext==1.19.8
       - ipykernel==7.4.0
       - jupyterlab==4.6.6
       - tqdm==4.70.1

@@ -1,0 +1,178 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: dgmap (.venv)
+#     language: python
+#     name: dgmap
+# ---
+
+# %% [markdown]
+# # 02 · The two diffusion models
+#
+# epsilon_theta1 proposes each arm's next T_p = 16 delta-joint actions from its own two
+# observation frames; epsilon_theta2 proposes ego-arm actions that resolve a conflict, conditioned
+# on the paired frames of the ego and the conflicting arm (paper, section 3). Both are Diffusion
+# Policy's 1-D conv UNet with FiLM conditioning, trained as DDPMs (K = 100, squared-cosine
+# schedule, epsilon prediction) and sampled with DDIM in a few steps.
+#
+# 1. the data as the models see it: windows of 2 frames and 16 actions;
+# 2. training both models (loss curves);
+# 3. denoising one candidate, step by step (matplotlib and Rerun);
+# 4. quality: the single-arm model alone reaching held-out targets in closed loop, and the
+#    dual-arm model against the single-arm one on the same conflict states;
+# 5. checkpoints.
+
+# %% tags=["parameters"]
+profile = "smoke"          # smoke (seconds) | cpu (< 30 min per model on 2 cores) | paper (a GPU)
+data_dir = "data/smoke"    # datasets from notebook 01 (made here if missing)
+out_dir = "runs/smoke/02_train_models"
+checkpoints_dir = ""       # where the trained checkpoints go ("" = out_dir); make uses checkpoints/
+train_models = True        # False: load the checkpoints from checkpoints_dir instead
+eval_tasks = 4             # held-out single-arm tasks (the cpu run uses 200)
+conflict_states = 4        # dual-arm conflict states for the collision comparison
+samples = 10               # B: candidates per call
+denoise_steps = 10         # DDIM steps
+seed = 0
+manifest = ""              # e.g. "data_manifest.json" to record the checkpoints
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+
+from dgmap.data import collect, dataset
+from dgmap import manifest as mf
+from dgmap.viz import plots, recording
+from dgmap.planner import cost
+from dgmap.experiments import evaluation, profiles
+from dgmap.models import train
+from dgmap.models.windows import Windows
+
+out = Path(out_dir)
+out.mkdir(parents=True, exist_ok=True)
+ckpt_dir = Path(checkpoints_dir or out_dir)
+ckpt_dir.mkdir(parents=True, exist_ok=True)
+data_paths = {kind: Path(data_dir) / kind / "dataset.zarr" for kind in ("single", "dual")}
+if not all(p.exists() for p in data_paths.values()):
+    collect.collect_all(profiles.collect(profile), data_dir, seed=seed, name=profile)
+configs = {m: profiles.train(profile, m) for m in ("single", "dual")}
+for m, c in configs.items():
+    print(m, c)
+
+# %% [markdown]
+# ## 1. Windows
+#
+# A window starting at step t: frames o(t-1), o(t) (the first frame repeated at a stream's start)
+# and actions a(t)..a(t+15), padded with zero deltas past the stream's end: an arm at its goal
+# stays there. The goal-augmented layout adds q_goal - q to every frame (a quick prototype reached
+# 0% of targets with the paper's 57 numbers alone and 95.5% with the goal added; DESIGN.md
+# section 8).
+
+# %%
+for m, c in configs.items():
+    w = Windows(dataset.load_dataset(data_paths[m]), c.model)
+    idx = np.arange(3)
+    print(f"{m}: {len(w)} windows; obs {w.obs(idx).shape} (2 frames x {c.model.frame_width}), "
+          f"actions {w.actions(idx).shape}")
+
+# %% [markdown]
+# ## 2. Training
+
+# %%
+histories, policies = {}, {}
+for m, c in configs.items():
+    path = ckpt_dir / f"{m}_{profile}.safetensors"
+    if train_models:
+        histories[m] = train.train(data_paths[m], path, c)
+    policies[m] = train.load_checkpoint(path, model=m)
+if histories:
+    fig = plots.plot_training(histories)
+    fig.savefig(out / "training.png", dpi=110)
+    plt.show()
+    for m, h in histories.items():
+        print(f"{m}: {h['config']['steps']} steps in {h['seconds'] / 60:.1f} min; "
+              f"last validation loss {h['val'][-1][1]:.4f}")
+
+# %% [markdown]
+# ## 3. Denoising one candidate
+#
+# From pure noise to a segment in 10 DDIM steps (trailing spacing: the first step is k = 99),
+# for one held-out observation. The Rerun recording shows all B candidates as EE paths from the
+# arm's state.
+
+# %%
+from dgmap.world import tasks
+from dgmap.world.env import World
+
+task = next(tasks.generate_tasks(1, "easy", 1, seed=seed, split="test"))
+policy = policies["single"]
+with World(task) as world:
+    obs = torch.as_tensor(world.observe(policy.config.layout), dtype=torch.float32)
+    trace = []
+    cands = policy.sample(obs.expand(samples, -1), steps=denoise_steps, trace=trace,
+                          generator=torch.Generator().manual_seed(seed)).double().numpy()
+    fig = plots.plot_denoising(trace, joint=0)
+    fig.savefig(out / "denoising.png", dpi=110)
+    plt.show()
+    states = cost.segment_states(world.q[0], cands, world.config.max_joint_step)
+    from dgmap.world import kinematics
+    ee_paths = kinematics.ee_pose(states, task.base_poses[0])[..., :3]
+    best = int(np.argmin(cost.single_arm_cost(world.q[0], states, cands, task.base_poses[0], task.target_eff_poses[0])))
+    traj = np.concatenate([world.q[None], states[best][:, None]])
+rrd = recording.save_episode(out / "candidates.rrd", task, traj, extra_paths={"candidates": ee_paths})
+print("cheapest candidate:", best, "| recording:", rrd)
+
+# %% [markdown]
+# ## 4. Quality
+#
+# **Single-arm reaching.** The single-arm model alone drives one arm in the world, closed loop:
+# at each call it samples B candidates, the cheapest by the appendix cost (action size + position
+# and orientation residuals at the segment's end + a collision penalty) is executed in full, then
+# it observes and samples again, for at most 400 steps. Tasks come from the test seed namespace.
+# 8-arm success compounds per arm (0.90 over 8 arms needs about 0.987 per arm), so this has to be
+# near-perfect.
+
+# %%
+reach = evaluation.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=samples,
+                                    denoise_steps=denoise_steps)
+reach1 = evaluation.evaluate_single_arm(policies["single"], eval_tasks, seed=seed, samples=1,
+                                     denoise_steps=denoise_steps)
+for name, r in (("best of %d" % samples, reach), ("one sample", reach1)):
+    lo, hi = r["wilson95"]
+    print(f"{name:12s}: success {r['success']:.3f} [{lo:.3f}, {hi:.3f}] over {r['tasks']} tasks; "
+          f"median steps {r['median_steps']}; median final error {r['final_pos_error_median']:.4f} m, "
+          f"{r['final_rot_error_median']:.4f} rad; collisions {r['collisions']}")
+
+# %% [markdown]
+# **Conflict resolution.** On the same dual-arm states where the expert's two arms came closest,
+# the share of the ego arm's sampled segments that hit the other arm (which follows its
+# demonstration meanwhile), from the single-arm model and from the dual-arm model.
+
+# %%
+picks = evaluation.conflict_states(dataset.load_dataset(data_paths["dual"]), conflict_states, seed=seed)
+rates = evaluation.collision_rates(policies["single"], policies["dual"], picks, samples=samples,
+                                denoise_steps=denoise_steps, seed=seed)
+print(f"collision rate with the other arm: single-arm model {rates['single']:.3f}, "
+      f"dual-arm model {rates['dual']:.3f} ({rates['samples']} samples each)")
+
+# %% [markdown]
+# ## 5. Checkpoints (half precision, normalisers in full)
+
+# %%
+for m, p in policies.items():
+    path = train.save_checkpoint(ckpt_dir / f"{m}_{profile}.safetensors", p, half=True,
+                                 data_path=data_paths[m])
+    size = path.stat().st_size / 1e6
+    if manifest:
+        mf.record(manifest, f"checkpoint-{m}-{profile}", "checkpoint", path, model=m, profile=profile,
+                  config=p.config.to_dict(), dataset=str(data_paths[m]))
+    print(f"{m}: {path} ({size:.1f} MB)")

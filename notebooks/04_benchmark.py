@@ -1,0 +1,121 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: dgmap (.venv)
+#     language: python
+#     name: dgmap
+# ---
+
+# %% [markdown]
+# # 04 · The benchmark: 3-8 arms x easy / medium / hard, every method
+#
+# Tasks from the test seed namespace (never seen in training), as many per (arm count,
+# difficulty) as the profile says (cpu: 34, so 102 per arm count). Methods:
+#
+# * `dgmap`: the method; `no-search`: every arm runs its first single-model sample (the
+#   decentralised diffusion policy);
+# * `baseline-ld` / `baseline-ed`: Ha et al.'s LSTM policy, **behaviour-cloned** on our expert data
+#   (1-2 arms / 1-4 arms): stand-ins for the paper's SAC-trained baselines, not reproductions;
+# * `birrt-centralized`: BiRRT in the joint space of all arms, open-loop, on a subset.
+#
+# Every run folder holds `results.jsonl` (one record per episode) and `trajectories/`; a rerun
+# resumes. Every executed trajectory is re-checked by PyBullet.
+
+# %% tags=["parameters"]
+profile = "smoke"          # smoke (minutes) | cpu (about an hour on 2 cores) | paper (Ray, GPU)
+data_dir = "data/smoke"    # task files go to data_dir/tasks
+out_dir = "runs/smoke/04_benchmark"
+checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (make reproduce: checkpoints/)
+checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02 writes <profile>)
+seed = 0
+planners = None            # None: the profile's (dgmap, no-search, baseline-ld, baseline-ed)
+workers = None             # None: the profile's
+backend = None             # process | ray (None: the profile's)
+train_baselines = False    # True: behaviour-clone the baselines on data_dir first (make reproduce)
+
+# %%
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Markdown, display
+
+from dgmap.experiments import baselines, benchmark, profiles, tables
+from dgmap.viz import recording
+
+out = Path(out_dir)
+out.mkdir(parents=True, exist_ok=True)
+ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
+bp = profiles.benchmark(profile)
+planners = list(planners or bp.planners)
+workers = workers or bp.workers
+backend = backend or bp.backend
+task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "test", bp.arms, bp.tasks_per_cell, seed)
+print(bp)
+print(len(list(task_dir.glob("*.json"))), "tasks in", task_dir)
+
+# %% [markdown]
+# ## 1. The baselines (behaviour cloning)
+
+# %%
+for name in ("baseline-ld", "baseline-ed"):
+    path = benchmark.checkpoint_paths(ckpt, checkpoints_profile)[name]
+    if train_baselines or not path.exists():
+        log = baselines.train_bc(data_dir, path, profiles.baseline(profile, name))
+        print(name, baselines.describe(log))
+    print(name, path)
+
+# %% [markdown]
+# ## 2. Run every method
+
+# %%
+runs = {}
+world = {"max_steps": bp.max_steps}
+for name in planners:
+    runs[name] = benchmark.run_benchmark(task_dir, name, out / name, workers, backend, ckpt,
+                                         checkpoints_profile, world=world)
+rrt_tasks = benchmark.make_task_set(Path(data_dir) / "tasks" / "birrt", bp.birrt_arms,
+                                    bp.birrt_tasks_per_cell, seed)
+runs["birrt-centralized"] = benchmark.run_benchmark(rrt_tasks, "birrt-centralized",
+                                                    out / "birrt-centralized", workers, backend,
+                                                    ckpt, checkpoints_profile, world=world)
+records = tables.load(list(runs.values()))
+bad = [r for r in records if r["collision"] is None and r["recheck_first_collision"] is not None]
+print(len(records), "episodes;", len(bad), "whose PyBullet re-check disagrees with the record")
+
+# %% [markdown]
+# ## 3. Results
+
+# %%
+written = tables.render(list(runs.values()), out / "tables")
+display(Markdown(tables.markdown_tables(records)))
+fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+tables.plot_success(tables.summarise(records), axes[0])
+tables.plot_latency(records, "dgmap", axes[1])
+plt.show()
+
+# %% [markdown]
+# ## 4. Episodes in Rerun
+#
+# A few episodes per method (failures first) in one recording: `rerun episodes.rrd`.
+
+# %%
+picked = []
+for name, path in runs.items():
+    rs = sorted(benchmark.read_results(path), key=lambda r: (r["success"], r["task_id"]))[:2]
+    for r in rs:
+        saved = Path(path).parent / "trajectories" / f"{r['task_id']}.npz"
+        if saved.exists():
+            from dgmap.world import tasks as tk
+            task = tk.load_task(task_dir / f"{r['task_id']}.json") if (task_dir / f"{r['task_id']}.json").exists() \
+                else tk.load_task(rrt_tasks / f"{r['task_id']}.json")
+            picked.append((task, np.load(saved)["trajectory"]))
+            print(name, r["task_id"], "success" if r["success"] else f"failed: {r['collision'] or r['error']}")
+recording.save_episodes(out / "episodes.rrd", picked)
