@@ -28,7 +28,7 @@ import torch
 
 from dgmap.world import collision
 from dgmap.world.env import World, WorldConfig
-from dgmap.planner.search import Candidates, SearchConfig, SearchResult, dg_search
+from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResult, dg_search
 from dgmap.world.tasks import Task
 
 
@@ -105,6 +105,18 @@ class LastCall:
     result: SearchResult
 
 
+@dataclass
+class _Root:
+    """The root of a call's search and what it was built from."""
+
+    plans: tuple[int, ...]
+    """Each arm's plan at the root: its cheapest kept sample (its hold plan when none is kept)."""
+    pruned: dict[int, set]
+    """Per arm, the samples dropped for hitting the arm itself or the floor (in the root's K)."""
+    hold: dict[int, int]
+    """Per arm, the index of its zero plan (arms without one are absent until one is made)."""
+
+
 class DGMAP:
     """The planner: ``plan(world)`` -> (actions ``(N, T_p, 6)``, steps to execute, record)."""
 
@@ -128,24 +140,51 @@ class DGMAP:
         return sample_segments(policy, obs, self.config, self.generator)
 
     def plan(self, world: World) -> tuple[np.ndarray, int, CallRecord]:
-        cfg, n, horizon = self.config, world.n_arms, self.single.config.horizon
+        """One replanning call from the world's current state."""
         t0 = time.perf_counter()
+        acts = self._sample_candidates(world)
+        sample_seconds = time.perf_counter() - t0
+        cands = Candidates(world.q, world.base_poses, world.targets, self.single.config.horizon,
+                           world.config.max_joint_step, self.config.search.margin,
+                           self.config.checker)
+        try:
+            root = self._root(cands, acts)
+            root_hit = cands.first_collision(root.plans)
+            result = self._search(world, cands, root)
+            plan, held, in_collision = result.plan, (), False
+            if result.safe_steps == 0:
+                plan, held, in_collision = _hold_first_step(cands, result.plan, root.hold)
+        finally:
+            cands.close()
+        steps = result.safe_steps or 1
+        self.last = LastCall(cands, root.plans, root_hit, result)
+        self._held = {i for i, b in enumerate(plan) if root.hold.get(i) == b}
+        self._last_step = world.steps + steps
+        chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
+        record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
+                              result, held, in_collision)
+        return chosen, steps, record
+
+    def _sample_candidates(self, world: World) -> np.ndarray:
+        """Every arm's B samples from the single-arm model, ``(N, B, T_p, 6)``: one batch of
+        N x B rows, or arm after arm (``per_arm``)."""
+        cfg, n = self.config, world.n_arms
         obs = world.observe(self.single.config.layout)                      # (N, cond)
         if cfg.per_arm:
-            acts = np.stack([self.sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
+            return np.stack([self.sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
                              for i in range(n)])
-        else:
-            acts = self.sample(self.single, np.repeat(obs, cfg.samples, axis=0))
-            acts = acts.reshape(n, cfg.samples, horizon, 6)
-        sample_seconds = time.perf_counter() - t0
-        cands = Candidates(world.q, world.base_poses, world.targets, horizon,
-                           world.config.max_joint_step, cfg.search.margin, cfg.checker)
-        initial, hold, pruned = [], {}, {}
-        for i in range(n):
-            plans = acts[i]
+        acts = self.sample(self.single, np.repeat(obs, cfg.samples, axis=0))
+        return acts.reshape(n, cfg.samples, self.single.config.horizon, 6)
+
+    def _root(self, cands: Candidates, acts: np.ndarray) -> _Root:
+        """Add every arm's samples ``(N, B, T_p, 6)`` (and its hold plan) to ``cands``; prune the
+        samples that hit the arm itself or the floor; choose the root's plans."""
+        cfg = self.config
+        plans, hold, pruned = [], {}, {}
+        for i, samples_i in enumerate(acts):
             if cfg.hold_plan:
-                plans = np.concatenate([plans, np.zeros((1, horizon, 6))])
-            idx = cands.add(i, plans)
+                samples_i = np.concatenate([samples_i, np.zeros((1, cands.horizon, 6))])
+            idx = cands.add(i, samples_i)
             if cfg.hold_plan:
                 hold[i] = idx[-1]
             samples = idx[:cfg.samples]
@@ -158,58 +197,61 @@ class DGMAP:
             # end-of-segment cost would prefer standing still whenever the way to the goal first
             # leads away from it); the search reaches it through Rebranch when an arm has to
             # give way. No sample kept: hold.
-            initial.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
-        repair = None
-        if self.dual is not None and cfg.search.repair:
-            layout = self.dual.config.layout
+            plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
+        return _Root(tuple(plans), pruned, hold)
 
-            def repair(requests, node):
-                pairs = np.stack([world.observe_pair(ego, other, layout) for ego, other in requests])
-                if cfg.per_arm:
-                    return [self.sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
-                            for p in pairs]
-                plans = self.sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
-                return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
+    def _repair_fn(self, world: World) -> RepairFn | None:
+        """Repair's sampler: B plans of the ego arm per request from the dual-arm model,
+        conditioned on the pair's observation (None without a dual-arm model or Repair)."""
+        cfg = self.config
+        if self.dual is None or not cfg.search.repair:
+            return None
+        layout, horizon = self.dual.config.layout, self.single.config.horizon
 
-        # Deadlock breaker: an arm short of its target that held still in the previous call may
-        # not hold again unless no collision-free plan exists without it (then the search runs
-        # again with every hold plan allowed). Without this, an arm parked at its target in
-        # another's way stays there for good: holding the other arm is always the cheaper child.
+        def repair(requests, node):
+            pairs = np.stack([world.observe_pair(ego, other, layout) for ego, other in requests])
+            if cfg.per_arm:
+                return [self.sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
+                        for p in pairs]
+            plans = self.sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
+            return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
+
+        return repair
+
+    def _search(self, world: World, cands: Candidates, root: _Root) -> SearchResult:
+        """The search from ``root``, with the deadlock breaker: an arm short of its target that
+        held still in the previous call may not hold again unless no collision-free plan exists
+        without it (then the search runs again with every hold plan allowed, and the result
+        counts the work of both). Without this, an arm parked at its target in another's way
+        stays there for good: holding the other arm is always the cheaper child."""
         if world.steps == 0 or world.steps != self._last_step:
-            self._held = set()
+            self._held = set()  # a new episode, or the world moved without this planner
         blocked = {}
         if self._held:
             at_target = world.at_target()
-            blocked = {i: {hold[i]} for i in self._held if i in hold and not at_target[i]}
-        try:
-            root_hit = cands.first_collision(tuple(initial))
-            excluded = {i: pruned[i] | blocked.get(i, set()) for i in range(n)}
-            result: SearchResult = dg_search(cands, repair, cfg.search, tuple(initial), excluded)
-            if blocked and not result.collision_free:
-                again = dg_search(cands, repair, cfg.search, tuple(initial), pruned)
-                for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
-                    again.stats[k] += result.stats[k]
-                result = again
-            plan, held, in_collision = result.plan, (), False
-            if result.safe_steps == 0:
-                plan, held, in_collision = _hold_first_step(cands, result.plan, hold)
-        finally:
-            cands.close()
-        steps = result.safe_steps or 1
-        self.last = LastCall(cands, tuple(initial), root_hit, result)
-        self._held = {i for i, b in enumerate(plan) if hold.get(i) == b}
-        self._last_step = world.steps + steps
-        chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
-        s = result.stats
-        record = CallRecord(
-            step=world.steps, seconds=time.perf_counter() - t0, safe_steps=steps,
-            collision_free=result.collision_free, reason=result.reason,
-            sample_seconds=sample_seconds,
-            search_seconds=s["seconds"] - s["repair_seconds"] - s["check_seconds"],
-            repair_seconds=s["repair_seconds"], check_seconds=s["check_seconds"],
-            expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
-            cache_hits=s["cache_hits"], held=",".join(map(str, held)), in_collision=in_collision)
-        return chosen, steps, record
+            blocked = {i: {root.hold[i]} for i in self._held if i in root.hold and not at_target[i]}
+        repair, search = self._repair_fn(world), self.config.search
+        excluded = {i: root.pruned[i] | blocked.get(i, set()) for i in range(world.n_arms)}
+        result = dg_search(cands, repair, search, root.plans, excluded)
+        if blocked and not result.collision_free:
+            again = dg_search(cands, repair, search, root.plans, root.pruned)
+            for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
+                again.stats[k] += result.stats[k]
+            result = again
+        return result
+
+
+def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
+                 result: SearchResult, held: tuple[int, ...], in_collision: bool) -> CallRecord:
+    """The statistics of one call: ``seconds`` in all, ``steps`` to execute, the search's."""
+    s = result.stats
+    return CallRecord(
+        step=step, seconds=seconds, safe_steps=steps, collision_free=result.collision_free,
+        reason=result.reason, sample_seconds=sample_seconds,
+        search_seconds=s["seconds"] - s["repair_seconds"] - s["check_seconds"],
+        repair_seconds=s["repair_seconds"], check_seconds=s["check_seconds"],
+        expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
+        cache_hits=s["cache_hits"], held=",".join(map(str, held)), in_collision=in_collision)
 
 
 def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
