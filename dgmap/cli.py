@@ -166,7 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tasks)
 
-    from dgmap.data.collect import BACKENDS, KINDS
+    from dgmap.data.collect import KINDS
+    from dgmap.runner import BACKENDS
 
     p = sub.add_parser("collect", help="collect expert demonstrations (BiRRT) into a dataset")
     p.add_argument("--kind", choices=KINDS, required=True)
@@ -205,11 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_train)
 
-    from dgmap.experiments.benchmark import BACKENDS, PLANNERS
+    from dgmap.experiments.benchmark import PLANNERS
 
     p = sub.add_parser("benchmark", help="run a planner on every task of a folder (resumable)")
     p.add_argument("--tasks", required=True, help="folder of task files (dgmap tasks)")
-    p.add_argument("--planner", choices=PLANNERS, required=True)
+    p.add_argument("--planner", choices=list(PLANNERS), required=True)
     p.add_argument("--out", required=True, help="run folder: results.jsonl, trajectories/")
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--backend", choices=BACKENDS, default="process")

@@ -1,5 +1,6 @@
 """Expert demonstrations: correctness of every kept demonstration, determinism, resuming."""
 
+import json
 import os
 import signal
 import subprocess
@@ -232,6 +233,18 @@ def test_an_output_folder_with_other_settings_is_refused_and_left_alone(tmp_path
     (stranger / "notes.txt").write_text("mine")
     with pytest.raises(CollectError, match="not a dgmap collection"):
         collect.collect(CollectConfig(kind="single", **SMALL), 4, stranger, progress=False)
+
+
+def test_a_collection_whose_settings_file_holds_the_bare_settings_still_resumes(tmp_path):
+    # collect.json as collections wrote it before the folder guard was shared with the benchmark
+    cfg = CollectConfig(kind="single", seed=1, **SMALL)
+    out = tmp_path / "c"
+    collect.collect(cfg, 4, out, progress=False)
+    (out / "collect.json").write_text(json.dumps(cfg.settings()))
+    whole = collect.collect(cfg, 8, tmp_path / "whole", progress=False)
+    assert _files(collect.collect(cfg, 8, out, progress=False)) == _files(whole)
+    with pytest.raises(CollectError, match="other settings.*seed"):
+        collect.collect(CollectConfig(kind="single", seed=2, **SMALL), 4, out, progress=False)
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "dgmap"
 LAYERS = ("world", "data", "models", "planner", "experiments", "viz")
-BASE = ("errors", "io", "manifest")
+BASE = ("errors", "io", "manifest", "runner")
 """Used by every layer."""
 NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make"}
 """Public by design, underscore and all."""

@@ -24,6 +24,7 @@ import json
 import os
 import time
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -33,11 +34,9 @@ from dgmap.data import dataset
 from dgmap.world.env import World, WorldConfig
 from dgmap.errors import DgmapError, TaskError
 from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
-from dgmap.io import atomic_write_json
+from dgmap.runner import Runner, check_request, claim_folder
 
 KINDS = ("single", "dual", "multi")
-BACKENDS = ("process", "ray")
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
 
 
 class CollectError(DgmapError):
@@ -262,7 +261,6 @@ def _shard_path(out: Path, shard: int) -> Path:
 
 def run_shard(settings: dict, shard: int) -> dict:
     """Every slot of one shard: arrays ready to write, plus per-slot statistics."""
-    _pin_threads()
     cfg = CollectConfig.from_settings(settings)
     slots = range(shard * cfg.shard_size, (shard + 1) * cfg.shard_size)
     streams, stream_slot, stats = [], [], []
@@ -301,35 +299,8 @@ def _read_shard(out: Path, shard: int) -> dict | None:
         return {k: z[k] for k in z.files}
 
 
-def _pin_threads() -> None:
-    for var in _THREAD_VARS:
-        os.environ[var] = "1"
-    try:
-        import numba
-
-        numba.set_num_threads(1)
-    except (ImportError, ValueError):
-        pass
-
-
 # --------------------------------------------------------------------------------------------
 # The whole collection
-
-
-def _check_out(out: Path, cfg: CollectConfig) -> None:
-    """Refuse an output folder that holds data made with other settings."""
-    settings_file = out / "collect.json"
-    if settings_file.exists():
-        old = json.loads(settings_file.read_text())
-        if old != cfg.settings():
-            diff = sorted(k for k in set(old) | set(cfg.settings())
-                          if old.get(k) != cfg.settings().get(k))
-            raise CollectError(f"{out} holds a collection made with other settings "
-                               f"(differs in: {', '.join(diff)}); choose another --out or delete it")
-    elif out.exists() and any(out.iterdir()):
-        raise CollectError(f"{out} exists and is not a dgmap collection; choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(settings_file, cfg.settings())
 
 
 def _warm_kernels() -> None:
@@ -346,16 +317,13 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
     ``manifest``, ``out`` must lie inside its folder (checked before any work)."""
     if episodes < 1:
         raise CollectError(f"--episodes must be at least 1, got {episodes}")
-    if workers < 1:
-        raise CollectError(f"--workers must be at least 1, got {workers}")
-    if backend not in BACKENDS:
-        raise CollectError(f"unknown backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+    check_request(backend, workers, CollectError)
     out = Path(out)
     if manifest:
         from dgmap import manifest as mf
 
         mf.check_inside(manifest, out)
-    _check_out(out, cfg)
+    claim_folder(out, "collect.json", cfg.settings(), "collection", CollectError)
     _warm_kernels()
     settings = cfg.settings()
     done: dict[int, dict] = {}
@@ -366,21 +334,20 @@ def collect(cfg: CollectConfig, episodes: int, out: str | Path, workers: int = 1
     bar = _progress(progress, episodes)
     totals = np.sum([_shard_totals(a) for a in done.values()], axis=0).tolist() if done else [0, 0]
     _update_bar(bar, done, episodes, totals)
-    runner = _Runner(backend, workers)
     try:
-        while _kept(done) < episodes:
-            # Slots keep a demonstration nearly always (each has max_attempts tries).
-            rate = max(_kept(done) / (len(done) * cfg.shard_size), 0.2) if done else 1.0
-            missing = episodes - _kept(done)
-            wave = max(workers, int(np.ceil(missing / (rate * cfg.shard_size))))
-            todo = [k for k in range(wave + len(done) + 1) if k not in done][:wave]
-            for k, arrays in runner.map(settings, todo):
-                _write_shard(out, k, arrays)
-                done[k] = arrays
-                totals = [a + b for a, b in zip(totals, _shard_totals(arrays))]
-                _update_bar(bar, done, episodes, totals)
+        with Runner(partial(run_shard, settings), backend, workers) as runner:
+            while _kept(done) < episodes:
+                # Slots keep a demonstration nearly always (each has max_attempts tries).
+                rate = max(_kept(done) / (len(done) * cfg.shard_size), 0.2) if done else 1.0
+                missing = episodes - _kept(done)
+                wave = max(workers, int(np.ceil(missing / (rate * cfg.shard_size))))
+                todo = [k for k in range(wave + len(done) + 1) if k not in done][:wave]
+                for k, arrays in runner.map(todo):
+                    _write_shard(out, k, arrays)
+                    done[k] = arrays
+                    totals = [a + b for a, b in zip(totals, _shard_totals(arrays))]
+                    _update_bar(bar, done, episodes, totals)
     finally:
-        runner.close()
         if bar is not None:
             bar.close()
     path = _merge(out, done, episodes, cfg)
@@ -475,71 +442,6 @@ def shard_stats(out: str | Path) -> list[dict]:
         stats.extend(json.loads(str(s["stats_json"])))
         k += 1
     return stats
-
-
-# --------------------------------------------------------------------------------------------
-# Backends
-
-
-class _Runner:
-    """Maps run_shard over shard indices on local processes or a Ray cluster; yields
-    (shard, arrays) as shards finish, in any order."""
-
-    def __init__(self, backend: str, workers: int):
-        self.backend, self.workers = backend, workers
-        self._pool = None
-        if backend == "ray":
-            import ray
-
-            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-            address = os.environ.get("RAY_ADDRESS")
-            env = {"env_vars": {v: "1" for v in _THREAD_VARS}}
-            if not ray.is_initialized():
-                if address:
-                    ray.init(address=address, runtime_env=env, log_to_driver=False)
-                else:
-                    ray.init(num_cpus=workers, include_dashboard=False, runtime_env=env,
-                             log_to_driver=False)
-            self._remote = ray.remote(num_cpus=1)(run_shard)
-
-    def map(self, settings: dict, shards: list[int]):
-        if self.backend == "ray":
-            import ray
-
-            pending = {self._remote.remote(settings, k): k for k in shards}
-            while pending:
-                ready, _ = ray.wait(list(pending), num_returns=1)
-                k = pending.pop(ready[0])
-                yield k, ray.get(ready[0])
-        elif self.workers == 1:
-            for k in shards:
-                yield k, run_shard(settings, k)
-        else:
-            if self._pool is None:
-                import multiprocessing as mp
-
-                saved = {v: os.environ.get(v) for v in _THREAD_VARS}
-                for v in _THREAD_VARS:
-                    os.environ[v] = "1"  # spawned workers start with one thread each
-                self._pool = mp.get_context("spawn").Pool(self.workers)
-                for v, old in saved.items():
-                    if old is None:
-                        os.environ.pop(v)
-                    else:
-                        os.environ[v] = old
-            results = {k: self._pool.apply_async(run_shard, (settings, k)) for k in shards}
-            remaining = dict(results)
-            while remaining:
-                for k, r in list(remaining.items()):
-                    if r.ready():
-                        remaining.pop(k)
-                        yield k, r.get()
-                time.sleep(0.02)
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
 
 
 @dataclass(frozen=True)

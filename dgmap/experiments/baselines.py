@@ -209,8 +209,7 @@ class BCPlanner:
     def sequences(self, world) -> np.ndarray:
         """``(N, N, ELEMENT)``: per ego, the other arms far to near, then the ego itself."""
         n = world.n_arms
-        hist = world.recent_states()
-        hist = [hist[0]] * (observation.N_FRAMES - len(hist)) + list(hist)
+        hist = observation.padded_history(world.recent_states())
         frames = [self._frames(world, q) for q in hist]          # each (ref, arm, W), oldest first
         elem = np.concatenate(frames, -1)                         # (ref, arm, 2 W)
         base = world.base_poses[:, :3]

@@ -17,20 +17,15 @@ import json
 import os
 import time
 from dataclasses import asdict, fields
+from functools import partial
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from dgmap.world import tasks as tasks_mod
 from dgmap.errors import DgmapError, TaskError
-from dgmap.io import atomic_write_json
-
-PLANNERS = ("dgmap", "dgmap-rebranch", "dgmap-repair", "no-search", "baseline-ld", "baseline-ed",
-            "birrt-centralized", "reference")
-"""Names the runner knows. ``reference``: DG-MAP planned the released code's way (DDPM 100,
-arms one after another, PyBullet pair by pair) with the same networks."""
-BACKENDS = ("process", "ray")
-
+from dgmap.runner import Runner, check_request, claim_folder
 
 class BenchmarkError(DgmapError):
     """Bad benchmark input: unknown planner, missing checkpoints, a mismatched resume."""
@@ -42,48 +37,77 @@ def checkpoint_paths(checkpoints: str | Path, profile: str) -> dict[str, Path]:
             "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt"}
 
 
-def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: str = "cpu",
-                 options: dict | None = None):
-    """The planner called ``name``. ``options``: PlannerConfig fields (samples, sampler,
-    denoise_steps, hold_plan, seed) and SearchConfig fields (timeout, max_nodes, margin)."""
+def _behaviour_cloning(name: str, paths: dict[str, Path], options: dict):
+    """Ha et al.'s LSTM baseline ``name`` (its options are none)."""
     from dgmap.experiments import baselines
+
+    return baselines.BCPlanner(baselines.load_bc(paths[name]))
+
+
+def _centralized_birrt(paths: dict[str, Path], options: dict):
+    """BiRRT in the joint space of all arms, executed open loop (options: max_iters, seed)."""
+    from dgmap.experiments import baselines
+    from dgmap.data.expert import BiRRTConfig
+
+    return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500)),
+                                                  margin=0.0),
+                                      seed=int(options.get("seed", 0)))
+
+
+def _diffusion(kind: str, paths: dict[str, Path], options: dict):
+    """A planner of the diffusion models: ``kind`` 'no-search', 'dgmap' (Rebranch and Repair),
+    'rebranch' or 'repair' (that one only) or 'reference' (the released code's way). Options:
+    PlannerConfig and SearchConfig fields."""
+    from dataclasses import replace
+
     from dgmap import planner
     from dgmap.planner import search
     from dgmap.models.train import load_checkpoint
 
-    if name not in PLANNERS:
-        raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}")
-    options = dict(options or {})
-    paths = checkpoint_paths(checkpoints, profile)
-    if name in ("baseline-ld", "baseline-ed"):
-        return baselines.BCPlanner(baselines.load_bc(paths[name]))
-    if name == "birrt-centralized":
-        from dgmap.data.expert import BiRRTConfig
-
-        return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500)),
-                                                      margin=0.0),
-                                          seed=int(options.get("seed", 0)))
-    single = load_checkpoint(paths["single"], "single").eval()
     search_names = {f.name for f in fields(search.SearchConfig)}
     plan_names = {f.name for f in fields(planner.PlannerConfig)} - {"search"}
+    single = load_checkpoint(paths["single"], "single").eval()
     unknown = set(options) - search_names - plan_names - {"max_iters"}
     if unknown:
         raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
     s_opts = {k: v for k, v in options.items() if k in search_names}
     p_opts = {k: v for k, v in options.items() if k in plan_names}
-    if name == "no-search":
+    if kind == "no-search":
         return planner.NoSearch(single, planner.PlannerConfig(**{"samples": 1, **p_opts}))
-    if name == "dgmap-rebranch":
+    if kind == "rebranch":
         s_opts["repair"] = False
-    if name == "dgmap-repair":
+    if kind == "repair":
         s_opts["rebranch"] = False
-    base = planner.REFERENCE if name == "reference" else planner.PlannerConfig()
-    from dataclasses import replace
-
+    base = planner.REFERENCE if kind == "reference" else planner.PlannerConfig()
     cfg = replace(base, search=replace(base.search, **s_opts), **p_opts)
     dual = None if not cfg.search.repair else load_checkpoint(paths["dual"], "dual",
                                                               layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
+
+
+PLANNERS: dict[str, Callable[[dict[str, Path], dict], object]] = {
+    "dgmap": partial(_diffusion, "dgmap"),
+    "dgmap-rebranch": partial(_diffusion, "rebranch"),
+    "dgmap-repair": partial(_diffusion, "repair"),
+    "no-search": partial(_diffusion, "no-search"),
+    "baseline-ld": partial(_behaviour_cloning, "baseline-ld"),
+    "baseline-ed": partial(_behaviour_cloning, "baseline-ed"),
+    "birrt-centralized": _centralized_birrt,
+    "reference": partial(_diffusion, "reference"),
+}
+"""Every planner the benchmark (and the CLI's ``--planner``) knows: name -> factory(checkpoint
+paths, options). ``reference``: DG-MAP planned the released code's way (DDPM 100, arms one
+after another, PyBullet pair by pair) with the same networks."""
+
+
+def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: str = "cpu",
+                 options: dict | None = None):
+    """The planner called ``name`` (a key of :data:`PLANNERS`). ``options``: for the diffusion
+    planners PlannerConfig fields (samples, sampler, denoise_steps, hold_plan, seed) and
+    SearchConfig fields (timeout, max_nodes, margin); for birrt-centralized max_iters and seed."""
+    if name not in PLANNERS:
+        raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}")
+    return PLANNERS[name](checkpoint_paths(checkpoints, profile), dict(options or {}))
 
 
 def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split: str = "test",
@@ -93,7 +117,8 @@ def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split:
     folder = Path(folder)
     for n in arms:
         for bucket in buckets:
-            names = [folder / f"{split}-{n}arm-{bucket}-s{seed}-{k:05d}.json" for k in range(per_cell)]
+            names = [folder / f"{tasks_mod.task_id(seed, split, n, bucket, k)}.json"
+                     for k in range(per_cell)]
             if all(p.exists() for p in names):
                 continue
             for task in tasks_mod.generate_tasks(n, bucket, per_cell, seed, split):
@@ -107,13 +132,7 @@ def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split:
 # -- one episode ---------------------------------------------------------------------------------
 
 _WORKER: dict = {}
-
-
-def _init_worker(threads: int = 1) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
-    import torch
-
-    torch.set_num_threads(threads)
+"""This process's planner and the spec it was made from (a worker plans many tasks)."""
 
 
 def _planner_for(spec: dict):
@@ -237,10 +256,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
 
     if planner not in PLANNERS:
         raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
-    if backend not in BACKENDS:
-        raise BenchmarkError(f"unknown backend {backend!r}: expected process or ray")
-    if workers < 1:
-        raise BenchmarkError(f"workers must be at least 1, got {workers}")
+    check_request(backend, workers, BenchmarkError)
     files = sorted(Path(tasks_dir).glob("*.json"))
     if not files:
         raise BenchmarkError(f"{tasks_dir}: no task files (*.json)")
@@ -253,23 +269,16 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
             "out": str(out.resolve())}
     make_planner(planner, checkpoints, profile, options)  # bad names and checkpoints fail here, once
     settings = {k: v for k, v in spec.items() if k != "out"}
-    out.mkdir(parents=True, exist_ok=True)
-    run_file = out / "run.json"
-    if run_file.exists():
-        before = json.loads(run_file.read_text())
-        if before.get("settings") != json.loads(json.dumps(settings)):
-            raise BenchmarkError(f"{out} holds a run with other settings ({before.get('settings')}); "
-                                 f"use another --out")
-    else:
-        atomic_write_json(run_file, {"settings": settings, "tasks": str(tasks_dir)})
+    claim_folder(out, "run.json", settings, "benchmark run", BenchmarkError,
+                 notes={"tasks": str(tasks_dir)})
     results = out / "results.jsonl"
     _drop_torn_tail(results)
     done = {r["task_id"] for r in read_results(results)} if results.exists() else set()
     todo = [f for f in files if ids[f] not in done]
     bar = tqdm(total=len(files), initial=len(files) - len(todo), desc=planner, unit="episode",
                disable=not progress)
-    with open(results, "a") as sink:
-        for rec in _execute(spec, [str(f) for f in todo], workers, backend):
+    with open(results, "a") as sink, Runner(partial(run_one, spec), backend, workers) as runner:
+        for _, rec in runner.map([str(f) for f in todo]):
             sink.write(json.dumps(rec) + "\n")
             sink.flush()
             os.fsync(sink.fileno())
@@ -287,35 +296,3 @@ def _drop_torn_tail(path: Path) -> None:
     if data and not data.endswith(b"\n"):
         with open(path, "r+b") as f:
             f.truncate(data.rfind(b"\n") + 1)
-
-
-def _execute(spec, paths, workers, backend):
-    if not paths:
-        return
-    if backend == "ray":
-        import ray
-
-        if not ray.is_initialized():
-            ray.init(address=os.environ.get("RAY_ADDRESS"), include_dashboard=False,
-                     log_to_driver=False)
-        remote = ray.remote(num_cpus=1)(_ray_one)
-        pending = [remote.remote(spec, p) for p in paths]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(ready[0])
-        return
-    if workers == 1:
-        _init_worker(int(os.environ.get("OMP_NUM_THREADS", "0")) or 1)
-        for p in paths:
-            yield run_one(spec, p)
-        return
-    import multiprocessing as mp
-    from functools import partial
-
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
-        yield from pool.imap_unordered(partial(run_one, spec), paths)
-
-
-def _ray_one(spec, path):
-    _init_worker(1)
-    return run_one(spec, path)

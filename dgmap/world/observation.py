@@ -143,14 +143,19 @@ def arm_observation(q: np.ndarray, base_pose: np.ndarray, target_pose: np.ndarra
     return to_convention(out, layout, convention)
 
 
-def stack_history(frames: list[np.ndarray]) -> np.ndarray:
-    """The last ``N_FRAMES`` frames ``(..., W)`` concatenated oldest first ``(..., 2 W)``;
-    fewer frames than that are padded by repeating the oldest."""
-    if not frames:
+def padded_history(items) -> list:
+    """The last ``N_FRAMES`` of ``items`` (states or frames, oldest first); fewer than that are
+    padded by repeating the oldest, as at an episode's first step."""
+    recent = list(items[-N_FRAMES:])
+    if not recent:
         raise ValueError("no observation frames")
-    recent = list(frames[-N_FRAMES:])
-    recent = [recent[0]] * (N_FRAMES - len(recent)) + recent
-    return np.concatenate(recent, -1)
+    return [recent[0]] * (N_FRAMES - len(recent)) + recent
+
+
+def stack_history(frames: list[np.ndarray]) -> np.ndarray:
+    """The last ``N_FRAMES`` frames ``(..., W)`` concatenated oldest first ``(..., 2 W)``,
+    padded as :func:`padded_history` does."""
+    return np.concatenate(padded_history(frames), -1)
 
 
 def all_frames(q: np.ndarray, base_poses: np.ndarray, targets: np.ndarray,
