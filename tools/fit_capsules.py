@@ -10,7 +10,7 @@ triangle lies inside its capsule (a capsule is convex) and so does the convex hu
 The fit alternates between assigning triangles and, per capsule, the smallest-volume capsule
 around its triangles' corners (Nelder-Mead over the two end points; the radius is the largest
 corner distance to the segment, plus ``PAD``). The result is printed as the Python table of
-``dgmap/ur5.py``; ``--write`` writes each piece as an STL beside the meshes
+``dgmap/world/ur5.py``; ``--write`` writes each piece as an STL beside the meshes
 (``dgmap/assets/ur5_description/pieces/``) and the mesh URDF that loads them in PyBullet (one
 convex collision shape per piece, as PyBullet makes of any mesh on a moving body).
 
