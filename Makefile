@@ -38,14 +38,15 @@ bench: venv
 # Each notebook's source is notebooks/NN_name.py (py:percent). The notebook papermill runs is built
 # from it first (jupytext; --update keeps the committed .ipynb's cell ids, so an unchanged source
 # leaves the committed, output-free file byte-identical), then runs headless with papermill:
-# notebooks/NN_name.ipynb -> $(RUNS)/NN_name.ipynb,
-# its figures, tables and recordings in $(RUNS)/NN_name/, data in $(DATA)/. Profiles other than
-# smoke record their artifacts in data_manifest.json and train/read the models in checkpoints/
-# (smoke reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
+# notebooks/NN_name.ipynb -> $(RUNS)/NN_name.ipynb, its figures, tables and recordings in
+# $(RUNS)/NN_name/, data in $(DATA)/. Make passes only the profile and the folders: each notebook
+# reads its stage's settings from dgmap.experiments.profiles.get(profile) (full-size profiles
+# record their artifacts in data_manifest.json and train/read the models in checkpoints/; smoke
+# reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
 RUNS ?= runs/$(PROFILE)
 DATA ?= data/$(PROFILE)
-FULL := $(filter-out smoke,$(PROFILE))
-MODELS := $(if $(FULL),-p checkpoints_dir checkpoints -p checkpoints_profile $(PROFILE))
+# Notebook 03 still names its models by parameter: those of a full-size profile are its own.
+WALKTHROUGH := $(if $(filter-out smoke,$(PROFILE)),-p checkpoints_profile $(PROFILE))
 
 define notebook
 	mkdir -p $(RUNS)
@@ -57,21 +58,20 @@ define notebook
 endef
 
 collect: venv
-	$(call notebook,01_collect_data,$(if $(FULL),-p manifest data_manifest.json))
+	$(call notebook,01_collect_data)
 
-# Full-size runs ship their checkpoints in checkpoints/ and evaluate on 200 held-out tasks.
 train: venv
-	$(call notebook,02_train_models,$(if $(FULL),-p manifest data_manifest.json -p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100))
+	$(call notebook,02_train_models)
 
 walkthrough: venv
-	$(call notebook,03_planner_walkthrough,$(MODELS))
+	$(call notebook,03_planner_walkthrough,$(WALKTHROUGH))
 
 # The benchmark and the ablations resume: rerunning after an interruption loses nothing.
 benchmark: venv
-	$(call notebook,04_benchmark,$(MODELS) $(if $(FULL),-p train_baselines True))
+	$(call notebook,04_benchmark)
 
 ablations: venv
-	$(call notebook,05_ablations,$(MODELS))
+	$(call notebook,05_ablations)
 
 tables: venv
 	$(call notebook,06_tables)
@@ -79,11 +79,11 @@ tables: venv
 # The whole paper on this machine, 01-06 in order; ends with the tables and the time per stage.
 reproduce: venv
 	mkdir -p $(RUNS) && rm -f $(RUNS)/stages.tsv
-	$(call notebook,01_collect_data,$(if $(FULL),-p manifest data_manifest.json))
-	$(call notebook,02_train_models,$(if $(FULL),-p manifest data_manifest.json -p checkpoints_dir checkpoints -p eval_tasks 200 -p conflict_states 100))
-	$(call notebook,03_planner_walkthrough,$(MODELS))
-	$(call notebook,04_benchmark,$(MODELS) $(if $(FULL),-p train_baselines True))
-	$(call notebook,05_ablations,$(MODELS))
+	$(call notebook,01_collect_data)
+	$(call notebook,02_train_models)
+	$(call notebook,03_planner_walkthrough,$(WALKTHROUGH))
+	$(call notebook,04_benchmark)
+	$(call notebook,05_ablations)
 	$(call notebook,06_tables)
 	@cat $(RUNS)/06_tables/tables.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md

@@ -34,7 +34,7 @@ data_dir = "data/smoke"    # the datasets go to data_dir/<kind> (data/ is not in
 out_dir = "runs/smoke/01_collect_data"  # figures and recordings of this run
 seed = 0
 workers = None             # None: the profile's
-manifest = ""              # e.g. "data_manifest.json" to record the datasets (make does for cpu)
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 import time
@@ -49,9 +49,11 @@ from dgmap.experiments import profiles
 from dgmap.world import tasks
 from dgmap.world.env import World
 
+prof = profiles.get(profile)
+record_in = prof.manifest() if manifest is None else manifest or None
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
-print(profile, profiles.collect(profile))
+print(profile, prof.collect, "| manifest:", record_in)
 
 # %% [markdown]
 # ## 1. A task
@@ -109,7 +111,8 @@ print("reward per arm, last step:", roll.reward[-1])
 # `dgmap collect --kind dual --episodes 3000 --workers 2 --out data/cpu/dual`.
 
 # %%
-result = collect.collect_all(profiles.collect(profile), data_dir, seed=seed, workers=workers, manifest=manifest or None, name=profile)
+result = collect.collect_all(prof.collect, data_dir, seed=seed, workers=workers, manifest=record_in,
+                             name=profile)
 for kind, r in result.items():
     print(f"{kind:6s} {r['episodes']:7d} demonstrations in {r['seconds']:7.1f} s -> {r['path']}")
 

@@ -33,14 +33,14 @@
 profile = "smoke"          # smoke (seconds) | cpu (< 30 min per model on 2 cores) | paper (a GPU)
 data_dir = "data/smoke"    # datasets from notebook 01 (made here if missing)
 out_dir = "runs/smoke/02_train_models"
-checkpoints_dir = ""       # where the trained checkpoints go ("" = out_dir); make uses checkpoints/
-train_models = True        # False: load the checkpoints from checkpoints_dir instead
-eval_tasks = 4             # held-out single-arm tasks (the cpu run uses 200)
-conflict_states = 4        # dual-arm conflict states for the collision comparison
-samples = 10               # B: candidates per call
-denoise_steps = 10         # DDIM steps
+checkpoints_dir = ""       # "": the profile's (cpu, paper: checkpoints/; smoke: out_dir)
+train_models = True        # False: load the shipped (fp16) checkpoints from checkpoints_dir instead
+eval_tasks = None          # held-out single-arm tasks (None: the profile's; cpu: 200)
+conflict_states = None     # dual-arm conflict states for the collision comparison (None: the profile's)
+samples = None             # B: candidates per call (None: the profile's)
+denoise_steps = None       # DDIM steps (None: the profile's)
 seed = 0
-manifest = ""              # e.g. "data_manifest.json" to record the checkpoints
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 from pathlib import Path
@@ -53,20 +53,31 @@ from dgmap.data import collect, dataset
 from dgmap import manifest as mf
 from dgmap.viz import plots, recording
 from dgmap.planner import cost
-from dgmap.experiments import evaluation, profiles
+from dgmap.experiments import benchmark, evaluation, profiles
 from dgmap.models import train
 from dgmap.models.windows import Windows
 
+prof = profiles.get(profile)
+record_in = prof.manifest() if manifest is None else manifest or None
+eval_tasks = eval_tasks or prof.evaluation.eval_tasks
+conflict_states = conflict_states or prof.evaluation.conflict_states
+samples = samples or prof.evaluation.samples
+denoise_steps = denoise_steps or prof.evaluation.denoise_steps
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
-ckpt_dir = Path(checkpoints_dir or out_dir)
+ckpt_dir = Path(checkpoints_dir) if checkpoints_dir else prof.trained_models(out_dir)
 ckpt_dir.mkdir(parents=True, exist_ok=True)
+# The fp16 copy (section 5) is the checkpoint the planners read; the fp32 weights training
+# writes keep their own name, so neither overwrites the other.
+fp16 = {m: benchmark.checkpoint_paths(ckpt_dir, profile)[m] for m in ("single", "dual")}
+fp32 = {m: path.with_name(f"{path.stem}-fp32{path.suffix}") for m, path in fp16.items()}
 data_paths = {kind: Path(data_dir) / kind / "dataset.zarr" for kind in ("single", "dual")}
 if not all(p.exists() for p in data_paths.values()):
-    collect.collect_all(profiles.collect(profile), data_dir, seed=seed, name=profile)
-configs = {m: profiles.train(profile, m) for m in ("single", "dual")}
+    collect.collect_all(prof.collect, data_dir, seed=seed, name=profile)
+configs = {m: prof.train.config(m) for m in ("single", "dual")}
 for m, c in configs.items():
     print(m, c)
+print(prof.evaluation, "| manifest:", record_in)
 
 # %% [markdown]
 # ## 1. Windows
@@ -90,10 +101,9 @@ for m, c in configs.items():
 # %%
 histories, policies = {}, {}
 for m, c in configs.items():
-    path = ckpt_dir / f"{m}_{profile}.safetensors"
     if train_models:
-        histories[m] = train.train(data_paths[m], path, c)
-    policies[m] = train.load_checkpoint(path, model=m)
+        histories[m] = train.train(data_paths[m], fp32[m], c)
+    policies[m] = train.load_checkpoint(fp32[m] if train_models else fp16[m], model=m)
 if histories:
     fig = plots.plot_training(histories)
     fig.savefig(out / "training.png", dpi=110)
@@ -166,13 +176,15 @@ print(f"collision rate with the other arm: single-arm model {rates['single']:.3f
 
 # %% [markdown]
 # ## 5. Checkpoints (half precision, normalisers in full)
+#
+# The models trained here, beside their fp32 weights (`<model>_<profile>-fp32.safetensors`,
+# not shipped).
 
 # %%
-for m, p in policies.items():
-    path = train.save_checkpoint(ckpt_dir / f"{m}_{profile}.safetensors", p, half=True,
-                                 data_path=data_paths[m])
+for m in histories:
+    path = train.save_checkpoint(fp16[m], policies[m], half=True, data_path=data_paths[m])
     size = path.stat().st_size / 1e6
-    if manifest:
-        mf.record(manifest, f"checkpoint-{m}-{profile}", "checkpoint", path, model=m, profile=profile,
-                  config=p.config.to_dict(), dataset=str(data_paths[m]))
-    print(f"{m}: {path} ({size:.1f} MB)")
+    if record_in:
+        mf.record(record_in, f"checkpoint-{m}-{profile}", "checkpoint", path, model=m, profile=profile,
+                  config=policies[m].config.to_dict(), dataset=str(data_paths[m]))
+    print(f"{m}: {path} ({size:.1f} MB), from {fp32[m]}")

@@ -32,19 +32,18 @@
 profile = "smoke"          # smoke (minutes) | cpu (about an hour on 2 cores) | paper (Ray, GPU)
 data_dir = "data/smoke"    # task files go to data_dir/tasks
 out_dir = "runs/smoke/04_benchmark"
-checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (make reproduce: checkpoints/)
-checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02 writes <profile>)
+checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
+checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
 planners = None            # None: the profile's (dgmap, no-search, baseline-ld, baseline-ed)
 workers = None             # None: the profile's
 backend = None             # process | ray (None: the profile's)
-train_baselines = False    # True: behaviour-clone the baselines on data_dir first (make reproduce)
+train_baselines = None     # behaviour-clone the baselines on data_dir first (None: the profile's)
 
 # %%
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 from IPython.display import Markdown, display
 
 from dgmap.experiments import baselines, benchmark, profiles, tables
@@ -53,7 +52,10 @@ from dgmap.viz import recording
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
-bp = profiles.benchmark(profile)
+prof = profiles.get(profile)
+bp = prof.benchmark
+checkpoints_profile = checkpoints_profile or prof.models
+train_baselines = prof.ships if train_baselines is None else train_baselines
 planners = list(planners or bp.planners)
 workers = workers or bp.workers
 backend = backend or bp.backend
@@ -68,7 +70,7 @@ print(len(list(task_dir.glob("*.json"))), "tasks in", task_dir)
 for name in ("baseline-ld", "baseline-ed"):
     path = benchmark.checkpoint_paths(ckpt, checkpoints_profile)[name]
     if train_baselines or not path.exists():
-        log = baselines.train_bc(data_dir, path, profiles.baseline(profile, name))
+        log = baselines.train_bc(data_dir, path, prof.baselines.config(name))
         print(name, baselines.describe(log))
     print(name, path)
 
@@ -107,15 +109,7 @@ plt.show()
 # A few episodes per method (failures first) in one recording: `rerun episodes.rrd`.
 
 # %%
-picked = []
-for name, path in runs.items():
-    rs = sorted(benchmark.read_results(path), key=lambda r: (r["success"], r["task_id"]))[:2]
-    for r in rs:
-        saved = Path(path).parent / "trajectories" / f"{r['task_id']}.npz"
-        if saved.exists():
-            from dgmap.world import tasks as tk
-            task = tk.load_task(task_dir / f"{r['task_id']}.json") if (task_dir / f"{r['task_id']}.json").exists() \
-                else tk.load_task(rrt_tasks / f"{r['task_id']}.json")
-            picked.append((task, np.load(saved)["trajectory"]))
-            print(name, r["task_id"], "success" if r["success"] else f"failed: {r['collision'] or r['error']}")
-recording.save_episodes(out / "episodes.rrd", picked)
+picked = tables.failures_first(runs, [task_dir, rrt_tasks], per_run=2)
+for name, r, _, _ in picked:
+    print(name, r["task_id"], "success" if r["success"] else f"failed: {r['collision'] or r['error']}")
+recording.save_episodes(out / "episodes.rrd", [(task, trajectory) for _, _, task, trajectory in picked])

@@ -29,8 +29,8 @@
 profile = "smoke"          # smoke (minutes) | cpu (about an hour on 2 cores) | paper (Ray, GPU)
 data_dir = "data/smoke"    # task files go to data_dir/tasks
 out_dir = "runs/smoke/05_ablations"
-checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (make reproduce: checkpoints/)
-checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02 writes <profile>)
+checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
+checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
 workers = None
 settings = None            # None: the profile's (cpu: all); or a list of names from the table below
@@ -40,69 +40,32 @@ import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
+from IPython.display import Markdown, display
 
-from dgmap.experiments import benchmark, profiles, tables
-from dgmap.experiments.stats import wilson
+from dgmap.experiments import ablations, benchmark, profiles, tables
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
-bp = profiles.benchmark(profile)
-workers = workers or bp.workers
-task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "ablation", bp.ablation_arms,
-                                   bp.ablation_tasks, seed, buckets=("hard",))
-ABLATIONS = {  # name: (planner, planner options, world settings)
-    "default (B=10, DDIM-10)": ("dgmap", {}, {}),
-    "B=5": ("dgmap", {"samples": 5}, {}),
-    "B=20": ("dgmap", {"samples": 20}, {}),
-    "DDIM-5": ("dgmap", {"denoise_steps": 5}, {}),
-    "DDIM-20": ("dgmap", {"denoise_steps": 20}, {}),
-    "DDPM-100": ("dgmap", {"sampler": "ddpm", "denoise_steps": 100}, {}),
-    "Rebranch only": ("dgmap-rebranch", {}, {}),
-    "Repair only": ("dgmap-repair", {}, {}),
-    "position control": ("dgmap", {}, {"dynamics": "position_control"}),
-}
-chosen = list(settings or bp.ablations or ABLATIONS)
+prof = profiles.get(profile)
+ap = prof.ablations
+workers = workers or prof.benchmark.workers
+task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "ablation", ap.arms, ap.tasks, seed,
+                                   buckets=("hard",))
+chosen = ablations.check(settings or ap.settings or ablations.SETTINGS)
 print(len(list(task_dir.glob("*.json"))), "hard tasks;", chosen)
+for name, s in ablations.SETTINGS.items():
+    print(f"{name:<26} {s.planner:<15} options {s.options} world {s.world}")
 
 # %%
-rows = []
-for k, name in enumerate(chosen):
-    planner, options, world = ABLATIONS[name]
-    path = benchmark.run_benchmark(task_dir, planner, out / f"setting{list(ABLATIONS).index(name)}",
-                                   workers, checkpoints=ckpt, profile=checkpoints_profile,
-                                   options=options, world={"max_steps": bp.max_steps, **world})
-    rs = benchmark.read_results(path)
-    for n in bp.ablation_arms:
-        sub = [r for r in rs if r["arms"] == n]
-        ok = sum(r["success"] for r in sub)
-        lo, hi = wilson(ok, len(sub))
-        per_call = [r["plan_seconds_median"] for r in sub if r["plan_seconds_median"] is not None]
-        rows.append({"setting": name, "arms": n, "success": ok, "episodes": len(sub),
-                     "wilson": [round(lo, 3), round(hi, 3)],
-                     "median_s_per_call": float(np.median(per_call)) if per_call else None,
-                     "median_steps": float(np.median([r["steps"] for r in sub if r["success"]]))
-                     if ok else None})
+runs = ablations.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
+                     prof.benchmark.max_steps)
+rows = ablations.summarise({name: benchmark.read_results(path) for name, path in runs.items()},
+                           ap.arms)
 (out / "ablations.json").write_text(json.dumps(rows, indent=1))
-print(f"{'setting':<26} {'arms':>4} {'success':>9} {'Wilson 95%':>12} {'s/call':>7} {'steps':>6}")
-for r in rows:
-    print(f"{r['setting']:<26} {r['arms']:>4} {r['success']:>4}/{r['episodes']:<4} "
-          f"{r['wilson'][0]:.2f}-{r['wilson'][1]:.2f} {r['median_s_per_call'] or float('nan'):>7.3f} "
-          f"{r['median_steps'] or float('nan'):>6.0f}")
+display(Markdown(tables.ablation_table(rows)))
 
 # %%
-fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-names = list(dict.fromkeys(r["setting"] for r in rows))
-for k, n in enumerate(bp.ablation_arms):
-    sub = [next(r for r in rows if r["setting"] == s and r["arms"] == n) for s in names]
-    x = np.arange(len(names)) + 0.35 * k
-    axes[0].bar(x, [r["success"] / max(r["episodes"], 1) for r in sub], 0.35, label=f"{n} arms")
-    axes[1].bar(x, [r["median_s_per_call"] or 0 for r in sub], 0.35, label=f"{n} arms")
-for ax, label in zip(axes, ("success", "median seconds per replanning call")):
-    ax.set_xticks(np.arange(len(names)) + 0.17, names, rotation=40, ha="right")
-    ax.set_ylabel(label)
-    ax.legend()
-fig.tight_layout()
+fig = ablations.plot(rows)
 fig.savefig(out / "ablations.png", dpi=110)
 plt.show()

@@ -50,16 +50,9 @@ if results:
 # %%
 abl = runs / "05_ablations" / "ablations.json"
 if abl.exists():
-    rows = json.loads(abl.read_text())
-    lines = ["| Setting | Arms | Success | Wilson 95% | Median s / call | Median steps |",
-             "|---|---|---|---|---|---|"]
-    for r in rows:
-        steps = f"{r['median_steps']:.0f}" if r["median_steps"] else "n/a"
-        lines.append(f"| {r['setting']} | {r['arms']} | {r['success']}/{r['episodes']} | "
-                     f"{r['wilson'][0]:.2f}-{r['wilson'][1]:.2f} | "
-                     f"{r['median_s_per_call']:.3f} | {steps} |")
-    (out / "ablations.md").write_text("\n".join(lines) + "\n")
-    display(Markdown("\n".join(lines)))
+    table = tables.ablation_table(json.loads(abl.read_text()))
+    (out / "ablations.md").write_text(table)
+    display(Markdown(table))
 stages = runs / "stages.tsv"
 if stages.exists():
     display(Markdown(tables.stage_table(stages)))

@@ -1,16 +1,18 @@
-"""The kit's three profiles, one frozen dataclass per stage.
+"""The kit's three profiles: one frozen :class:`Profile` per name, a field per stage.
 
 * ``smoke``: tests and CI, seconds to minutes.
 * ``cpu``: a full, honest run on a 2-core machine, in hours. The defaults serve this user.
 * ``paper``: the paper's scale (a GPU for training, Ray for data and benchmark).
 
-Notebooks take a ``profile`` parameter and read their stage's settings from here; any single
-value can still be overridden from the notebook's parameters cell.
+Notebooks take a ``profile`` parameter and read their stage's settings from ``get(profile)``;
+any single value can still be overridden from the notebook's parameters cell. Paths (data,
+runs, checkpoints, manifest) are notebook parameters, not settings.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
@@ -18,6 +20,8 @@ from dgmap.experiments.baselines import BCConfig
 from dgmap.models.train import ModelConfig, TrainConfig
 
 PROFILES = ("smoke", "cpu", "paper")
+KIT = Path(__file__).resolve().parents[2]
+"""The kit's folder: its shipped checkpoints/ and its data_manifest.json live here."""
 
 
 def check(profile: str) -> str:
@@ -27,22 +31,51 @@ def check(profile: str) -> str:
     return profile
 
 
-COLLECT = {
-    "smoke": CollectProfile(single=20, dual=8, multi=4, workers=1),
-    # About 3000 + 3000 for the training issue, in minutes on 2 cores (README: figures).
-    "cpu": CollectProfile(single=3000, dual=3000, multi=600, workers=2),
-    # Ha et al. scale is hundreds of thousands of steps per kind: use a Ray cluster.
-    "paper": CollectProfile(single=100_000, dual=100_000, multi=20_000, workers=32, backend="ray"),
-}
+@dataclass(frozen=True)
+class TrainProfile:
+    """The two diffusion models (notebook 02, ``dgmap train``)."""
+
+    single: TrainConfig
+    dual: TrainConfig
+
+    def config(self, model: str) -> TrainConfig:
+        """The training run of ``model`` single|dual."""
+        if model not in ("single", "dual"):
+            raise DgmapError(f"unknown model {model!r}: expected single or dual")
+        return getattr(self, model)
 
 
-def collect(profile: str) -> CollectProfile:
-    return COLLECT[check(profile)]
+@dataclass(frozen=True)
+class BaselineProfile:
+    """Behaviour cloning of Ha et al.'s baselines (notebook 04, ``dgmap train-baseline``)."""
+
+    ld: BCConfig
+    ed: BCConfig
+
+    def config(self, model: str) -> BCConfig:
+        """The run of ``model`` baseline-ld|baseline-ed."""
+        if model not in ("baseline-ld", "baseline-ed"):
+            raise DgmapError(f"unknown baseline {model!r}: expected baseline-ld or baseline-ed")
+        return self.ld if model == "baseline-ld" else self.ed
+
+
+@dataclass(frozen=True)
+class EvaluationProfile:
+    """How notebook 02 judges the trained models."""
+
+    eval_tasks: int
+    """Held-out single-arm tasks the single-arm model reaches alone, in closed loop."""
+    conflict_states: int
+    """Dual-arm conflict states on which the two models' collision rates are compared."""
+    samples: int = 10
+    """B: candidates per call."""
+    denoise_steps: int = 10
+    """DDIM steps."""
 
 
 @dataclass(frozen=True)
 class BenchmarkProfile:
-    """The 3-8 arm benchmark (notebook 04) and the ablations (notebook 05)."""
+    """The 3-8 arm benchmark (notebook 04); its world's step limit also holds for the ablations."""
 
     arms: tuple[int, ...]
     tasks_per_cell: int
@@ -52,39 +85,56 @@ class BenchmarkProfile:
     backend: str = "process"
     birrt_arms: tuple[int, ...] = (3, 4)
     birrt_tasks_per_cell: int = 1
-    ablation_arms: tuple[int, ...] = (6, 8)
-    ablation_tasks: int = 2
-    """Hard tasks per arm count for each ablation setting."""
-    ablations: tuple[str, ...] | None = None
-    """Names of the ablation settings to run (notebook 05); None: all of them."""
     max_steps: int = 400
+
+
+@dataclass(frozen=True)
+class AblationProfile:
+    """The ablations (notebook 05): hard tasks at a few arm counts, one setting changed at a time."""
+
+    arms: tuple[int, ...] = (6, 8)
+    tasks: int = 2
+    """Hard tasks per arm count for each setting."""
+    settings: tuple[str, ...] | None = None
+    """Names of the settings to run (``dgmap.experiments.ablations.SETTINGS``); None: all of them."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Every stage's settings under one name."""
+
+    name: str
+    collect: CollectProfile
+    train: TrainProfile
+    baselines: BaselineProfile
+    evaluation: EvaluationProfile
+    benchmark: BenchmarkProfile
+    ablations: AblationProfile
+    ships: bool
+    """The run makes the kit's own artifacts: notebooks 01-02 record them in data_manifest.json,
+    02 trains into checkpoints/ and 04 behaviour-clones the baselines there before the benchmark.
+    False (smoke): nothing is recorded, 02 trains into its out_dir, 04 reads the shipped baselines."""
+    models: str
+    """Which checkpoints notebooks 03-05 read: ``<model>_<models>.*`` (smoke: the shipped cpu ones)."""
+
+    def manifest(self) -> Path | None:
+        """The manifest notebooks 01-02 record into: the kit's, or None for a run that ships nothing."""
+        return KIT / "data_manifest.json" if self.ships else None
+
+    def trained_models(self, out_dir: str | Path) -> Path:
+        """Where notebook 02 writes the models it trains: the shipped folder, or its ``out_dir``."""
+        return shipped_checkpoints() if self.ships else Path(out_dir)
+
+
+def shipped_checkpoints() -> Path:
+    """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
+    return KIT / "checkpoints"
 
 
 MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
 
-BENCHMARK = {
-    "smoke": BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
-                              birrt_arms=(3,), ablation_arms=(4,), ablation_tasks=1, max_steps=120,
-                              ablations=("default (B=10, DDIM-10)", "B=5", "DDIM-5",
-                                         "Rebranch only", "Repair only", "position control")),
-    # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
-    "cpu": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
-                            workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4,
-                            ablation_arms=(6, 8), ablation_tasks=20),
-    # The paper's 3000 tasks per arm count (1000 per bucket), on a Ray cluster.
-    "paper": BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=1000, planners=MAIN_PLANNERS,
-                              workers=32, backend="ray", birrt_arms=(3, 4, 5, 6),
-                              birrt_tasks_per_cell=50, ablation_arms=(4, 6, 8), ablation_tasks=200),
-}
 
-
-def benchmark(profile: str) -> BenchmarkProfile:
-    return BENCHMARK[check(profile)]
-
-
-def train(name: str, model: str) -> TrainConfig:
-    """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
-    check(name)
+def _train(model: str, name: str) -> TrainConfig:
     if name == "smoke":
         return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
                            steps=40, warmup_steps=5, val_every=20)
@@ -100,18 +150,77 @@ def train(name: str, model: str) -> TrainConfig:
                        batch_size=4096, epochs=100, warmup_steps=500)
 
 
+def _models(name: str) -> TrainProfile:
+    return TrainProfile(single=_train("single", name), dual=_train("dual", name))
+
+
+SMOKE = Profile(
+    name="smoke",
+    collect=CollectProfile(single=20, dual=8, multi=4, workers=1),
+    train=_models("smoke"),
+    baselines=BaselineProfile(BCConfig("baseline-ld", hidden=32, mlp=32, steps=30, batch_size=64),
+                              BCConfig("baseline-ed", hidden=32, mlp=32, steps=30, batch_size=64)),
+    evaluation=EvaluationProfile(eval_tasks=4, conflict_states=4),
+    benchmark=BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
+                               birrt_arms=(3,), max_steps=120),
+    ablations=AblationProfile(arms=(4,), tasks=1,
+                              settings=("default (B=10, DDIM-10)", "B=5", "DDIM-5",
+                                        "Rebranch only", "Repair only", "position control")),
+    ships=False,
+    models="cpu",
+)
+
+CPU = Profile(
+    name="cpu",
+    # About 3000 + 3000 for the training issue, in minutes on 2 cores (README: figures).
+    collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2),
+    train=_models("cpu"),
+    baselines=BaselineProfile(BCConfig("baseline-ld"), BCConfig("baseline-ed")),
+    # 200 held-out reaching tasks: a success rate near 0.99 is told from 0.95.
+    evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
+    # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
+    benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
+                               workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
+    ablations=AblationProfile(arms=(6, 8), tasks=20),
+    ships=True,
+    models="cpu",
+)
+
+PAPER = Profile(
+    name="paper",
+    # Ha et al. scale is hundreds of thousands of steps per kind: use a Ray cluster.
+    collect=CollectProfile(single=100_000, dual=100_000, multi=20_000, workers=32, backend="ray"),
+    train=_models("paper"),
+    baselines=BaselineProfile(BCConfig("baseline-ld", steps=60000, batch_size=2048),
+                              BCConfig("baseline-ed", steps=60000, batch_size=2048)),
+    evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
+    # The paper's 3000 tasks per arm count (1000 per bucket), on a Ray cluster.
+    benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=1000, planners=MAIN_PLANNERS,
+                               workers=32, backend="ray", birrt_arms=(3, 4, 5, 6),
+                               birrt_tasks_per_cell=50),
+    ablations=AblationProfile(arms=(4, 6, 8), tasks=200),
+    ships=True,
+    models="paper",
+)
+
+_BY_NAME = {p.name: p for p in (SMOKE, CPU, PAPER)}
+
+
+def get(name: str) -> Profile:
+    """The profile called ``name`` (smoke|cpu|paper)."""
+    return _BY_NAME[check(name)]
+
+
+def collect(name: str) -> CollectProfile:
+    """The expert data of profile ``name`` (the command recorded with a collected dataset)."""
+    return get(name).collect
+
+
+def train(name: str, model: str) -> TrainConfig:
+    """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
+    return get(name).train.config(model)
+
+
 def baseline(name: str, model: str) -> BCConfig:
     """The behaviour-cloning profile of Ha et al.'s baseline ``model`` (baseline-ld|-ed)."""
-    check(name)
-    if name == "smoke":
-        return BCConfig(model, hidden=32, mlp=32, steps=30, batch_size=64)
-    if name == "cpu":
-        return BCConfig(model)
-    return BCConfig(model, steps=60000, batch_size=2048)
-
-
-def shipped_checkpoints() -> "Path":
-    """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
-    from pathlib import Path
-
-    return Path(__file__).resolve().parents[2] / "checkpoints"
+    return get(name).baselines.config(model)

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from dgmap.errors import DgmapError
 from dgmap.experiments.benchmark import read_results
 from dgmap.experiments.stats import wilson
+from dgmap.world.tasks import Task, load_task
 
 BUCKETS = ("easy", "medium", "hard")
 ARMS = (3, 4, 5, 6, 7, 8)
@@ -134,6 +136,15 @@ def timing_table(records: list[dict], fmt: str = "md") -> str:
     return _render(cols, rows, fmt, "Steps and planning latency")
 
 
+def ablation_table(rows: list[dict], fmt: str = "md") -> str:
+    """The ablations' rows (``dgmap.experiments.ablations.summarise``) as a table."""
+    cols = ["Setting", "Arms", "Success", "Wilson 95%", "Median s / call", "Median steps"]
+    body = [[r["setting"], str(r["arms"]), f"{r['success']}/{r['episodes']}",
+             f"{r['wilson'][0]:.2f}-{r['wilson'][1]:.2f}", _fmt(r["median_s_per_call"]),
+             _fmt(r["median_steps"], 0)] for r in rows]
+    return _render(cols, body, fmt, "Ablations on hard tasks, one setting changed at a time")
+
+
 def _failure(r: dict) -> str | None:
     if r["success"]:
         return None
@@ -176,6 +187,30 @@ def stage_table(path: str | Path) -> str:
         rows.append([stage, f"{float(seconds) / 60:.1f}"])
     rows.append(["total", f"{total / 60:.1f}"])
     return _render(["Stage", "Minutes"], rows, "md", "Time per stage")
+
+
+def find_task(task_id: str, folders) -> Task:
+    """The task ``task_id`` from the first of ``folders`` that holds ``<task_id>.json``."""
+    folders = [Path(f) for f in folders]
+    for folder in folders:
+        if (folder / f"{task_id}.json").exists():
+            return load_task(folder / f"{task_id}.json")
+    raise DgmapError(f"task {task_id!r}: no {task_id}.json in {', '.join(map(str, folders))}")
+
+
+def failures_first(runs: dict[str, str | Path], task_folders, per_run: int = 2) -> list[tuple]:
+    """Up to ``per_run`` episodes of each run (name: its results file), failures first, then by
+    task id: ``(name, record, task, trajectory (T+1, N, 6) rad)``, the task found in
+    ``task_folders``. Episodes whose trajectory file is missing are left out."""
+    picked = []
+    for name, results in runs.items():
+        records = sorted(read_results(results), key=lambda r: (r["success"], r["task_id"]))
+        for r in records[:per_run]:
+            saved = Path(results).parent / "trajectories" / f"{r['task_id']}.npz"
+            if saved.exists():
+                picked.append((name, r, find_task(r["task_id"], task_folders),
+                               np.load(saved)["trajectory"]))
+    return picked
 
 
 def plot_success(summary: dict, ax=None):

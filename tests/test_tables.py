@@ -1,0 +1,44 @@
+"""Picking benchmark episodes to show: their tasks and trajectories, failures first."""
+
+import json
+
+import numpy as np
+import pytest
+
+from dgmap.errors import DgmapError
+from dgmap.experiments import tables
+from dgmap.world import tasks
+
+
+@pytest.fixture
+def two_folders(tmp_path):
+    """Two task folders (as the benchmark's main and BiRRT sets), one 3-arm task in each."""
+    found = {}
+    for name, seed in (("test", 1), ("birrt", 2)):
+        task = next(tasks.generate_tasks(3, "easy", 1, seed=seed, split="test"))
+        tasks.save_task(task, tmp_path / name)
+        found[name] = task
+    return tmp_path / "test", tmp_path / "birrt", found
+
+
+def test_a_task_is_found_in_whichever_folder_holds_it(two_folders):
+    main, birrt, made = two_folders
+    assert tables.find_task(made["birrt"].id, [main, birrt]).id == made["birrt"].id
+    with pytest.raises(DgmapError, match="no test-9arm"):
+        tables.find_task("test-9arm", [main, birrt])
+
+
+def test_failures_come_first_and_episodes_without_a_trajectory_are_left_out(two_folders, tmp_path):
+    main, birrt, made = two_folders
+    run = tmp_path / "run"
+    (run / "trajectories").mkdir(parents=True)
+    ids = [made["test"].id, made["birrt"].id, "test-3arm-a-never-saved"]  # sorts first among the failures
+    records = [{"task_id": ids[0], "success": True}, {"task_id": ids[1], "success": False},
+               {"task_id": ids[2], "success": False}]
+    (run / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+    for k in (0, 1):
+        np.savez(run / "trajectories" / f"{ids[k]}.npz", trajectory=np.full((5, 3, 6), k, float))
+    picked = tables.failures_first({"dgmap": run / "results.jsonl"}, [main, birrt], per_run=3)
+    assert [(name, r["task_id"]) for name, r, _, _ in picked] == [("dgmap", ids[1]), ("dgmap", ids[0])]
+    assert picked[0][2].id == ids[1] and picked[0][3].shape == (5, 3, 6) and picked[0][3].max() == 1
+    assert len(tables.failures_first({"dgmap": run / "results.jsonl"}, [main, birrt], per_run=1)) == 0
