@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     for name in ("cpu", "paper"):
         for model in args.models:
             cfg = train.profile(name, model).model
-            policy = DiffusionPolicy(cfg, delta_max=0.02).eval()
+            policy = DiffusionPolicy(cfg, max_joint_step=0.02).eval()
             n = sum(p.numel() for p in policy.parameters()) / 1e6
             ddpm = time_sampling(policy, batch, "ddpm", 100, args.reps)
             ddim = time_sampling(policy, batch, "ddim", DDIM_STEPS, args.reps)

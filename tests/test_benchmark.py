@@ -1,6 +1,7 @@
 """The benchmark runner, the baselines and the tables, with small untrained (or tiny) models."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ def ckpts(tmp_path_factory):
     d = tmp_path_factory.mktemp("ckpt")
     torch.manual_seed(0)
     for model in ("single", "dual"):
-        policy = DiffusionPolicy(ModelConfig(model, down_dims=(8, 16, 32)), delta_max=0.02)
+        policy = DiffusionPolicy(ModelConfig(model, down_dims=(8, 16, 32)), max_joint_step=0.02)
         save_checkpoint(d / f"{model}_smoke.safetensors", policy)
     for name in ("ld", "ed"):
         cfg = profiles.baseline("smoke", f"baseline-{name}")
@@ -214,6 +215,17 @@ def test_a_baseline_checkpoint_records_its_quaternion_convention(task_dir, tmp_p
     assert not torch.equal(new, legacy)
     with torch.no_grad():
         assert torch.equal(old(new), old(legacy))
+
+
+@pytest.mark.parametrize("name", ["ld", "ed"])
+def test_a_shipped_baseline_of_the_bound_under_its_old_name_loads_it_as_max_joint_step(
+        name, tmp_path):
+    path = Path(__file__).resolve().parents[1] / "checkpoints" / f"baseline_{name}_cpu.pt"
+    assert "delta_max" in torch.load(path, map_location="cpu", weights_only=True)
+    policy = baselines.load_bc(path)
+    assert policy.max_joint_step == pytest.approx(0.02)
+    saved = torch.load(baselines.save_bc(tmp_path / "new.pt", policy), weights_only=True)
+    assert saved["max_joint_step"] == policy.max_joint_step and "delta_max" not in saved
 
 
 def test_every_task_file_is_checked_before_the_first_episode(task_dir, ckpts, tmp_path):

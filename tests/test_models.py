@@ -21,7 +21,7 @@ SMALL = (16, 32, 64)
 def test_shapes_for_every_model_and_layout(model, layout, width):
     cfg = ModelConfig(model=model, layout=layout, down_dims=SMALL)
     assert cfg.cond_dim == width
-    policy = DiffusionPolicy(cfg, delta_max=0.02)
+    policy = DiffusionPolicy(cfg, max_joint_step=0.02)
     obs = torch.randn(5, width)
     out = policy.sample(obs, steps=3)
     assert out.shape == (5, 16, 6)
@@ -59,7 +59,7 @@ def _fit(policy, obs, act, steps, lr=1e-3, seed=0):
 
 def test_loss_falls_when_overfitting_a_tiny_dataset():
     obs, act, _ = _toy(64)
-    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), max_joint_step=0.02)
     policy.fit_normaliser(obs)
     losses = _fit(policy, obs, act, 150)
     assert np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
@@ -68,7 +68,7 @@ def test_loss_falls_when_overfitting_a_tiny_dataset():
 @pytest.fixture(scope="module")
 def toy_policy():
     obs, act, mode = _toy()  # the observation varies but says nothing: one mode
-    policy = DiffusionPolicy(ModelConfig(down_dims=(32, 64, 128)), delta_max=0.02)
+    policy = DiffusionPolicy(ModelConfig(down_dims=(32, 64, 128)), max_joint_step=0.02)
     policy.fit_normaliser(obs)
     _fit(policy, obs, act, 800)
     return policy.eval(), obs, mode
@@ -85,7 +85,7 @@ def test_ddpm_and_ddim_samples_land_on_the_one_mode(toy_policy, sampler, steps):
 
 
 def test_ddim_uses_trailing_timesteps():
-    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), max_joint_step=0.02)
     policy.ddim_scheduler.set_timesteps(10)
     assert int(policy.ddim_scheduler.timesteps[0]) == 99
 
@@ -101,6 +101,31 @@ def test_checkpoint_round_trip_is_exact(tmp_path, toy_policy):
     assert torch.equal(policy.net(x, k, obs[:3]), back.net(x, k, obs[:3]))
 
 
+SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
+
+
+@pytest.mark.parametrize("model", ["single", "dual"])
+def test_a_shipped_checkpoint_of_the_bound_under_its_old_name_loads_it_as_max_joint_step(model):
+    from safetensors import safe_open
+
+    path = SHIPPED / f"{model}_cpu.safetensors"
+    with safe_open(str(path), framework="pt") as f:
+        assert "delta_max" in f.metadata() and "delta_max" in f.keys()  # the old name, twice
+    policy = tr.load_checkpoint(path, model)
+    assert float(policy.max_joint_step) == pytest.approx(0.02)
+    assert "delta_max" not in policy.state_dict()
+
+
+def test_a_new_checkpoint_names_the_bound_max_joint_step_only(tmp_path, toy_policy):
+    from safetensors import safe_open
+
+    path = tr.save_checkpoint(tmp_path / "m.safetensors", toy_policy[0])
+    with safe_open(str(path), framework="pt") as f:
+        meta, keys = f.metadata(), set(f.keys())
+    assert float(meta["max_joint_step"]) == pytest.approx(0.02) and "delta_max" not in meta
+    assert "max_joint_step" in keys and "delta_max" not in keys
+
+
 def test_half_precision_checkpoints_keep_normalisers_exact(tmp_path, toy_policy):
     policy, _, _ = toy_policy
     obs = torch.randn(3, 126)
@@ -113,7 +138,7 @@ def test_half_precision_checkpoints_keep_normalisers_exact(tmp_path, toy_policy)
 
 def test_golden_network_output_and_sample():
     torch.manual_seed(0)
-    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), delta_max=0.02)
+    policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), max_joint_step=0.02)
     g = torch.Generator().manual_seed(0)
     obs = torch.randn(2, 126, generator=g)
     x = torch.randn(2, 16, 6, generator=g)
@@ -170,7 +195,7 @@ def _trained(tiny_single, tmp_path, decay, name):
 def test_the_checkpoint_holds_the_ema_weights(tiny_single, tmp_path):
     cfg, frozen = _trained(tiny_single, tmp_path, 1.0, "frozen.safetensors")  # EMA never moves
     torch.manual_seed(cfg.seed)
-    init = DiffusionPolicy(cfg.model, delta_max=0.02)
+    init = DiffusionPolicy(cfg.model, max_joint_step=0.02)
     for (k, a), b in zip(init.net.state_dict().items(), frozen.net.state_dict().values()):
         assert torch.equal(a, b), k  # the raw weights trained for 8 steps; the EMA stayed at init
     _, moving = _trained(tiny_single, tmp_path, 0.0, "raw.safetensors")  # EMA = the raw weights
@@ -194,7 +219,7 @@ def test_a_checkpoint_records_its_quaternion_convention(tmp_path):
     from dgmap.world import observation
 
     for conv in observation.QUAT_CONVENTIONS:
-        policy = DiffusionPolicy(ModelConfig(down_dims=SMALL, quat_convention=conv), delta_max=0.02)
+        policy = DiffusionPolicy(ModelConfig(down_dims=SMALL, quat_convention=conv), max_joint_step=0.02)
         path = tr.save_checkpoint(tmp_path / f"{conv}.safetensors", policy)
         assert tr.load_checkpoint(path).config.quat_convention == conv
     assert ModelConfig().quat_convention == observation.CONVENTION  # new models: the new one

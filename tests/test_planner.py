@@ -58,8 +58,8 @@ def _plan(plans, xs, flip, **config):
 @pytest.fixture(scope="module")
 def models():
     torch.manual_seed(0)
-    single = DiffusionPolicy(ModelConfig("single", down_dims=(16, 32, 64)), delta_max=0.02).eval()
-    dual = DiffusionPolicy(ModelConfig("dual", down_dims=(16, 32, 64)), delta_max=0.02).eval()
+    single = DiffusionPolicy(ModelConfig("single", down_dims=(16, 32, 64)), max_joint_step=0.02).eval()
+    dual = DiffusionPolicy(ModelConfig("dual", down_dims=(16, 32, 64)), max_joint_step=0.02).eval()
     return single, dual
 
 

@@ -33,7 +33,7 @@ def _scene(xs, flip):
 
 def _cands(sets, xs=(0.0, 1.3, 4.0), flip=(1,)):
     q0, bases, targets = _scene(xs, flip)
-    c = Candidates(q0, bases, targets, horizon=T, max_step=1.0)
+    c = Candidates(q0, bases, targets, horizon=T, max_joint_step=1.0)
     for i, plans in enumerate(sets):
         c.add(i, np.stack(plans))
     return c
@@ -152,7 +152,7 @@ def test_the_reference_pybullet_checker_finds_the_same_first_collisions(rng):
              for _ in range(3)]
     sets = {}
     for name in ("compiled", "pybullet"):
-        c = Candidates(q0, bases, targets, horizon=T, max_step=1.0, checker=name)
+        c = Candidates(q0, bases, targets, horizon=T, max_joint_step=1.0, checker=name)
         for i, p in enumerate(plans):
             c.add(i, p)
         sets[name] = [c.first_collision(b) for b in np.ndindex(3, 3, 3)]

@@ -29,7 +29,10 @@ class BiRRTConfig:
     shortcut_iters: int = 60
     """Random shortcut attempts on the found path."""
     resolution: float = 0.02
-    """Radians: edge checks every this much on every joint (= the world's max_joint_step)."""
+    """Radians: the edge interpolation step, checked states every this much on every joint, and
+    so the largest step of the actions that walk the path (:func:`path_to_actions`). A setting of
+    the planner, not of the world: the collection requires it to equal the world's per-step
+    bound ``WorldConfig.max_joint_step``, so that the world replays the checked states unclipped."""
     margin: float = 0.005
     """Metres of clearance the expert keeps (the world counts contact at 0)."""
     sample_slack: float = 1.0

@@ -62,9 +62,9 @@ class BCConfig:
 class LSTMPolicy(nn.Module):
     """Ha et al.'s per-arm network: LSTM over [neighbours far -> near | ego] -> MLP -> action."""
 
-    def __init__(self, config: BCConfig, delta_max: float, mean=None, std=None):
+    def __init__(self, config: BCConfig, max_joint_step: float, mean=None, std=None):
         super().__init__()
-        self.config, self.delta_max = config, float(delta_max)
+        self.config, self.max_joint_step = config, float(max_joint_step)
         self.lstm = nn.LSTM(ELEMENT, config.hidden, batch_first=True)
         self.head = nn.Sequential(nn.Linear(config.hidden, config.mlp), nn.ReLU(),
                                   nn.Linear(config.mlp, config.mlp), nn.ReLU(),
@@ -78,7 +78,7 @@ class LSTMPolicy(nn.Module):
         if self.config.quat_convention != observation.CONVENTION:
             seq = observation.to_convention(seq, "goal", self.config.quat_convention)
         out, _ = self.lstm((seq - self.mean) / self.std)
-        return self.head(out[:, -1]) * self.delta_max
+        return self.head(out[:, -1]) * self.max_joint_step
 
 
 # -- data ----------------------------------------------------------------------------------------
@@ -138,14 +138,14 @@ def train_bc(data_dir: str | Path, out: str | Path, config: BCConfig, progress: 
     kinds = ["single", "dual"] + (["multi"] if config.model == "baseline-ed" else [])
     loaded = [load_dataset(data_dir / k / "dataset.zarr", require=("obs", "goal_delta", "action"))
               for k in kinds]
-    delta_max = float(loaded[0].attrs["settings"]["world"]["max_joint_step"])
+    max_joint_step = float(loaded[0].attrs["settings"]["world"]["max_joint_step"])
     groups = _merge([sequences(d) for d in loaded])
     flat = np.concatenate([s.reshape(-1, ELEMENT) for s, _ in groups.values()])
     mean, std = flat.mean(0), flat.std(0)
     std[std < 1e-6] = 1.0
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    policy = LSTMPolicy(config, delta_max, mean.astype(np.float32), std.astype(np.float32))
+    policy = LSTMPolicy(config, max_joint_step, mean.astype(np.float32), std.astype(np.float32))
     opt = torch.optim.Adam(policy.parameters(), lr=config.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
     lengths = list(groups)
@@ -156,7 +156,7 @@ def train_bc(data_dir: str | Path, out: str | Path, config: BCConfig, progress: 
         k = lengths[rng.choice(len(lengths), p=sizes / sizes.sum())]
         seq, act = groups[k]
         idx = rng.integers(0, len(act), config.batch_size)
-        loss = ((policy(torch.from_numpy(seq[idx])) - torch.from_numpy(act[idx])) / delta_max)
+        loss = (policy(torch.from_numpy(seq[idx])) - torch.from_numpy(act[idx])) / max_joint_step
         loss = loss.pow(2).mean()
         opt.zero_grad()
         loss.backward()
@@ -173,7 +173,7 @@ def save_bc(path: str | Path, policy: LSTMPolicy) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save({"config": asdict(policy.config), "delta_max": policy.delta_max,
+    torch.save({"config": asdict(policy.config), "max_joint_step": policy.max_joint_step,
                 "state": policy.state_dict()}, tmp)
     tmp.replace(path)
     return path
@@ -187,7 +187,9 @@ def load_bc(path: str | Path) -> LSTMPolicy:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         # written before the convention was recorded: trained on w >= 0 quaternions
         config = {"quat_convention": observation.LEGACY_CONVENTION, **blob["config"]}
-        policy = LSTMPolicy(BCConfig(**config), blob["delta_max"])
+        # "delta_max": written before the bound had one name (the shipped checkpoints)
+        bound = blob["max_joint_step"] if "max_joint_step" in blob else blob["delta_max"]
+        policy = LSTMPolicy(BCConfig(**config), bound)
         policy.load_state_dict(blob["state"])
     except (KeyError, TypeError, RuntimeError, ValueError) as e:
         raise DgmapError(f"{path}: not a baseline checkpoint ({str(e)[:200]})") from None

@@ -12,7 +12,8 @@ model with *trailing* timestep spacing (10 of 100 steps start at t = 99, not 90)
 
 Normalisation: observations min-max to [-1, 1] per dimension, fitted on the training data
 (dimensions that never change map to 0); actions divided by the world's per-step clip bound
-``delta_max`` (so every motion the world allows is representable, DESIGN.md section 8).
+``max_joint_step`` (radians; so every motion the world allows is representable, DESIGN.md
+section 8).
 
 Quaternion sign: a model sees its observations' quaternions in the convention it was trained
 with (``ModelConfig.quat_convention``, see :mod:`dgmap.world.observation`). Observations come in the
@@ -97,12 +98,12 @@ class DiffusionPolicy(nn.Module):
     obs: ``(B, cond_dim)`` the flattened frames (oldest first); actions: ``(B, T_p, 6)`` radians.
     """
 
-    def __init__(self, config: ModelConfig, delta_max: float, obs_min: torch.Tensor | None = None,
-                 obs_max: torch.Tensor | None = None):
+    def __init__(self, config: ModelConfig, max_joint_step: float,
+                 obs_min: torch.Tensor | None = None, obs_max: torch.Tensor | None = None):
         super().__init__()
         self.config = config
         self.net = ConditionalUnet1D(config.action_dim, config.cond_dim, config.down_dims)
-        self.register_buffer("delta_max", torch.tensor(float(delta_max)))
+        self.register_buffer("max_joint_step", torch.tensor(float(max_joint_step)))
         self.register_buffer("obs_min", torch.zeros(config.cond_dim) if obs_min is None else obs_min.float())
         self.register_buffer("obs_max", torch.ones(config.cond_dim) if obs_max is None else obs_max.float())
         self.train_scheduler, self.ddim_scheduler = make_schedulers(config.diffusion_steps)
@@ -135,7 +136,7 @@ class DiffusionPolicy(nn.Module):
     def compute_loss(self, obs: torch.Tensor, actions: torch.Tensor,
                      generator: torch.Generator | None = None) -> torch.Tensor:
         """Mean squared error of the predicted noise, one random step per sample."""
-        x0 = (actions / self.delta_max).clamp(-1, 1)
+        x0 = (actions / self.max_joint_step).clamp(-1, 1)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         k = torch.randint(0, self.config.diffusion_steps, (x0.shape[0],), generator=generator,
                           device=x0.device)
@@ -166,5 +167,5 @@ class DiffusionPolicy(nn.Module):
             eps = self.net(x, k.to(obs.device), cond)
             x = scheduler.step(eps, k, x, generator=generator).prev_sample
             if trace is not None:
-                trace.append((int(k), (x.clamp(-1, 1) * self.delta_max).clone()))
-        return x.clamp(-1, 1) * self.delta_max
+                trace.append((int(k), (x.clamp(-1, 1) * self.max_joint_step).clone()))
+        return x.clamp(-1, 1) * self.max_joint_step

@@ -5,12 +5,14 @@ AdamW (lr 1e-4, weight decay 1e-6), cosine schedule with warm-up, an EMA of the 
 the training split, a held-out validation split by demonstration. Runs on CUDA when present,
 else on the CPU with all its cores.
 
-Checkpoints are safetensors files; their metadata holds the model config, ``delta_max``, the
-dataset's manifest id and sha256, the git revision and the kit's checkpoint version, and loading
-checks them and names what does not match. The config's ``quat_convention`` is the observation
-quaternions' sign the model was trained with; a checkpoint written before it existed (the shipped
-``checkpoints/``) loads as :data:`dgmap.world.observation.LEGACY_CONVENTION`, so it keeps seeing what
-it was trained on.
+Checkpoints are safetensors files; their metadata holds the model config, ``max_joint_step``
+(the action normaliser: the world's per-step joint bound, radians), the dataset's manifest id and
+sha256, the git revision and the kit's checkpoint version, and loading checks them and names what
+does not match. A checkpoint written before the bound had one name in the kit (the shipped
+``checkpoints/``) holds it as ``delta_max``, in its metadata and its weights, and loads the same.
+The config's ``quat_convention`` is the observation quaternions' sign the model was trained with;
+a checkpoint written before it existed (the shipped ``checkpoints/``) loads as
+:data:`dgmap.world.observation.LEGACY_CONVENTION`, so it keeps seeing what it was trained on.
 """
 
 from __future__ import annotations
@@ -85,17 +87,19 @@ def _git_revision() -> str:
         return "unknown"
 
 
-def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max: float = None,
-          progress: bool = True, epochs: float | None = None) -> dict:
+def train(data_path: str | Path, out: str | Path, config: TrainConfig,
+          max_joint_step: float | None = None, progress: bool = True,
+          epochs: float | None = None) -> dict:
     """Train one model on the dataset at ``data_path``; writes ``out`` (a .safetensors file)
-    and ``out``.history.json; returns the history (losses per step, validation losses)."""
+    and ``out``.history.json; returns the history (losses per step, validation losses).
+    ``max_joint_step``: the action normaliser (radians; default: the dataset's world's)."""
     from diffusers.optimization import get_cosine_schedule_with_warmup
     from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
     torch.manual_seed(config.seed)
     data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
-    if delta_max is None:
-        delta_max = float(data.attrs["settings"]["world"]["max_joint_step"])
+    if max_joint_step is None:
+        max_joint_step = float(data.attrs["settings"]["world"]["max_joint_step"])
     train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
     windows = Windows(data, config.model, train_streams)
     val = Windows(data, config.model, val_streams) if len(val_streams) else None
@@ -104,7 +108,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig, delta_max
         config = replace(config, epochs=epochs,
                          steps=steps_for_epochs(epochs, len(windows), config.batch_size))
     dev = device()
-    policy = DiffusionPolicy(config.model, delta_max).to(dev)
+    policy = DiffusionPolicy(config.model, max_joint_step).to(dev)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
     policy.fit_normaliser(torch.from_numpy(window_observations(windows, sample_idx)).to(dev))
     ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
@@ -148,7 +152,7 @@ def validation_loss(policy: DiffusionPolicy, windows: Windows, n: int = 2048, se
     """The diffusion loss on (up to) ``n`` validation windows, with fixed noise."""
     rng = np.random.default_rng(seed)
     idx = rng.choice(len(windows), min(n, len(windows)), replace=False)
-    dev = policy.delta_max.device
+    dev = policy.max_joint_step.device
     g = torch.Generator(device=dev).manual_seed(seed)
     obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
     act = torch.from_numpy(windows.actions(idx)).to(dev)
@@ -171,7 +175,7 @@ def save_checkpoint(path: str | Path, policy: DiffusionPolicy, data_path: str | 
         v = v.detach().cpu().contiguous()
         state[k] = v.half() if half and k.startswith("net.") and v.is_floating_point() else v
     meta = {"dgmap_checkpoint": str(CHECKPOINT_VERSION), "config": json.dumps(policy.config.to_dict()),
-            "delta_max": str(float(policy.delta_max)), "git_revision": _git_revision(),
+            "max_joint_step": str(float(policy.max_joint_step)), "git_revision": _git_revision(),
             "dataset": "", "dataset_sha256": ""}
     if data_path is not None:
         meta["dataset"] = str(data_path)
@@ -218,7 +222,9 @@ def load_checkpoint(path: str | Path, model: str | None = None, layout: str | No
         raise CheckpointError(f"{path}: a {config.model!r} model, but a {model!r} model is needed")
     if layout is not None and config.layout != layout:
         raise CheckpointError(f"{path}: observation layout {config.layout!r}, but {layout!r} is needed")
-    policy = DiffusionPolicy(config, float(meta["delta_max"]))
+    if "delta_max" in state:  # the bound's old name (the shipped checkpoints)
+        state["max_joint_step"] = state.pop("delta_max")
+    policy = DiffusionPolicy(config, float(meta.get("max_joint_step", meta.get("delta_max"))))
     try:
         policy.load_state_dict({k: v.float() for k, v in state.items()})
     except RuntimeError as e:

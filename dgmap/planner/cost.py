@@ -20,10 +20,10 @@ from dgmap.world import collision, kinematics, ur5
 COLLISION_PENALTY = 10.0
 
 
-def segment_states(q0: np.ndarray, actions: np.ndarray, max_step: float) -> np.ndarray:
+def segment_states(q0: np.ndarray, actions: np.ndarray, max_joint_step: float) -> np.ndarray:
     """States after each action ``(..., T, 6)`` from ``q0`` ``(..., 6)``, with the world's clip
-    and joint limits applied step by step."""
-    steps = np.clip(actions, -max_step, max_step)
+    (+-``max_joint_step`` radians per joint and step) and joint limits applied step by step."""
+    steps = np.clip(actions, -max_joint_step, max_joint_step)
     out = np.empty_like(steps)
     q = np.broadcast_to(q0, steps[..., 0, :].shape).copy()
     for t in range(steps.shape[-2]):

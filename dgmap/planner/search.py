@@ -50,15 +50,17 @@ class SearchConfig:
 class Candidates:
     """Candidate plans of every arm from the current state, with what the search needs of them.
 
-    q0: ``(N, 6)`` current joint values; base_poses, targets: ``(N, 7)``. Plans are added as
-    delta actions ``(B, T, 6)``; their states (after the world's clip), capsules, unary cost and
-    self/ground collisions are computed once, and the pairwise checker learns of them.
+    q0: ``(N, 6)`` current joint values; base_poses, targets: ``(N, 7)``; max_joint_step: the
+    world's clip (radians per joint and step). Plans are added as delta actions ``(B, T, 6)``;
+    their states (after the clip), capsules, unary cost and self/ground collisions are computed
+    once, and the pairwise checker learns of them.
     """
 
     def __init__(self, q0: np.ndarray, base_poses: np.ndarray, targets: np.ndarray,
-                 horizon: int, max_step: float, margin: float = 0.0, checker: str = "compiled"):
+                 horizon: int, max_joint_step: float, margin: float = 0.0,
+                 checker: str = "compiled"):
         self.q0, self.base_poses, self.targets = q0, base_poses, targets
-        self.horizon, self.max_step = horizon, max_step
+        self.horizon, self.max_joint_step = horizon, max_joint_step
         n = len(q0)
         self.actions: list[np.ndarray] = [np.empty((0, horizon, 6)) for _ in range(n)]
         self.states: list[np.ndarray] = [np.empty((0, horizon, 6)) for _ in range(n)]
@@ -80,7 +82,7 @@ class Candidates:
     def add(self, i: int, actions: np.ndarray) -> range:
         """Append plans ``(B, T, 6)`` to arm i; returns their indices."""
         actions = np.asarray(actions, dtype=np.float64)
-        states = segment_states(self.q0[i], actions, self.max_step)
+        states = segment_states(self.q0[i], actions, self.max_joint_step)
         unary = unary_cost(states, actions, self.base_poses[i], self.targets[i])
         self.actions[i] = np.concatenate([self.actions[i], actions])
         self.states[i] = np.concatenate([self.states[i], states])
