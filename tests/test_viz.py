@@ -87,3 +87,77 @@ def test_wrong_arm_count_raises_naming_the_shapes(tmp_path, episode):
     with pytest.raises(ValueError, match=r"\(10, 6\)"):
         recording.save_episode(tmp_path / "bad2.rrd", task, traj[:, 0])
     assert not list(tmp_path.iterdir())  # no partial file left behind
+
+
+# --- The search tree figure (notebook 03), on a hand-built tree -------------------------------
+
+def _hand_tree():
+    """root (collides 0x1 at 9) -> 6 rebranch children of arm 0 (all collide) and 3 repair
+    children of arm 1; repair child #8 is expanded once more and its rebranch child #10 is free.
+    Child #7 (repair) is free but dearer than #10."""
+    from dgmap.planner.search import TreeNode
+    from dgmap.world.collision import Collision
+
+    c01 = Collision(9, 0, 1, "arm")
+    tree = [TreeNode(-1, (0, 0, 0), 10.7, c01, "root")]
+    tree += [TreeNode(0, (m, 0, 0), 10.8 + 0.01 * m, c01, "rebranch") for m in range(1, 7)]
+    tree += [TreeNode(0, (0, 11, 0), 1.5, None, "repair"),
+             TreeNode(0, (0, 12, 0), 10.6, Collision(4, 1, 2, "arm"), "repair"),
+             TreeNode(0, (0, 13, 0), 10.9, Collision(3, 1, 1, "self"), "repair"),
+             TreeNode(8, (0, 12, 5), 0.9, None, "rebranch")]
+    return tree
+
+
+def _gids(fig, start):
+    return {a.get_gid() for ax in fig.axes for a in ax.lines if (a.get_gid() or "").startswith(start)}
+
+
+def test_tree_solution_follows_the_searchs_rule_and_the_path_leads_back_to_the_root():
+    from dgmap.viz import plots
+
+    tree = _hand_tree()
+    assert plots.tree_solution(tree) == 10                  # the cheapest collision-free node
+    assert plots.tree_solution(tree, (0, 11, 0)) == 7       # the node of a given plan
+    assert plots.tree_path(tree, 10) == [0, 8, 10]
+    no_free = [n for n in tree if n.hit is not None]       # best effort: the latest first collision
+    assert plots.tree_solution(no_free) == 0
+    assert plots.changed_arm(tree, 10) == 2 and plots.changed_arm(tree, 0) is None
+    assert plots.successors(tree, 0, ego=1) == {"rebranch": [], "repair": [7, 8, 9]}
+    with pytest.raises(ValueError, match=r"\(9, 9, 9\)"):
+        plots.tree_solution(tree, (9, 9, 9))
+
+
+def test_plot_search_tree_colours_edges_by_kind_highlights_the_path_and_sums_up_leaves():
+    import matplotlib.pyplot as plt
+
+    from dgmap.viz import plots
+
+    tree = _hand_tree()
+    fig = plots.plot_search_tree(tree, max_children=1)
+    assert isinstance(fig, plt.Figure)
+    edges = _gids(fig, "edge ")
+    # Per kind the cheapest leaf of the root (#1, #7), the inner node #8 and its child #10; the
+    # other leaves (rebranch #2-#6, repair #9) summed up, one line per kind.
+    assert edges == {"edge 0->1 rebranch", "edge 0->7 repair", "edge 0->8 repair",
+                     "edge 8->10 rebranch"}
+    assert _gids(fig, "summary ") == {"summary 0 rebranch", "summary 0 repair"}
+    assert _gids(fig, "solution ") == {"solution 0->8", "solution 8->10"}
+    colours = {a.get_gid(): a.get_color() for ax in fig.axes for a in ax.lines}
+    assert colours["edge 0->1 rebranch"] == plots.KIND_COLOURS["rebranch"]
+    assert colours["edge 0->8 repair"] == plots.KIND_COLOURS["repair"]
+    texts = " ".join(t.get_text() for ax in fig.axes for t in ax.texts)
+    assert "+5 more rebranch" in texts and "+1 more repair" in texts
+    assert "#10 arm 2→5 g=0.90 free" in texts
+    assert "#8 arm 1→12 g=10.60 arm 1 × arm 2 at" in texts     # colliding: its conflict named
+    plt.close(fig)
+
+
+def test_plot_search_tree_rejects_a_tree_that_is_not_one():
+    from dgmap.planner.search import TreeNode
+    from dgmap.viz import plots
+
+    with pytest.raises(ValueError, match="at least the root"):
+        plots.plot_search_tree([])
+    orphan = [TreeNode(-1, (0,), 1.0, None, "root"), TreeNode(5, (1,), 1.0, None, "rebranch")]
+    with pytest.raises(ValueError, match="node 1 has parent 5"):
+        plots.plot_search_tree(orphan)

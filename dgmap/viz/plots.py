@@ -1,4 +1,5 @@
-"""Figures the notebooks show: task layouts and what a collection gathered."""
+"""Figures the notebooks show: task layouts, what a collection gathered, training, and one
+replanning call of DG-MAP in 3-D with its search tree."""
 
 from __future__ import annotations
 
@@ -127,3 +128,451 @@ def plot_candidates(task: Task, last, ax=None):
             ax.plot(p[0], p[1], "x", color="red", ms=12, mew=3, zorder=4)
     ax.set_title(f"{task.id}: candidates (chosen in colour), first conflict x")
     return ax
+
+
+# --- One replanning call in 3-D and its search tree (notebook 03, in the order of Algorithm 1) ---
+#
+# The 3-D figures read a call's candidates (``dgmap.planner.search.Candidates``: q0, base_poses,
+# states) and the search tree (``SearchResult.tree``: parent, b, cost, hit, made_by) by their
+# public fields only. An arm is drawn as a stick through its link frames, in the colours of the
+# Rerun recording; contacts are placed on the collision capsules (``ur5.CAPSULES``), the very
+# geometry FindFirstCollision tests. Zoomed panels clip what leaves their box.
+
+KIND_COLOURS = {"root": "0.25", "rebranch": "tab:blue", "repair": "tab:orange"}
+"""Edge colour per way a node was made (the root has no edge)."""
+SOLUTION_COLOUR = "gold"
+CONTACT_COLOUR = "magenta"
+"""Contacts and first collisions: no arm's colour (arm 3 is red)."""
+
+
+def arm_colour(i: int) -> np.ndarray:
+    """Arm i's RGB colour in [0, 1], the one the Rerun recordings use."""
+    from dgmap.viz.recording import PALETTE
+
+    return PALETTE[i % len(PALETTE)] / 255.0
+
+
+def ee_paths(cands, i: int, plans=None) -> np.ndarray:
+    """End-effector positions ``(K, T + 1, 3)`` (metres) of arm i's plans ``plans`` (indices into
+    its candidates; default all), from its current state (index 0) through the T states."""
+    from dgmap.world import kinematics
+
+    plans = range(len(cands.states[i])) if plans is None else list(plans)
+    states = cands.states[i][list(plans)]                                    # (K, T, 6)
+    start = np.broadcast_to(cands.q0[i], (len(states), 1, 6))
+    return kinematics.ee_pose(np.concatenate([start, states], 1), cands.base_poses[i])[..., :3]
+
+
+def arm_stick(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
+    """The arm at joint values ``q`` ``(6,)`` (radians) as points ``(10, 3)`` (metres): the
+    origins of its link frames, base to tool tip."""
+    from dgmap.world import kinematics
+
+    return kinematics.link_frames(np.asarray(q, dtype=np.float64), base_pose)[..., :3, 3]
+
+
+def draw_arm(ax, q: np.ndarray, base_pose: np.ndarray, color, lw: float = 3.0,
+             alpha: float = 1.0, label: str | None = None) -> np.ndarray:
+    """Draw the arm at ``q`` on 3-D axes (see :func:`arm_stick`); returns its points."""
+    pts = arm_stick(q, base_pose)
+    ax.plot(*pts.T, color=color, lw=lw, alpha=alpha, solid_capstyle="round", label=label,
+            axlim_clip=True)
+    ax.scatter(*pts[1:-1].T, s=lw * 3, color=color, alpha=alpha, axlim_clip=True)
+    return pts
+
+
+def contact_points(q_a: np.ndarray, base_a: np.ndarray, q_b: np.ndarray,
+                   base_b: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """Where two arms come closest on their capsules: points ``(3,)`` on arm a's and arm b's
+    surfaces (metres) and the gap between them (negative: they overlap). The capsule axes are
+    sampled every few millimetres, which is plenty for a marker in a figure."""
+    from dgmap.world import collision, ur5
+
+    s = np.linspace(0.0, 1.0, 41)[:, None]
+    pts, radii = [], np.repeat(ur5.CAPSULE_RADII, len(s))
+    for q, base in ((q_a, base_a), (q_b, base_b)):
+        segs = collision.arm_segments(np.asarray(q, dtype=np.float64), base)         # (C, 2, 3)
+        pts.append((segs[:, None, 0] * (1 - s) + segs[:, None, 1] * s).reshape(-1, 3))
+    d = np.linalg.norm(pts[0][:, None] - pts[1][None], axis=-1)
+    k, m = np.unravel_index(np.argmin(d - radii[:, None] - radii[None]), d.shape)
+    u = (pts[1][m] - pts[0][k]) / max(d[k, m], 1e-12)
+    return pts[0][k] + radii[k] * u, pts[1][m] - radii[m] * u, float(d[k, m] - radii[k] - radii[m])
+
+
+def scene_axes(task: Task, ax=None, figsize=(12, 6)):
+    """3-D axes for ``task`` (a new figure when ``ax`` is None): every base (square on the floor)
+    and target (star) in its arm's colour. Call :func:`fit_3d` once everything is drawn."""
+    if ax is None:
+        ax = plt.figure(figsize=figsize).add_subplot(projection="3d")
+    for i, (base, target) in enumerate(zip(task.base_poses, task.target_eff_poses)):
+        ax.scatter(*base[:3], marker="s", s=40, color=arm_colour(i), axlim_clip=True)
+        ax.scatter(*target[:3], marker="*", s=220, color=arm_colour(i), edgecolor="k", lw=0.6,
+                   zorder=6, axlim_clip=True)
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    return ax
+
+
+def fit_3d(ax, points: np.ndarray, pad: float = 0.1, floor: bool = True) -> None:
+    """Limits around ``points`` ``(..., 3)`` (metres, plus ``pad``; with ``floor`` the floor
+    z = 0 too), one scale on all three axes so that distances read true."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    lo, hi = p.min(0) - pad, p.max(0) + pad
+    if floor:
+        lo[2] = min(lo[2], 0.0)
+    ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
+    ax.set_box_aspect(hi - lo, zoom=0.95)
+
+
+def _draw_paths(ax, paths: np.ndarray, color, lw: float = 1.0, alpha: float = 0.85,
+                ls: str = "-", label: str | None = None) -> None:
+    """EE paths ``(K, T + 1, 3)``; one that does not move (a hold plan) as a ring."""
+    for n, path in enumerate(paths):
+        lab = label if n == 0 else None
+        if np.ptp(path, axis=0).max() < 1e-6:
+            ax.scatter(*path[0], s=110, facecolor="none", edgecolor=color, lw=1.8, label=lab,
+                       axlim_clip=True)
+        else:
+            ax.plot(*path.T, color=color, lw=lw, alpha=alpha, ls=ls, label=lab, axlim_clip=True)
+
+
+def _panels(n: int, top: bool = True, figsize=None):
+    """A figure with a wide 3-D panel on top (``top``) and ``n`` small ones below, four a row."""
+    cols = min(n, 4)
+    rows = -(-n // cols)
+    fig = plt.figure(figsize=figsize or (4.2 * cols, 4.2 * rows + (5.5 if top else 0)))
+    grid = fig.add_gridspec(rows + top, cols, height_ratios=([1.35] if top else []) + [1] * rows)
+    overview = fig.add_subplot(grid[0, :], projection="3d") if top else None
+    small = [fig.add_subplot(grid[top + k // cols, k % cols], projection="3d") for k in range(n)]
+    return fig, overview, small
+
+
+def plot_candidates_3d(task: Task, cands, n_plans: int | None = None):
+    """Algorithm 1's first lines in 3-D: on top, the whole scene, every arm at its current state
+    with the EE paths of its first ``n_plans`` candidates (default all) in its colour; below, one
+    panel per arm zoomed on its paths and target. A plan that does not move (the hold plan) is
+    a ring at the EE. Returns the figure."""
+    fig, top, small = _panels(cands.n_arms)
+    scene_axes(task, top)
+    everything = [task.base_poses[:, :3], task.target_eff_poses[:, :3]]
+    for i, ax in enumerate(small):
+        c = arm_colour(i)
+        plans = range(n_plans or len(cands.states[i]))
+        paths = ee_paths(cands, i, plans)
+        for a, alpha in ((top, 0.5), (ax, 0.35)):
+            everything.append(draw_arm(a, cands.q0[i], cands.base_poses[i], c, lw=2.5, alpha=alpha))
+            _draw_paths(a, paths, c)
+        scene_axes(task, ax)
+        fit_3d(ax, np.concatenate([paths.reshape(-1, 3), task.target_eff_poses[i, None, :3]]),
+               pad=0.06, floor=False)
+        g = cands.unary[i][list(plans)]
+        ax.set_title(f"arm {i}: {len(paths)} plans, g {g.min():.2f}–{g.max():.2f}", fontsize=10)
+        everything.append(paths.reshape(-1, 3))
+    fit_3d(top, np.concatenate(everything))
+    top.set_title(f"{task.id}: every arm's candidate EE paths (ring: the hold plan; star: target)")
+    fig.tight_layout()
+    return fig
+
+
+def _hit_arms(hit) -> tuple[int, ...]:
+    return (hit.i,) if hit.kind != "arm" else (hit.i, hit.j)
+
+
+def conflict_text(hit, tex: bool = True) -> str:
+    """A collision in words: 'arm 0 × arm 1 at t̂=9', 'arm 2 self at t̂=3', 'free' for None."""
+    if hit is None:
+        return "free"
+    what = {"arm": f"arm {hit.i} × arm {hit.j}", "self": f"arm {hit.i} self",
+            "ground": f"arm {hit.i} floor"}[hit.kind]
+    hat = r"$\hat t$" if tex else "t̂"
+    return f"{what} at {hat}={hit.step}"
+
+
+def plot_conflict_3d(task: Task, cands, b: tuple[int, ...], hit):
+    """FindFirstCollision of the joint plan ``b`` (one plan index per arm) in 3-D. Left: the
+    whole scene, every arm at the state that motion t̂ = ``hit.step`` (the first colliding one)
+    reaches, the arms of the conflict solid and the others faint. Right: zoomed on the contact,
+    the two arms at their current state (faint) and at t̂ (solid), their EE paths in ``b``
+    (solid up to t̂, dotted after) and the contact (the closest points of their capsules, a
+    magenta star). Returns the figure."""
+    if hit is None:
+        raise ValueError(f"b = {b} has no collision to show")
+    arms = _hit_arms(hit)
+    fig = plt.figure(figsize=(15, 6.5))
+    wide = scene_axes(task, fig.add_subplot(1, 2, 1, projection="3d"))
+    zoom = scene_axes(task, fig.add_subplot(1, 2, 2, projection="3d"))
+    t = hit.step
+    q_hat = [cands.states[i][b[i], t] for i in range(cands.n_arms)]
+    everything = [task.base_poses[:, :3]]
+    for i in range(cands.n_arms):
+        everything.append(draw_arm(wide, q_hat[i], cands.base_poses[i], arm_colour(i),
+                                   lw=3.0 if i in arms else 2.0, alpha=1.0 if i in arms else 0.3))
+    near = []
+    for i in arms:
+        c = arm_colour(i)
+        path = ee_paths(cands, i, [b[i]])[0]                                 # (T + 1, 3)
+        zoom.plot(*path[: t + 2].T, color=c, lw=2.5, label=f"arm {i}: plan {b[i]}", axlim_clip=True)
+        zoom.plot(*path[t + 1:].T, color=c, lw=1.5, ls=":", axlim_clip=True)
+        draw_arm(zoom, cands.q0[i], cands.base_poses[i], c, lw=2.0, alpha=0.25)
+        near.append(draw_arm(zoom, q_hat[i], cands.base_poses[i], c, lw=4.0))
+        near.append(path)
+    if hit.kind == "arm":
+        pa, pb, gap = contact_points(q_hat[hit.i], cands.base_poses[hit.i], q_hat[hit.j],
+                                     cands.base_poses[hit.j])
+        where = (pa + pb) / 2
+        label = f"contact (gap {gap * 100:.1f} cm at the state)"
+    else:  # self or floor: the arm's lowest point or its tip
+        where = arm_stick(q_hat[hit.i], cands.base_poses[hit.i])[-1]
+        label = "arm's tip"
+    for ax in (wide, zoom):
+        ax.scatter(*where, marker="*", s=420, color=CONTACT_COLOUR, edgecolor="k", zorder=7,
+                   label=label if ax is zoom else None, axlim_clip=True)
+    fit_3d(wide, np.concatenate(everything))
+    box = np.concatenate(near)
+    box = box[np.linalg.norm(box - where, axis=-1) < 0.45]  # zoom: what is near the contact
+    fit_3d(zoom, np.concatenate([box, where[None]]), pad=0.08, floor=False)
+    zoom.legend(loc="upper left", fontsize=9)
+    wide.set_title(f"every arm at $\\hat t$={t} under b = {tuple(int(x) for x in b)}")
+    zoom.set_title(f"first collision: {conflict_text(hit)} (faint: now; solid: at $\\hat t$)")
+    fig.tight_layout()
+    return fig
+
+
+def changed_arm(tree, k: int) -> int | None:
+    """The arm whose plan node k changed from its parent's (None for the root)."""
+    parent = tree[k].parent
+    if parent < 0:
+        return None
+    return next((i for i, (x, y) in enumerate(zip(tree[parent].b, tree[k].b)) if x != y), None)
+
+
+def successors(tree, parent: int, ego: int | None = None) -> dict[str, list[int]]:
+    """The children of tree node ``parent`` (that change arm ``ego``'s plan, if given), by how
+    they were made: ``{'rebranch': [tree indices], 'repair': [...]}``, in the order made."""
+    out: dict[str, list[int]] = {"rebranch": [], "repair": []}
+    for k, node in enumerate(tree):
+        if node.parent == parent and (ego is None or changed_arm(tree, k) == ego):
+            out[node.made_by].append(k)
+    return out
+
+
+def plot_successors_3d(task: Task, cands, tree, parent: int, ego: int,
+                       show: tuple[int, int] | None = None):
+    """Rebranch and Repair for arm ``ego`` at tree node ``parent`` (which collides with another
+    arm), in one 3-D axes: the other arm drawn at the conflict step t̂ with its plan in
+    ``parent``; the ego's EE paths in its Rebranch children (its other single-arm samples, grey)
+    and in its Repair children (the dual-arm model's new plans, dashed in the ego's colour).
+    Each path ends in a green dot when its child is collision-free and a black cross when not.
+    ``show``: one Rebranch and one Repair child (tree indices) drawn thick; default the
+    cheapest of each kind. Returns the figure."""
+    node = tree[parent]
+    hit = node.hit
+    if hit is None or hit.kind != "arm" or ego not in (hit.i, hit.j):
+        raise ValueError(f"node {parent} has no conflict between arm {ego} and another: {hit}")
+    other = hit.j if ego == hit.i else hit.i
+    kids = successors(tree, parent, ego)
+    if show is None:
+        show = tuple(min(kids[k], key=lambda m: tree[m].cost) if kids[k] else -1
+                     for k in ("rebranch", "repair"))
+    ax = scene_axes(task, figsize=(11, 7.5))
+    c_ego, c_other = arm_colour(ego), arm_colour(other)
+    other_path = ee_paths(cands, other, [node.b[other]])[0]
+    ax.plot(*other_path.T, color=c_other, lw=2.5, label=f"arm {other}: plan {node.b[other]}",
+            axlim_clip=True)
+    q_other = cands.states[other][node.b[other], hit.step]
+    pts = [draw_arm(ax, q_other, cands.base_poses[other], c_other, lw=4.0), other_path]
+    draw_arm(ax, cands.q0[ego], cands.base_poses[ego], c_ego, lw=2.5, alpha=0.4,
+             label=f"arm {ego} now")
+    styles = {"rebranch": dict(color="0.5", ls="-"), "repair": dict(color=c_ego, ls="--")}
+    names = {"rebranch": "Rebranch: its other single-arm samples",
+             "repair": "Repair: the dual-arm model's new plans"}
+    for kind, members in kids.items():
+        for n, k in enumerate(members):
+            thick = k in show
+            path = ee_paths(cands, ego, [tree[k].b[ego]])
+            _draw_paths(ax, path, lw=3.0 if thick else 1.1, alpha=1.0 if thick else 0.75,
+                        label=names[kind] if n == 0 else None, **styles[kind])
+            free = tree[k].hit is None
+            ax.scatter(*path[0, -1], marker="o" if free else "x", s=70 if thick else 25,
+                       color="tab:green" if free else "k", zorder=6, axlim_clip=True)
+            if thick:
+                ax.text(*path[0, -1], f"  #{k} ({kind}, g={tree[k].cost:.2f})", fontsize=9,
+                        zorder=8)
+            pts.append(path[0])
+    fit_3d(ax, np.concatenate(pts), pad=0.06, floor=False)
+    ax.legend(loc="upper left", fontsize=9)
+    ax.set_title(f"expanding node #{parent}: arm {ego}'s plans in its children, against arm "
+                 f"{other} at $\\hat t$={hit.step}\n(path end: green dot = the child is "
+                 f"collision-free, x = it still collides)")
+    ax.figure.tight_layout()
+    return ax.figure
+
+
+def plot_execution_3d(task: Task, cands, plan: tuple[int, ...], steps: int,
+                      executed: np.ndarray | None = None):
+    """The receding horizon: every arm's EE path in the chosen ``plan``, the ``steps`` (t*) the
+    world executes solid and the rest of the horizon dotted (replanned), each arm at its
+    current state (faint) and at the state after t* steps, where the next call starts.
+    ``executed`` ``(steps + 1, N, 6)``: the world's states over those steps, as black dots on
+    the paths. Returns the figure."""
+    from dgmap.world import kinematics
+
+    ax = scene_axes(task, figsize=(14, 7))
+    pts = [task.base_poses[:, :3], task.target_eff_poses[:, :3]]
+    for i in range(cands.n_arms):
+        c = arm_colour(i)
+        path = ee_paths(cands, i, [plan[i]])[0]
+        ax.plot(*path[: steps + 1].T, color=c, lw=3.0, label=f"arm {i}: plan {plan[i]}")
+        ax.plot(*path[steps:].T, color=c, lw=1.5, ls=":")
+        q_end = cands.states[i][plan[i], steps - 1] if steps else cands.q0[i]
+        draw_arm(ax, cands.q0[i], cands.base_poses[i], c, lw=2.0, alpha=0.25)
+        pts += [path, draw_arm(ax, q_end, cands.base_poses[i], c, lw=3.0)]
+    if executed is not None:
+        ee = kinematics.ee_pose(np.asarray(executed, dtype=np.float64), task.base_poses)[..., :3]
+        ax.scatter(*ee.reshape(-1, 3).T, s=10, color="k", label="states the world reached",
+                   zorder=6)
+    fit_3d(ax, np.concatenate(pts))
+    ax.legend(loc="upper left", fontsize=9)
+    ax.set_title(f"execute t* = {steps} of {len(cands.states[0][0])} steps (solid; dotted: "
+                 f"replanned), arms faint now and solid after t*")
+    ax.figure.tight_layout()
+    return ax.figure
+
+
+def tree_solution(tree, plan: tuple[int, ...] | None = None) -> int:
+    """The index in ``tree`` of the node the search returned: the node with plan tuple ``plan``,
+    or (None) the search's own rule read from the tree: the cheapest collision-free node, else
+    the one whose first collision comes latest, then the cheapest, then the oldest."""
+    if not tree:
+        raise ValueError("an empty search tree has no solution")
+    if plan is not None:
+        found = [k for k, node in enumerate(tree) if tuple(node.b) == tuple(plan)]
+        if not found:
+            raise ValueError(f"no node of the tree ({len(tree)} nodes) has the plan {tuple(plan)}")
+        return found[0]
+    return min(range(len(tree)), key=lambda k: (tree[k].hit is not None,
+                                                 -tree[k].hit.step if tree[k].hit else 0,
+                                                 tree[k].cost, k))
+
+
+def tree_path(tree, k: int) -> list[int]:
+    """Tree indices from the root to node ``k``."""
+    path = [k]
+    while tree[path[-1]].parent >= 0:
+        path.append(tree[path[-1]].parent)
+    return path[::-1]
+
+
+def _check_tree(tree) -> None:
+    if not tree:
+        raise ValueError("plot_search_tree needs a tree with at least the root")
+    for k, node in enumerate(tree):
+        if (k == 0) != (node.parent < 0) or node.parent >= k:
+            raise ValueError(f"tree node {k} has parent {node.parent}: the root must be node 0 "
+                             f"and every other node made after its parent")
+        if node.made_by not in KIND_COLOURS:
+            raise ValueError(f"tree node {k} was made by {node.made_by!r}: expected "
+                             f"{', '.join(KIND_COLOURS)}")
+
+
+def plot_search_tree(tree, plan: tuple[int, ...] | None = None, max_children: int = 4, ax=None):
+    """The search tree (``SearchResult.tree``), root on the left, one column per depth.
+
+    Each node: its index (the order made), the arm and plan it changed, its cost g and its first
+    collision (a black cross and 'arm i × arm j at t̂', or a green dot and 'free'). Edges are
+    coloured by how the child was made (:data:`KIND_COLOURS`: Rebranch, Repair); the path from
+    the root to the returned node (:func:`tree_solution` of ``plan``) is drawn thick in gold.
+    Per parent and kind, the ``max_children`` cheapest leaves are drawn and the others summed
+    up in one line ('+k more ...'); nodes with children and the solution path are always drawn.
+    Returns the figure."""
+    _check_tree(tree)
+    best = tree_solution(tree, plan)
+    on_path = set(tree_path(tree, best))
+    children: dict[int, list[int]] = {k: [] for k in range(len(tree))}
+    for k, node in enumerate(tree[1:], 1):
+        children[node.parent].append(k)
+    # What each parent shows: per kind, the kept children (inner nodes, the solution path and
+    # the cheapest leaves) in the order made, then one summary row for the rest.
+    rows: dict[int, list] = {}
+    for k, kids in children.items():
+        shown = []
+        for kind in ("rebranch", "repair"):
+            mine = [m for m in kids if tree[m].made_by == kind]
+            leaves = sorted((m for m in mine if not children[m] and m not in on_path),
+                            key=lambda m: (tree[m].cost, m))
+            keep = set(leaves[:max_children]) | {m for m in mine if children[m] or m in on_path}
+            shown += sorted(keep)
+            rest = [m for m in mine if m not in keep]
+            if rest:
+                shown.append((kind, rest))
+        rows[k] = shown
+    # Layout: leaves (and summaries) take consecutive rows top-down; a parent sits at the middle
+    # of its children's rows.
+    pos: dict = {}
+    row = [0]
+
+    def place(item, depth: int) -> float:
+        if isinstance(item, tuple) or not rows[item]:
+            y = -row[0]
+            row[0] += 1
+        else:
+            ys = [place(child, depth + 1) for child in rows[item]]
+            y = (max(ys) + min(ys)) / 2
+        pos[item if not isinstance(item, tuple) else (item[0], item[1][0])] = (depth, y)
+        return y
+
+    place(0, 0)
+    depth = max(x for x, _ in pos.values())
+    if ax is None:
+        _, ax = plt.subplots(figsize=(3.6 * (depth + 1) + 1.0, 0.3 * row[0] + 1.6))
+    fig = ax.figure
+    for k, items in rows.items():
+        if k not in pos:
+            continue  # a leaf summed up in its parent's '+k more' line
+        x0, y0 = pos[k]
+        for item in items:
+            if isinstance(item, tuple):
+                kind, rest = item
+                x1, y1 = pos[(kind, rest[0])]
+                ax.plot([x0, x1], [y0, y1], color=KIND_COLOURS[kind], lw=0.8, ls="--",
+                        alpha=0.7, gid=f"summary {k} {kind}")
+                costs = [tree[m].cost for m in rest]
+                free = sum(tree[m].hit is None for m in rest)
+                ax.text(x1, y1, f"  +{len(rest)} more {kind}: g {min(costs):.2f}–{max(costs):.2f}, "
+                        f"{free} free", va="center", fontsize=7, color="0.35")
+                continue
+            x1, y1 = pos[item]
+            if item in on_path:
+                ax.plot([x0, x1], [y0, y1], color=SOLUTION_COLOUR, lw=6, alpha=0.8,
+                        solid_capstyle="round", zorder=1, gid=f"solution {k}->{item}")
+            ax.plot([x0, x1], [y0, y1], color=KIND_COLOURS[tree[item].made_by], lw=1.3,
+                    zorder=2, gid=f"edge {k}->{item} {tree[item].made_by}")
+    for k, (x, y) in pos.items():
+        if isinstance(k, tuple):
+            continue
+        node = tree[k]
+        free = node.hit is None
+        ax.scatter([x], [y], marker="o" if free else "X", s=140 if k == best else 45,
+                   color="tab:green" if free else "k", zorder=4,
+                   edgecolor=SOLUTION_COLOUR if k in on_path else "none", lw=2)
+        arm = changed_arm(tree, k)
+        what = f"b={tuple(int(v) for v in node.b)}" if arm is None else f"arm {arm}→{node.b[arm]}"
+        label = f"#{k} {node.made_by if arm is None else ''} {what}  g={node.cost:.2f}  {conflict_text(node.hit)}"
+        ax.text(x, y + 0.18, " ".join(label.split()), fontsize=7, ha="left", va="bottom",
+                color="k" if k in on_path or children[k] else "0.3", zorder=5,
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.75, pad=0.5))
+    handles = [plt.Line2D([], [], color=KIND_COLOURS[kind], lw=1.5, label=kind)
+               for kind in ("rebranch", "repair")]
+    handles += [plt.Line2D([], [], color=SOLUTION_COLOUR, lw=6, alpha=0.8, label="returned path"),
+                plt.Line2D([], [], marker="X", color="k", ls="none", label="collides"),
+                plt.Line2D([], [], marker="o", color="tab:green", ls="none", label="free")]
+    ax.legend(handles=handles, loc="lower left", fontsize=8, ncol=5, bbox_to_anchor=(0, 1.0))
+    ax.set_xlim(-0.3, depth + 1.0)
+    ax.set_ylim(-row[0] + 0.3, 0.9)
+    ax.set_xticks(range(depth + 1), [f"depth {d}" for d in range(depth + 1)])
+    ax.set_yticks([])
+    for side in ("left", "right", "top"):
+        ax.spines[side].set_visible(False)
+    ax.set_title(f"search tree: {len(tree)} nodes made, {sum(1 for v in children.values() if v)} "
+                 f"with children; returned #{best} ({conflict_text(tree[best].hit)})", pad=28)
+    fig.tight_layout()
+    return fig
