@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from dgmap.experiments import profiles
+
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
 
@@ -48,3 +50,10 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     assert (runs / "06_tables" / "tables.md").exists()
     assert "DG-MAP" in (runs / "06_tables" / "tables.md").read_text()
     assert (runs / "03_planner_walkthrough" / "walkthrough.rrd").stat().st_size > 0
+    for model in ("single", "dual"):  # the fp16 checkpoint beside, not over, the fp32 weights
+        trained = runs / "02_train_models" / f"{model}_smoke"
+        fp16, fp32 = trained.with_suffix(".safetensors"), trained.with_name(f"{trained.name}-fp32.safetensors")
+        assert 0 < fp16.stat().st_size < fp32.stat().st_size
+    rows = json.loads((runs / "05_ablations" / "ablations.json").read_text())
+    assert [r["setting"] for r in rows] == list(profiles.SMOKE.ablations.settings)
+    assert all(r["setting"] in (runs / "06_tables" / "ablations.md").read_text() for r in rows)
