@@ -17,5 +17,8 @@ dependencies:
       - ipykernel==7.4.0
       - jupyterlab==4.6.6
       - tqdm==4.70.1
+      - zarr==3.1.6
+      - diffusers==0.42.1
+      - safetensors==0.8.0
       - pytest==9.2.0
       - -e .
