@@ -164,20 +164,20 @@ def ee_paths(cands, i: int, plans=None) -> np.ndarray:
 
 
 def arm_stick(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
-    """The arm at joint values ``q`` ``(6,)`` (radians) as points ``(10, 3)`` (metres): the
-    origins of its link frames, base to tool tip."""
-    from dgmap.world import kinematics
+    """The arm at joint values ``q`` ``(6,)`` (radians) as a polyline ``(2 C, 3)`` (metres)
+    through its collision capsules' axes, base to tool (``ur5.CAPSULES`` runs link by link, so
+    the short hops between one capsule's end and the next one's start stay inside the arm)."""
+    from dgmap.world import collision
 
-    return kinematics.link_frames(np.asarray(q, dtype=np.float64), base_pose)[..., :3, 3]
+    return collision.arm_segments(np.asarray(q, dtype=np.float64), base_pose).reshape(-1, 3)
 
 
 def draw_arm(ax, q: np.ndarray, base_pose: np.ndarray, color, lw: float = 3.0,
              alpha: float = 1.0, label: str | None = None) -> np.ndarray:
     """Draw the arm at ``q`` on 3-D axes (see :func:`arm_stick`); returns its points."""
     pts = arm_stick(q, base_pose)
-    ax.plot(*pts.T, color=color, lw=lw, alpha=alpha, solid_capstyle="round", label=label,
-            axlim_clip=True)
-    ax.scatter(*pts[1:-1].T, s=lw * 3, color=color, alpha=alpha, axlim_clip=True)
+    ax.plot(*pts.T, color=color, lw=lw, alpha=alpha, solid_capstyle="round",
+            solid_joinstyle="round", label=label, axlim_clip=True)
     return pts
 
 
@@ -220,19 +220,21 @@ def fit_3d(ax, points: np.ndarray, pad: float = 0.1, floor: bool = True) -> None
     if floor:
         lo[2] = min(lo[2], 0.0)
     ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]), zlim=(lo[2], hi[2]))
-    ax.set_box_aspect(hi - lo, zoom=0.95)
+    ax.set_box_aspect(hi - lo)
 
 
 def _draw_paths(ax, paths: np.ndarray, color, lw: float = 1.0, alpha: float = 0.85,
-                ls: str = "-", label: str | None = None) -> None:
-    """EE paths ``(K, T + 1, 3)``; one that does not move (a hold plan) as a ring."""
+                ls: str = "-", label: str | None = None, dots: bool = False) -> None:
+    """EE paths ``(K, T + 1, 3)`` (``dots``: a dot per state); one that does not move (a hold
+    plan) as a ring."""
     for n, path in enumerate(paths):
         lab = label if n == 0 else None
         if np.ptp(path, axis=0).max() < 1e-6:
             ax.scatter(*path[0], s=110, facecolor="none", edgecolor=color, lw=1.8, label=lab,
                        axlim_clip=True)
         else:
-            ax.plot(*path.T, color=color, lw=lw, alpha=alpha, ls=ls, label=lab, axlim_clip=True)
+            ax.plot(*path.T, color=color, lw=lw, alpha=alpha, ls=ls, label=lab, axlim_clip=True,
+                    marker="." if dots else None, ms=3)
 
 
 def _panels(n: int, top: bool = True, figsize=None):
@@ -260,17 +262,34 @@ def plot_candidates_3d(task: Task, cands, n_plans: int | None = None):
         paths = ee_paths(cands, i, plans)
         for a, alpha in ((top, 0.5), (ax, 0.35)):
             everything.append(draw_arm(a, cands.q0[i], cands.base_poses[i], c, lw=2.5, alpha=alpha))
-            _draw_paths(a, paths, c)
+            _draw_paths(a, paths, c, dots=a is ax)
         scene_axes(task, ax)
-        fit_3d(ax, np.concatenate([paths.reshape(-1, 3), task.target_eff_poses[i, None, :3]]),
-               pad=0.06, floor=False)
+        near = np.concatenate([paths.reshape(-1, 3), task.target_eff_poses[i, None, :3]])
+        fit_3d(ax, near, pad=0.1 * np.ptp(near, axis=0).max() + 0.005, floor=False)
         g = cands.unary[i][list(plans)]
-        ax.set_title(f"arm {i}: {len(paths)} plans, g {g.min():.2f}–{g.max():.2f}", fontsize=10)
+        ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=4)
+        span = np.ptp(paths.reshape(-1, 3), axis=0).max()
+        ax.set_title(f"arm {i}: {len(paths)} plans, g {g.min():.2f}–{g.max():.2f}, EE paths "
+                     f"within {span * 100:.0f} cm", fontsize=10)
         everything.append(paths.reshape(-1, 3))
+    top.view_init(elev=35, azim=-65)
     fit_3d(top, np.concatenate(everything))
-    top.set_title(f"{task.id}: every arm's candidate EE paths (ring: the hold plan; star: target)")
+    top.set_title(f"{task.id}: every arm now and its candidates' EE paths (ring: the hold plan; "
+                  f"star: its target); below, zoomed on each arm's paths (a dot per step)")
     fig.tight_layout()
     return fig
+
+
+def _legend_row(ax, ncol: int = 3) -> None:
+    """The 3-D figures' legend: rows at the foot of the figure, clear of the scene (call it
+    after ``tight_layout``)."""
+    fig = ax.figure
+    handles, labels = ax.get_legend_handles_labels()
+    rows = -(-len(labels) // ncol)
+    fig.subplots_adjust(bottom=0.035 * rows + 0.03)
+    fig.legend(handles, labels, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=ncol,
+               fontsize=9, frameon=False)
 
 
 def _hit_arms(hit) -> tuple[int, ...]:
@@ -310,8 +329,9 @@ def plot_conflict_3d(task: Task, cands, b: tuple[int, ...], hit):
     for i in arms:
         c = arm_colour(i)
         path = ee_paths(cands, i, [b[i]])[0]                                 # (T + 1, 3)
-        zoom.plot(*path[: t + 2].T, color=c, lw=2.5, label=f"arm {i}: plan {b[i]}", axlim_clip=True)
-        zoom.plot(*path[t + 1:].T, color=c, lw=1.5, ls=":", axlim_clip=True)
+        zoom.plot(*path[: t + 2].T, color=c, lw=1.8, marker=".", ms=5,
+                  label=f"arm {i}: EE path of plan {b[i]}", axlim_clip=True)
+        zoom.plot(*path[t + 1:].T, color=c, lw=1.2, ls=":", axlim_clip=True)
         draw_arm(zoom, cands.q0[i], cands.base_poses[i], c, lw=2.0, alpha=0.25)
         near.append(draw_arm(zoom, q_hat[i], cands.base_poses[i], c, lw=4.0))
         near.append(path)
@@ -319,21 +339,24 @@ def plot_conflict_3d(task: Task, cands, b: tuple[int, ...], hit):
         pa, pb, gap = contact_points(q_hat[hit.i], cands.base_poses[hit.i], q_hat[hit.j],
                                      cands.base_poses[hit.j])
         where = (pa + pb) / 2
-        label = f"contact (gap {gap * 100:.1f} cm at the state)"
-    else:  # self or floor: the arm's lowest point or its tip
-        where = arm_stick(q_hat[hit.i], cands.base_poses[hit.i])[-1]
-        label = "arm's tip"
+        label = (f"contact: the capsules {'overlap' if gap < 0 else 'are'} {abs(gap) * 100:.1f} cm"
+                 f"{'' if gap < 0 else ' apart'} at this state")
+    else:  # a floor contact at the arm's lowest point; a self contact marked at its tool
+        stick = arm_stick(q_hat[hit.i], cands.base_poses[hit.i])
+        where = stick[np.argmin(stick[:, 2])] if hit.kind == "ground" else stick[-1]
+        label = f"arm {hit.i}'s {'lowest point' if hit.kind == 'ground' else 'tool'}"
     for ax in (wide, zoom):
         ax.scatter(*where, marker="*", s=420, color=CONTACT_COLOUR, edgecolor="k", zorder=7,
                    label=label if ax is zoom else None, axlim_clip=True)
+    wide.view_init(elev=35, azim=-65)
     fit_3d(wide, np.concatenate(everything))
     box = np.concatenate(near)
     box = box[np.linalg.norm(box - where, axis=-1) < 0.45]  # zoom: what is near the contact
     fit_3d(zoom, np.concatenate([box, where[None]]), pad=0.08, floor=False)
-    zoom.legend(loc="upper left", fontsize=9)
     wide.set_title(f"every arm at $\\hat t$={t} under b = {tuple(int(x) for x in b)}")
     zoom.set_title(f"first collision: {conflict_text(hit)} (faint: now; solid: at $\\hat t$)")
     fig.tight_layout()
+    _legend_row(zoom, ncol=3)
     return fig
 
 
@@ -358,12 +381,13 @@ def successors(tree, parent: int, ego: int | None = None) -> dict[str, list[int]
 def plot_successors_3d(task: Task, cands, tree, parent: int, ego: int,
                        show: tuple[int, int] | None = None):
     """Rebranch and Repair for arm ``ego`` at tree node ``parent`` (which collides with another
-    arm), in one 3-D axes: the other arm drawn at the conflict step t̂ with its plan in
-    ``parent``; the ego's EE paths in its Rebranch children (its other single-arm samples, grey)
-    and in its Repair children (the dual-arm model's new plans, dashed in the ego's colour).
-    Each path ends in a green dot when its child is collision-free and a black cross when not.
-    ``show``: one Rebranch and one Repair child (tree indices) drawn thick; default the
-    cheapest of each kind. Returns the figure."""
+    arm), in one 3-D axes zoomed on the conflict: the other arm at the conflict step t̂ with its
+    plan in ``parent`` and the contact (magenta star); the ego's EE paths in its Rebranch
+    children (its other single-arm samples, grey) and in its Repair children (the dual-arm
+    model's new plans, dashed in the ego's colour), each ending in a green dot when its child is
+    collision-free and a black cross when not. ``show``: one Rebranch and one Repair child
+    (tree indices; default the cheapest of each kind), drawn thick, with the ego arm at t̂
+    under each (grey, and in its colour). Returns the figure."""
     node = tree[parent]
     hit = node.hit
     if hit is None or hit.kind != "arm" or ego not in (hit.i, hit.j):
@@ -373,17 +397,22 @@ def plot_successors_3d(task: Task, cands, tree, parent: int, ego: int,
     if show is None:
         show = tuple(min(kids[k], key=lambda m: tree[m].cost) if kids[k] else -1
                      for k in ("rebranch", "repair"))
-    ax = scene_axes(task, figsize=(11, 7.5))
+    t = hit.step
+    ax = scene_axes(task, figsize=(11, 8))
     c_ego, c_other = arm_colour(ego), arm_colour(other)
-    other_path = ee_paths(cands, other, [node.b[other]])[0]
-    ax.plot(*other_path.T, color=c_other, lw=2.5, label=f"arm {other}: plan {node.b[other]}",
-            axlim_clip=True)
-    q_other = cands.states[other][node.b[other], hit.step]
-    pts = [draw_arm(ax, q_other, cands.base_poses[other], c_other, lw=4.0), other_path]
-    draw_arm(ax, cands.q0[ego], cands.base_poses[ego], c_ego, lw=2.5, alpha=0.4,
-             label=f"arm {ego} now")
+    q_other = cands.states[other][node.b[other], t]
+    q_ego = cands.states[ego][node.b[ego], t]
+    pa, pb, _ = contact_points(q_ego, cands.base_poses[ego], q_other, cands.base_poses[other])
+    where = (pa + pb) / 2
+    other_stick = draw_arm(ax, q_other, cands.base_poses[other], c_other, lw=4.5,
+                           label=f"arm {other} at $\\hat t$ (plan {node.b[other]})")
+    ax.scatter(*where, marker="*", s=420, color=CONTACT_COLOUR, edgecolor="k", zorder=7,
+               label=f"the contact of #{parent} at $\\hat t$={t}", axlim_clip=True)
+    parent_stick = draw_arm(ax, q_ego, cands.base_poses[ego], c_ego, lw=2.5, alpha=0.3,
+                            label=f"arm {ego} at $\\hat t$ in #{parent} (plan {node.b[ego]}): collides")
+    pts = [where[None], other_stick[-10:], parent_stick[-10:]]
     styles = {"rebranch": dict(color="0.5", ls="-"), "repair": dict(color=c_ego, ls="--")}
-    names = {"rebranch": "Rebranch: its other single-arm samples",
+    names = {"rebranch": f"Rebranch: arm {ego}'s other single-arm samples",
              "repair": "Repair: the dual-arm model's new plans"}
     for kind, members in kids.items():
         for n, k in enumerate(members):
@@ -392,50 +421,72 @@ def plot_successors_3d(task: Task, cands, tree, parent: int, ego: int,
             _draw_paths(ax, path, lw=3.0 if thick else 1.1, alpha=1.0 if thick else 0.75,
                         label=names[kind] if n == 0 else None, **styles[kind])
             free = tree[k].hit is None
-            ax.scatter(*path[0, -1], marker="o" if free else "x", s=70 if thick else 25,
+            ax.scatter(*path[0, -1], marker="o" if free else "x", s=80 if thick else 25,
                        color="tab:green" if free else "k", zorder=6, axlim_clip=True)
-            if thick:
-                ax.text(*path[0, -1], f"  #{k} ({kind}, g={tree[k].cost:.2f})", fontsize=9,
-                        zorder=8)
             pts.append(path[0])
-    fit_3d(ax, np.concatenate(pts), pad=0.06, floor=False)
-    ax.legend(loc="upper left", fontsize=9)
+            if thick:
+                q = cands.states[ego][tree[k].b[ego], t]
+                stick = draw_arm(ax, q, cands.base_poses[ego], styles[kind]["color"], lw=3.0,
+                                 alpha=0.9, label=f"arm {ego} at $\\hat t$ in #{k} ({kind}, plan "
+                                 f"{tree[k].b[ego]}): g={tree[k].cost:.2f}, "
+                                 f"{conflict_text(tree[k].hit)}")
+                pts.append(stick[-10:])
+    fit_3d(ax, np.concatenate(pts), pad=0.08, floor=False)
     ax.set_title(f"expanding node #{parent}: arm {ego}'s plans in its children, against arm "
-                 f"{other} at $\\hat t$={hit.step}\n(path end: green dot = the child is "
-                 f"collision-free, x = it still collides)")
+                 f"{other}\n(EE path end: green dot = the child is collision-free, x = it "
+                 f"collides; thick: arm {ego} at $\\hat t$ in one child of each kind)")
     ax.figure.tight_layout()
+    _legend_row(ax, ncol=2)
     return ax.figure
 
 
 def plot_execution_3d(task: Task, cands, plan: tuple[int, ...], steps: int,
                       executed: np.ndarray | None = None):
-    """The receding horizon: every arm's EE path in the chosen ``plan``, the ``steps`` (t*) the
-    world executes solid and the rest of the horizon dotted (replanned), each arm at its
-    current state (faint) and at the state after t* steps, where the next call starts.
-    ``executed`` ``(steps + 1, N, 6)``: the world's states over those steps, as black dots on
-    the paths. Returns the figure."""
+    """The receding horizon. On top, the whole scene: every arm's EE path in the chosen
+    ``plan``, the ``steps`` (t*) the world executes solid and the rest of the horizon dotted
+    (replanned), each arm at its current state (faint) and after t* steps (solid), where the
+    next call starts. Below, one panel per arm zoomed on its path (a dot per step). ``executed``
+    ``(<= steps + 1, N, 6)``: the world's states over those steps, as black crosses on the
+    paths. Returns the figure."""
     from dgmap.world import kinematics
 
-    ax = scene_axes(task, figsize=(14, 7))
-    pts = [task.base_poses[:, :3], task.target_eff_poses[:, :3]]
-    for i in range(cands.n_arms):
-        c = arm_colour(i)
-        path = ee_paths(cands, i, [plan[i]])[0]
-        ax.plot(*path[: steps + 1].T, color=c, lw=3.0, label=f"arm {i}: plan {plan[i]}")
-        ax.plot(*path[steps:].T, color=c, lw=1.5, ls=":")
-        q_end = cands.states[i][plan[i], steps - 1] if steps else cands.q0[i]
-        draw_arm(ax, cands.q0[i], cands.base_poses[i], c, lw=2.0, alpha=0.25)
-        pts += [path, draw_arm(ax, q_end, cands.base_poses[i], c, lw=3.0)]
+    fig, top, small = _panels(cands.n_arms)
+    scene_axes(task, top)
+    world_ee = None
     if executed is not None:
-        ee = kinematics.ee_pose(np.asarray(executed, dtype=np.float64), task.base_poses)[..., :3]
-        ax.scatter(*ee.reshape(-1, 3).T, s=10, color="k", label="states the world reached",
-                   zorder=6)
-    fit_3d(ax, np.concatenate(pts))
-    ax.legend(loc="upper left", fontsize=9)
-    ax.set_title(f"execute t* = {steps} of {len(cands.states[0][0])} steps (solid; dotted: "
-                 f"replanned), arms faint now and solid after t*")
-    ax.figure.tight_layout()
-    return ax.figure
+        world_ee = kinematics.ee_pose(np.asarray(executed, dtype=np.float64),
+                                      task.base_poses)[..., :3]              # (S, N, 3)
+    pts = [task.base_poses[:, :3], task.target_eff_poses[:, :3]]
+    for i, ax in enumerate(small):
+        c = arm_colour(i)
+        scene_axes(task, ax)
+        path = ee_paths(cands, i, [plan[i]])[0]
+        q_end = cands.states[i][plan[i], steps - 1] if steps else cands.q0[i]
+        for a in (top, ax):
+            a.plot(*path[: steps + 1].T, color=c, lw=2.5, marker="." if a is ax else None, ms=5,
+                   label=f"arm {i}: plan {plan[i]}" if a is top else None, axlim_clip=True)
+            a.plot(*path[steps:].T, color=c, lw=1.2, ls=":", axlim_clip=True)
+            draw_arm(a, cands.q0[i], cands.base_poses[i], c, lw=2.0, alpha=0.25)
+            stick = draw_arm(a, q_end, cands.base_poses[i], c, lw=3.0)
+            if world_ee is not None:
+                a.scatter(*world_ee[:, i].T, marker="x", s=14 if a is top else 30, color="k",
+                          label="the world's states" if a is top and i == 0 else None,
+                          zorder=6, axlim_clip=True)
+        pts += [path, stick]
+        near = np.concatenate([path, task.target_eff_poses[i, None, :3]])
+        fit_3d(ax, near, pad=0.1 * np.ptp(near, axis=0).max() + 0.005, floor=False)
+        ax.tick_params(labelsize=7)
+        ax.locator_params(nbins=4)
+        moved = np.linalg.norm(path[steps] - path[0])
+        ax.set_title(f"arm {i}: plan {plan[i]}, EE moves {moved * 100:.1f} cm in t* steps",
+                     fontsize=10)
+    top.view_init(elev=35, azim=-65)
+    fit_3d(top, np.concatenate(pts))
+    top.set_title(f"execute t* = {steps} of {len(cands.states[0][0])} steps (solid; dotted: "
+                  f"replanned); the arms faint now, solid after t*; below, each arm's EE path zoomed")
+    fig.tight_layout()
+    _legend_row(top, ncol=cands.n_arms + 1)
+    return fig
 
 
 def tree_solution(tree, plan: tuple[int, ...] | None = None) -> int:
