@@ -34,7 +34,7 @@
 profile = "smoke"          # smoke (minutes) | cpu (about an hour on 2 cores) | paper (Ray, GPU)
 data_dir = "data/smoke"    # task files go to data_dir/tasks
 out_dir = "runs/smoke/03_planner_walkthrough"
-checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (make reproduce: checkpoints/)
+checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (where 02 writes cpu and paper models)
 checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02 writes <profile>)
 seed = 0
 samples = 10               # B
@@ -120,8 +120,9 @@ print(f"the call at step {step}: joint values q {cands.q0.shape} rad, bases {can
 # batched call. To those the kit adds a zero "hold" plan per arm (the last index, B), so an arm at
 # its target can stay, or wait while another passes. The candidates of the call are P, shape
 # (N, B + 1, T_p, 6) in radians per step; their states (after the world's per-step clip) give the
-# end-effector paths below. Samples that hit the arm itself or the floor are set aside before the
-# search (they start in the root's conflict sets K).
+# end-effector paths in the figure: the whole scene on top, each arm zoomed below (arms near their
+# target only jitter by a centimetre or two). Samples that hit the arm itself or the floor are set
+# aside before the search (they start in the root's conflict sets K).
 
 # %%
 with World(task) as world:
@@ -148,8 +149,9 @@ save(plots.plot_candidates_3d(task, cands, n_plans=B + 1), "candidates.png")
 # cost g adds 10 when the joint plan collides. FindFirstCollision checks every arm against itself
 # and the floor and every pair of arms (N(N-1)/2 = 6 here), states and the motions between them,
 # and returns the earliest contact c = (i, j, t̂): t̂ actions are safe, the next one touches. The
-# figure zooms on that pair: their EE paths (solid up to t̂), each arm at its current state
-# (faint) and at the state motion t̂ reaches (solid), crosses at their end effectors.
+# figure shows every arm at step t̂ (left) and zooms on the pair (right): each arm at its current
+# state (faint) and at t̂ (solid), their EE paths (solid up to t̂), and the magenta star where
+# their collision capsules touch.
 
 # %%
 b0 = last.root
@@ -189,8 +191,8 @@ with World(task) as world:
 print(f"paired observation of arm {ego} against arm {other}:", pair_obs.shape)
 for arm in (ego, other):
     kids = plots.successors(tree, 0, arm)
-    print(f"arm {arm}: kappa = K + {{{b0[arm]}}}; Rebranch children {len(kids['rebranch'])}, "
-          f"Repair children {len(kids['repair'])}")
+    print(f"arm {arm}: kappa_{arm} = K_{arm} | {{b_{arm}}} = {sorted(K[arm] | {b0[arm]})}; "
+          f"Rebranch children {len(kids['rebranch'])}, Repair children {len(kids['repair'])}")
 kids = plots.successors(tree, 0, ego)
 repaired = [tree[k].b[ego] for k in kids["repair"]]
 print(f"P_{ego} grew from {B + 1} to {len(cands.actions[ego])} plans; the Repair plans of this "
@@ -236,8 +238,8 @@ save(fig, "search_tree.png")
 # anywhere in the search; the kit executes the whole horizon when the returned plan is
 # collision-free (`safe_steps` = T_p) and otherwise the t̂ steps before its first contact (a
 # deviation from the paper, documented with the planner). The world executes those steps and the
-# next call plans from where the arms are then. The black dots are the states the world actually
-# reached: they sit on the planned paths.
+# next call plans from where the arms are then. The black crosses are the states the world
+# actually reached: they sit on the planned paths (zoomed per arm below the scene).
 
 # %%
 steps = state["record"].safe_steps
