@@ -195,9 +195,9 @@ for arm in (ego, other):
           f"Rebranch children {len(kids['rebranch'])}, Repair children {len(kids['repair'])}")
 kids = plots.successors(tree, 0, ego)
 repaired = [tree[k].b[ego] for k in kids["repair"]]
-print(f"P_{ego} grew from {B + 1} to {len(cands.actions[ego])} plans; the Repair plans of this "
-      f"expansion {cands.actions[ego][repaired].shape}")
-for kind in ("rebranch", "repair"):
+print(f"the Repair plans of this expansion {cands.actions[ego][repaired].shape}, appended to P_{ego}: "
+      f"{B + 1} plans before the search, {len(cands.actions[ego])} after it")
+for kind in [kind for kind in ("rebranch", "repair") if kids[kind]]:
     k = min(kids[kind], key=lambda m: tree[m].cost)
     print(f"cheapest {kind} child #{k}: b = {tree[k].b}, g = {tree[k].cost:.3f}, "
           f"first collision {tree[k].hit}")
