@@ -161,3 +161,19 @@ def test_plot_search_tree_rejects_a_tree_that_is_not_one():
     orphan = [TreeNode(-1, (0,), 1.0, None, "root"), TreeNode(5, (1,), 1.0, None, "rebranch")]
     with pytest.raises(ValueError, match="node 1 has parent 5"):
         plots.plot_search_tree(orphan)
+
+
+def test_contact_points_lie_on_both_arms_at_the_checkers_distance(rng):
+    """The star that notebook 03 draws where two arms touch: the sampled closest points of their
+    capsules, at the exact kernel's surface distance (to the sampling's few millimetres)."""
+    from dgmap.viz import plots
+
+    base_a = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    for gap_x in (0.45, 0.9, 1.6):                       # overlapping, near, far apart
+        base_b = np.array([gap_x, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0])
+        q_a, q_b = ur5.HOME + rng.uniform(-0.5, 0.5, (2, 6))
+        pa, pb, gap = plots.contact_points(q_a, base_a, q_b, base_b)
+        exact = collision.arm_distance(collision.arm_segments(q_a, base_a),
+                                       collision.arm_segments(q_b, base_b))
+        assert gap == pytest.approx(exact, abs=5e-3)
+        assert np.linalg.norm(pb - pa) == pytest.approx(abs(gap), abs=1e-9)
