@@ -85,8 +85,8 @@ print(prof.evaluation, "| manifest:", record_in)
 # A window starting at step t: frames o(t-1), o(t) (the first frame repeated at a stream's start)
 # and actions a(t)..a(t+15), padded with zero deltas past the stream's end: an arm at its goal
 # stays there. The goal-augmented layout adds q_goal - q to every frame (a quick prototype reached
-# 0% of targets with the paper's 57 numbers alone and 95.5% with the goal added; DESIGN.md
-# section 8).
+# 0% of targets with the paper's 57 numbers alone and 95.5% with the goal added;
+# docs/observations.md, "The goal-augmented layout").
 
 # %%
 for m, c in configs.items():

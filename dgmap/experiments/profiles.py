@@ -140,7 +140,7 @@ def _train(model: str, name: str) -> TrainConfig:
                            steps=40, warmup_steps=5, val_every=20)
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
-        # (DESIGN.md section 7: [64, 128, 256] forward at batch 80 in ~29 ms).
+        # (docs/models.md, network sizes: [64, 128, 256] forward at batch 80 in ~29 ms).
         # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
         # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
