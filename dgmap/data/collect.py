@@ -4,7 +4,8 @@ Collection is split into *slots* (one kept demonstration each, or none if every 
 and *shards* (consecutive slots, the unit of parallel work and of resuming). Everything random
 in slot ``s`` draws from ``SeedSequence([seed, kind, s, attempt])``, so a slot's result does not
 depend on which worker ran it, on the worker count or on the backend; shards are merged in slot
-order and the first ``episodes`` kept slots make the dataset.
+order and the first ``episodes`` kept slots make the dataset. Shards run on
+:class:`dgmap.runner.Runner` (local processes or Ray, one thread per worker).
 
 Kinds:
 

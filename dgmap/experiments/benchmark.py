@@ -8,7 +8,9 @@
 
 A trajectory is written (atomically) before its record, so a record always has its trajectory;
 an interrupted run resumes where it stopped (tasks with a record are skipped). Every episode is
-seeded from its task id, so the results do not depend on the worker count or the order.
+seeded from its task id, so the results do not depend on the worker count, the backend
+(:class:`dgmap.runner.Runner`: processes or Ray) or the order. The planners are known by name
+in one registry, :data:`PLANNERS`, which the CLI offers.
 """
 
 from __future__ import annotations
