@@ -9,8 +9,9 @@ it in this list (``tests/test_layout.py`` holds it to that):
 * ``models``: training windows, the conditional UNet, the diffusion policy, training.
 * ``planner``: the cost, FindFirstCollision, the search with Rebranch and Repair, the
   receding-horizon DG-MAP loop and episodes.
-* ``experiments``: profiles, the runner, baselines, the benchmark, evaluation, tables.
+* ``experiments``: profiles, baselines, the benchmark, ablations, evaluation, tables.
 * ``viz``: matplotlib figures and Rerun recordings.
 
-Beside them: ``errors``, ``io`` and ``manifest`` (used by every layer) and ``cli``.
+Beside them: ``errors``, ``io``, ``manifest`` and ``runner`` (the process/Ray runner) used by
+every layer, and ``cli`` on top.
 """

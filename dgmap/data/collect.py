@@ -13,7 +13,7 @@ Kinds:
   off the expert's path: ``perturbed`` (a point on the path plus noise), ``near_goal`` (the goal
   plus a little noise) and ``moving_away`` (a short lead-in moving away from the goal, recorded
   with ``expert = False``, then the expert from where it ended), since a policy cloned from
-  straight expert lines keeps its velocity and overshoots (DESIGN.md section 8).
+  straight expert lines keeps its velocity and overshoots (docs/data.md, recovery episodes).
 * ``dual``: two arms whose workspaces overlap (difficulty >= 0.35, no upper cap), preferring
   tasks where the arms' independent single-arm plans collide: Repair is called in such states.
 * ``multi``: 3 or 4 arms, any bucket, for the extended-data baseline.

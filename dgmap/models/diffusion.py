@@ -1,6 +1,6 @@
 """The conditional diffusion policy: normalisers, DDPM training loss, DDPM and DDIM sampling.
 
-Horizons (DESIGN.md section 4; one replanning call at step t)::
+Horizons (docs/models.md; one replanning call at step t)::
 
     observations   |o(t-1)|o(t)|                       T_o = 2 frames (condition)
     actions               |a(t) a(t+1) ...  a(t+15)|   T_p = 16 predicted
@@ -12,8 +12,8 @@ model with *trailing* timestep spacing (10 of 100 steps start at t = 99, not 90)
 
 Normalisation: observations min-max to [-1, 1] per dimension, fitted on the training data
 (dimensions that never change map to 0); actions divided by the world's per-step clip bound
-``max_joint_step`` (radians; so every motion the world allows is representable, DESIGN.md
-section 8).
+``max_joint_step`` (radians; so every motion the world allows is representable,
+docs/data.md).
 
 Quaternion sign: a model sees its observations' quaternions in the convention it was trained
 with (``ModelConfig.quat_convention``, see :mod:`dgmap.world.observation`). Observations come in the

@@ -1,4 +1,4 @@
-"""Per-arm observations (DESIGN.md section 3) as pure functions of joint values.
+"""Per-arm observations (docs/observations.md) as pure functions of joint values.
 
 Layout of one arm's frame, all but the joint values in the reference arm's base frame
 (p' = R_base^T (p - base_pos)); quaternions xyzw, signed by :data:`CONVENTION` (below):
