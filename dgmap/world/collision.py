@@ -239,11 +239,16 @@ def _arm_arm_exact(sa, sb, radii):
 
 
 @numba.njit(cache=True)
-def _self_distance(seg, radii, pairs, stop_below):
+def _self_distance(seg, radii, pairs, stop_below, grow=None):
+    """Min distance over the self pairs of one state ``seg`` (C, 2, 3), each pair k's less
+    ``grow[k]`` when given (a motion's relative bound); returns as soon as it is below
+    ``stop_below``."""
     best = np.inf
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
         d = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+        if grow is not None:
+            d -= grow[k]
         if d < best:
             best = d
             if best < stop_below:
@@ -382,16 +387,7 @@ def _kind_distance(kind, sa, ra, sb, rb, radii, grow, pairs, caps, stop_below):
         cb = _spheres(sb.reshape((1,) + sb.shape), rb)[0]
         return _arm_arm_distance(sa, ca, ra, sb, cb, rb, stop_below, stop_below)
     if kind == 1:
-        best = np.inf
-        for k in range(pairs.shape[0]):
-            a, b = pairs[k, 0], pairs[k, 1]
-            d = (segment_distance(sa[a, 0], sa[a, 1], sa[b, 0], sa[b, 1]) - radii[a] - radii[b]
-                 - grow[k])
-            if d < best:
-                best = d
-                if best < stop_below:
-                    return best
-        return best
+        return _self_distance(sa, radii, pairs, stop_below, grow)
     return _ground_distance(sa, ra, caps)
 
 
