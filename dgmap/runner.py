@@ -42,6 +42,10 @@ def pin_threads(threads: int = 1) -> None:
     libraries loaded later read, numba's pool, and torch's when it is loaded already (one
     loaded later reads ``OMP_NUM_THREADS``)."""
     for var in THREAD_VARS:
+        if var == "NUMBA_NUM_THREADS" and "numba" in sys.modules:
+            # numba read it at import and re-reads its environment before every compile: a new
+            # value now fails that compile (its pool is launched). Its count is set below.
+            continue
         os.environ[var] = str(threads)
     try:
         import numba
