@@ -1,22 +1,10 @@
 """The capsules against the real UR5: ur_description's collision meshes, placed by PyBullet."""
 
 import numpy as np
-import pybullet as pb
 import pytest
 from conftest import random_base_poses
 
 from dgmap.world import collision, kinematics, sim, ur5, ur5_mesh
-
-
-def _link_frames_from_pybullet(scene, arm: int) -> np.ndarray:
-    """``(7, 4, 4)`` world frames of the mesh URDF's links base_link .. wrist_3_link."""
-    body, c = scene.arms[arm], scene.client
-    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-    poses = [np.array([*pos, *orn])]
-    for k in range(6):
-        s = pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=c)
-        poses.append(np.array([*s[4], *s[5]]))
-    return kinematics.pose_to_matrix(np.stack(poses))
 
 
 def test_the_mesh_chain_carries_the_dh_flange_at_every_configuration(rng):
@@ -37,7 +25,7 @@ def test_pybullet_places_the_mesh_urdf_where_the_kit_places_its_arm(rng):
             scene.set_configs(q)
             for i in range(2):
                 ours = kinematics.link_frames(q[i], bases[i])[list(ur5_mesh.MESH_LINKS)] @ ur5_mesh.mesh_to_kit()
-                np.testing.assert_allclose(_link_frames_from_pybullet(scene, i), ours, atol=1e-6)
+                np.testing.assert_allclose(scene.link_frames(i)[:7], ours, atol=1e-6)
 
 
 def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configurations(rng):
@@ -47,22 +35,10 @@ def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configura
     with sim.BulletScene(bases, model="meshes") as scene:
         for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (50, 1, 6)):
             scene.set_configs(q)
-            frames = _link_frames_from_pybullet(scene, 0)
-            segs = collision.arm_segments(q[0], bases[0])
-            for m, name in enumerate(ur5_mesh.MESH_NAMES):
-                v = ur5_mesh.mesh_vertices(name)
-                world = v @ frames[m, :3, :3].T + frames[m, :3, 3]
-                caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5_mesh.MESH_LINKS[m])
-                outside = np.min([_point_segment(world, *segs[c]) - ur5.CAPSULE_RADII[c]
-                                  for c in caps], axis=0)
-                worst = max(worst, outside.max())
+            outside = ur5_mesh.vertices_outside(scene.link_frames(0)[:7],
+                                                collision.arm_segments(q[0], bases[0]))
+            worst = max(worst, max(d.max() for d in outside.values()))
     assert worst <= 0.0, f"a mesh vertex lies {worst * 1000:.2f} mm outside every capsule of its link"
-
-
-def _point_segment(p, a, b):
-    ab = b - a
-    t = np.clip((p - a) @ ab / (ab @ ab), 0, 1)
-    return np.linalg.norm(p - (a + t[:, None] * ab), axis=-1)
 
 
 def test_every_piece_lies_inside_its_capsule_and_the_pieces_make_up_the_mesh():
@@ -77,7 +53,8 @@ def test_every_piece_lies_inside_its_capsule_and_the_pieces_make_up_the_mesh():
         t = ur5_mesh.mesh_to_kit()[m]
         for part, c in zip(parts, caps):
             v = part.reshape(-1, 3) @ t[:3, :3].T + t[:3, 3]
-            assert (_point_segment(v, ur5.CAPSULE_A[c], ur5.CAPSULE_B[c]) <= ur5.CAPSULE_RADII[c]).all()
+            assert (ur5_mesh.point_segment_distance(v, ur5.CAPSULE_A[c], ur5.CAPSULE_B[c])
+                    <= ur5.CAPSULE_RADII[c]).all()
 
 
 def test_the_committed_mesh_urdf_is_the_generated_one():

@@ -55,13 +55,6 @@ PLAN = {
 }
 
 
-def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distances ``(...)`` of points ``p`` ``(..., 3)`` to the segment a-b."""
-    ab = b - a
-    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-18), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-
-
 def capsule_volume(a, b, r) -> float:
     return float(np.pi * r * r * np.linalg.norm(b - a) + 4.0 / 3.0 * np.pi * r ** 3)
 
@@ -100,13 +93,13 @@ def fit_capsule(points: np.ndarray, a0, b0) -> tuple[np.ndarray, np.ndarray, flo
     """Smallest-volume capsule (a, b, r) holding ``points`` ``(P, 3)``, from segment a0-b0."""
     def volume(x):
         a, b = x[:3], x[3:]
-        return capsule_volume(a, b, point_segment_distance(points, a, b).max())
+        return capsule_volume(a, b, ur5_mesh.point_segment_distance(points, a, b).max())
 
     x = np.concatenate([a0, b0]).astype(np.float64)
     for step in (0.02, 0.005, 0.001):  # restarts shake Nelder-Mead out of a collapsed simplex
         x = nelder_mead(volume, x, step)
     a, b = x[:3], x[3:]
-    return a, b, float(point_segment_distance(points, a, b).max())
+    return a, b, float(ur5_mesh.point_segment_distance(points, a, b).max())
 
 
 def fit_link(triangles: np.ndarray, plan) -> tuple[list, np.ndarray]:
@@ -120,7 +113,7 @@ def fit_link(triangles: np.ndarray, plan) -> tuple[list, np.ndarray]:
     owner = None
     for _ in range(8):
         # A triangle's need from a capsule: the radius that would take in all three corners.
-        need = np.stack([point_segment_distance(corners, a, b).max(-1) for a, b in segs], -1)
+        need = np.stack([ur5_mesh.point_segment_distance(corners, a, b).max(-1) for a, b in segs], -1)
         new_owner = np.argmin(need - radii, -1)
         if owner is not None and np.array_equal(owner, new_owner):
             break

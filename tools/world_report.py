@@ -24,7 +24,6 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
-import pybullet as pb  # noqa: E402
 
 from dgmap.world import collision, kinematics, sim, ur5, ur5_mesh
 
@@ -35,30 +34,15 @@ def _random_bases(rng, n, spread):
     return np.concatenate([rng.uniform(-spread, spread, (n, 2)), np.zeros((n, 1)), quat], -1)
 
 
-def _point_segment(p, a, b):
-    ab = b - a
-    t = np.clip((p - a) @ ab / (ab @ ab), 0, 1)
-    return np.linalg.norm(p - (a + t[:, None] * ab), axis=-1)
-
-
 def coverage(rng, n_configs: int) -> None:
     base = _random_bases(rng, 1, 1.0)
     outside = {name: [0, 0, -np.inf] for name in ur5_mesh.MESH_NAMES}  # count, total, worst
     with sim.BulletScene(base, model="meshes") as scene:
-        body, c = scene.arms[0], scene.client
         for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (n_configs, 1, 6)):
             scene.set_configs(q)
-            pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-            poses = [np.array([*pos, *orn])] + [
-                np.array([*s[4], *s[5]]) for s in
-                (pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=c)
-                 for k in range(6))]
-            frames = kinematics.pose_to_matrix(np.stack(poses))
-            segs = collision.arm_segments(q[0], base[0])
-            for m, name in enumerate(ur5_mesh.MESH_NAMES):
-                v = ur5_mesh.mesh_vertices(name) @ frames[m, :3, :3].T + frames[m, :3, 3]
-                caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5_mesh.MESH_LINKS[m])
-                d = np.min([_point_segment(v, *segs[k]) - ur5.CAPSULE_RADII[k] for k in caps], 0)
+            d_all = ur5_mesh.vertices_outside(scene.link_frames(0)[:7],
+                                              collision.arm_segments(q[0], base[0]))
+            for name, d in d_all.items():
                 row = outside[name]
                 row[0] += int((d > 0).sum())
                 row[1] += len(d)

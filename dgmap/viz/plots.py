@@ -107,29 +107,6 @@ def plot_denoising(trace: list, joint: int = 0, every: int = 1):
     return fig
 
 
-def plot_candidates(task: Task, last, ax=None):
-    """Top view of one replanning call: every arm's candidate EE paths (grey; the chosen plan in
-    the arm's colour; repaired plans included) and the root node's first conflict (red cross)."""
-    from dgmap.world import kinematics
-
-    ax = ax or plt.gca()
-    plot_layout(task, ax)
-    cands = last.candidates
-    for i in range(cands.n_arms):
-        ee = kinematics.ee_pose(cands.states[i], cands.base_poses[i])[..., :3]
-        for b, path in enumerate(ee):
-            chosen = last.result is not None and b == last.result.plan[i]
-            ax.plot(path[:, 0], path[:, 1], color=f"C{i}" if chosen else "0.6",
-                    lw=2.5 if chosen else 0.8, zorder=3 if chosen else 2)
-    hit = last.root_hit
-    if hit is not None and hit.kind == "arm":
-        for a in (hit.i, hit.j):
-            p = kinematics.ee_pose(cands.states[a][last.root[a], hit.step], cands.base_poses[a])
-            ax.plot(p[0], p[1], "x", color="red", ms=12, mew=3, zorder=4)
-    ax.set_title(f"{task.id}: candidates (chosen in colour), first conflict x")
-    return ax
-
-
 # --- One replanning call in 3-D and its search tree (notebook 03, in the order of Algorithm 1) ---
 #
 # The 3-D figures read a call's candidates (``dgmap.planner.search.Candidates``: q0, base_poses,

@@ -67,6 +67,17 @@ class BulletScene:
             for k in range(ur5.N_JOINTS):
                 pb.resetJointState(arm, k, float(qa[k]), 0.0, physicsClientId=self.client)
 
+    def link_frames(self, arm: int) -> np.ndarray:
+        """``(L, 4, 4)`` world frames of arm ``arm``'s URDF links as PyBullet places them: the
+        base first, then every link after a joint (PyBullet's own forward kinematics)."""
+        body, c = self.arms[arm], self.client
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
+        poses = [np.array([*pos, *orn])]
+        for k in range(pb.getNumJoints(body, physicsClientId=c)):
+            s = pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=c)
+            poses.append(np.array([*s[4], *s[5]]))
+        return kinematics.pose_to_matrix(np.stack(poses))
+
     def joint_positions(self) -> np.ndarray:
         """``(N, 6)`` current joint values."""
         return np.array([[s[0] for s in pb.getJointStates(a, range(ur5.N_JOINTS),

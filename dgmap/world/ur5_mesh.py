@@ -156,6 +156,27 @@ def kit_frame_vertices() -> list[np.ndarray]:
     return out
 
 
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances ``(...)`` of points ``p`` ``(..., 3)`` to the segment a-b ``(3,)`` (metres)."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / max(float(ab @ ab), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+
+
+def vertices_outside(mesh_frames: np.ndarray, segments: np.ndarray) -> dict[str, np.ndarray]:
+    """Per mesh, how far each vertex lies outside the nearest capsule of its kit link (metres;
+    negative: inside), for one arm: ``mesh_frames`` ``(7, 4, 4)`` the world frames of base_link ..
+    wrist_3_link (from any forward kinematics), ``segments`` ``(C, 2, 3)`` the kit's capsules
+    (:func:`dgmap.world.collision.arm_segments`) of the same configuration."""
+    out = {}
+    for m, name in enumerate(MESH_NAMES):
+        world = mesh_vertices(name) @ mesh_frames[m, :3, :3].T + mesh_frames[m, :3, 3]
+        caps = np.flatnonzero(ur5.CAPSULE_LINKS == MESH_LINKS[m])
+        out[name] = np.min([point_segment_distance(world, *segments[c]) - ur5.CAPSULE_RADII[c]
+                            for c in caps], axis=0)
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # The mesh URDF
 
