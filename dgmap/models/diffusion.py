@@ -28,10 +28,15 @@ import torch
 from torch import nn
 
 from dgmap.world import observation
+from dgmap.models.engine import Denoiser
 from dgmap.models.unet import ConditionalUnet1D
 
 MODELS = ("single", "dual")
 SAMPLERS = ("ddpm", "ddim")
+ENGINES = ("fast", "eager")
+"""How sampling evaluates the network: 'fast' (:class:`dgmap.models.engine.Denoiser`: FiLM
+terms once per call, Mish by one exponential) or 'eager' (the module as Diffusion Policy
+writes it, every term at every step; the reference configuration's)."""
 
 
 @dataclass(frozen=True)
@@ -147,13 +152,16 @@ class DiffusionPolicy(nn.Module):
 
     @torch.no_grad()
     def sample(self, obs: torch.Tensor, sampler: str = "ddim", steps: int = 10,
-               generator: torch.Generator | None = None, trace: list | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, trace: list | None = None,
+               engine: str = "fast") -> torch.Tensor:
         """Actions ``(B, T_p, 6)`` for observations ``(B, cond_dim)``: every row is an
         independent sample (repeat a row B times for B candidates). ``steps`` is used by DDIM
         only; DDPM runs the full chain. ``trace``, if given, receives ``(k, x_k)`` in world units
-        after every denoising step (to show the process)."""
+        after every denoising step (to show the process). ``engine``: one of :data:`ENGINES`."""
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}: expected one of {SAMPLERS}")
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine!r}: expected one of {ENGINES}")
         cond = self.normalise_obs(obs.to(self.obs_min.dtype))
         shape = (obs.shape[0], self.config.horizon, self.config.action_dim)
         x = torch.randn(shape, generator=generator, device=obs.device, dtype=cond.dtype)
@@ -163,8 +171,9 @@ class DiffusionPolicy(nn.Module):
         else:
             scheduler = self.ddim_scheduler
             scheduler.set_timesteps(steps)
-        for k in scheduler.timesteps:
-            eps = self.net(x, k.to(obs.device), cond)
+        denoiser = Denoiser(self.net, cond, scheduler.timesteps.to(obs.device)) if engine == "fast" else None
+        for s, k in enumerate(scheduler.timesteps):
+            eps = denoiser(x, s) if denoiser is not None else self.net(x, k.to(obs.device), cond)
             x = scheduler.step(eps, k, x, generator=generator).prev_sample
             if trace is not None:
                 trace.append((int(k), (x.clamp(-1, 1) * self.max_joint_step).clone()))

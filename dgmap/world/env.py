@@ -282,25 +282,34 @@ class World:
     # ----------------------------------------------------------------------------------------
     # Observations
 
-    def _frame(self, q: np.ndarray, i: int, ref: int, layout: str) -> np.ndarray:
-        return observation.arm_observation(q[i], self.base_poses[i], self.targets[i],
-                                           self.base_poses[ref], self.goal_config[i], layout)
+    def _frames(self, arms, refs, layout: str) -> np.ndarray:
+        """Arm ``arms[m]`` seen from the base of ``refs[m]``, in each of the last two recorded
+        states: ``(2, M, W)``, oldest first (one batched observation for all of them)."""
+        frames = np.stack(observation.padded_history(self._history))         # (2, N, 6)
+        arms, refs = np.asarray(arms), np.asarray(refs)
+        return observation.arm_observation(frames[:, arms], self.base_poses[arms],
+                                           self.targets[arms], self.base_poses[refs],
+                                           self.goal_config[arms], layout)
 
     def observe(self, layout: str = "paper") -> np.ndarray:
         """Every arm's 2-frame observation in its own base frame: ``(N, 2 W)``."""
-        frames = self._history[-observation.N_FRAMES:]
-        per_frame = [np.stack([self._frame(q, i, i, layout) for i in range(self.n_arms)])
-                     for q in frames]
-        return observation.stack_history(per_frame)
+        arms = np.arange(self.n_arms)
+        return observation.stack_history(list(self._frames(arms, arms, layout)))
 
     def observe_pair(self, ego: int, other: int, layout: str = "paper") -> np.ndarray:
         """The dual-arm observation of ``ego`` against ``other`` ``(4 W,)``: per frame, the
         other arm seen from the ego's base, then the ego; oldest frame first."""
-        if ego == other:
+        return self.observe_pairs([(ego, other)], layout)[0]
+
+    def observe_pairs(self, pairs, layout: str = "paper") -> np.ndarray:
+        """:meth:`observe_pair` for every ``(ego, other)`` of ``pairs``: ``(P, 4 W)``."""
+        pairs = np.asarray(pairs, dtype=int).reshape(-1, 2)
+        if (pairs[:, 0] == pairs[:, 1]).any():
             raise ValueError("observe_pair needs two different arms")
-        frames = self._history[-observation.N_FRAMES:]
-        per_frame = [np.concatenate([self._frame(q, other, ego, layout),
-                                     self._frame(q, ego, ego, layout)]) for q in frames]
+        ego, other = pairs[:, 0], pairs[:, 1]
+        f = self._frames(np.concatenate([other, ego]), np.concatenate([ego, ego]), layout)
+        p = len(pairs)
+        per_frame = [np.concatenate([fr[:p], fr[p:]], -1) for fr in f]        # (P, 2 W) each
         return observation.stack_history(per_frame)
 
     # ----------------------------------------------------------------------------------------

@@ -1,0 +1,130 @@
+"""The UNet evaluated for sampling: the same network and weights as :mod:`dgmap.models.unet`,
+arranged so that one sampling call does no work twice.
+
+Three things the eager module repeats at every denoising step, done here once per call:
+
+- **FiLM terms.** Each residual block's FiLM is ``Linear(Mish(cat(step_emb(k), obs)))``. Mish
+  acts elementwise, so the linear splits into a step part and an observation part: the
+  observation part (every row, every block) is computed once per sampling call, the step part
+  once per timestep for all rows. The eager module recomputes both, for every row, at every step.
+- **Mish.** ``x * tanh(softplus(x))`` equals ``x * n (n + 2) / (n (n + 2) + 2)`` with
+  ``n = exp(x)``: one exponential and a division, in place, against torch's Mish kernel
+  (measured about 4x faster on a 2-core AVX-512 machine, ``python bench/sampling.py``).
+- **The step encoder** runs once per timestep, not per row.
+
+Everything else (convolutions, GroupNorm, the skips) is the module's own. Outputs equal the
+eager module within float32 rounding (``tests/test_engine.py``: at most 1e-4 absolute on the
+predicted noise, whose entries are of order 1).
+
+Measured alternatives, on the shipped cpu network at 80 rows (docs/models.md, "Inference
+engine"): ``torch.jit.trace`` + ``freeze`` 6% faster than eager, ``torch.compile`` (inductor,
+64 s to compile per shape) 25% slower, ONNX Runtime 1.30 3x slower, bf16 autocast no faster.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from dgmap.models.unet import ConditionalUnet1D, ConvBlock, FiLMResidualBlock
+
+_MISH_LINEAR = 20.0
+"""Above this, Mish(x) = x to float32 precision (softplus's own threshold)."""
+
+
+def mish(x: torch.Tensor) -> torch.Tensor:
+    """Mish by one exponential: ``x * m / (m + 2)`` with ``m = n (n + 2)``, ``n = exp(x)``
+    (exp clamped at 20, where the ratio is 1 in float32). A new tensor; ``x`` is not changed."""
+    n = torch.exp(x.clamp(max=_MISH_LINEAR))
+    n.mul_(n + 2)
+    d = n + 2
+    return n.div_(d).mul_(x)
+
+
+class Denoiser:
+    """The noise predictor for one sampling call: fixed observations ``cond`` ``(R, cond_dim)``
+    (already normalised) and the call's ``timesteps`` ``(S,)``; ``denoiser(x, s)`` is
+    ``net(x, timesteps[s], cond)`` for ``x`` ``(R, T, A)``."""
+
+    def __init__(self, net: ConditionalUnet1D, cond: torch.Tensor, timesteps: torch.Tensor):
+        self.net = net
+        self.blocks: list[FiLMResidualBlock] = [m for m in net.modules()
+                                                 if isinstance(m, FiLMResidualBlock)]
+        with torch.no_grad():
+            steps = mish(net.step_encoder(timesteps.reshape(-1)))        # (S, step_dim)
+            obs = mish(cond)                                             # (R, cond_dim)
+            width = steps.shape[1]
+            self._obs_terms, self._step_terms = [], []
+            for block in self.blocks:
+                linear = block.film[1]
+                w_step, w_obs = linear.weight[:, :width], linear.weight[:, width:]
+                self._obs_terms.append(torch.addmm(linear.bias, obs, w_obs.T))   # (R, 2C)
+                self._step_terms.append(steps @ w_step.T)                        # (S, 2C)
+        self._film: dict[FiLMResidualBlock, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    @torch.no_grad()
+    def __call__(self, x: torch.Tensor, s: int) -> torch.Tensor:
+        for block, obs, step in zip(self.blocks, self._obs_terms, self._step_terms):
+            scale, bias = (obs + step[s]).unsqueeze(-1).chunk(2, dim=1)
+            self._film[block] = (scale, bias)
+        net = self.net
+        h = x.transpose(1, 2)
+        skips = []
+        for first, second, down in net.down:
+            h = self._block(second, self._block(first, h))
+            skips.append(h)
+            h = down(h)
+        for block in net.mid:
+            h = self._block(block, h)
+        for first, second, up in net.up:
+            h = torch.cat([h, skips.pop()], dim=1)
+            h = up(self._block(second, self._block(first, h)))
+        head, out = net.final
+        return out(_conv_block(head, h)).transpose(1, 2)
+
+    def _block(self, block: FiLMResidualBlock, x: torch.Tensor) -> torch.Tensor:
+        scale, bias = self._film[block]
+        h = torch.addcmul(bias, _conv_block(block.first, x), scale)
+        return _conv_block(block.second, h).add_(block.skip(x))
+
+
+def _conv_block(block: ConvBlock, x: torch.Tensor) -> torch.Tensor:
+    conv, norm, _ = block
+    return mish(F.group_norm(conv(x), norm.num_groups, norm.weight, norm.bias, norm.eps))
+
+
+class _MishFunction(torch.autograd.Function):
+    """:func:`mish` with its gradient by the same exponential, for training:
+    ``d/dx x tanh(softplus(x)) = t + x (1 - t^2) sigmoid(x)``, ``t = tanh(softplus(x))``."""
+
+    @staticmethod
+    def forward(ctx, x):
+        ctx.save_for_backward(x)
+        return mish(x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (x,) = ctx.saved_tensors
+        n = torch.exp(x.clamp(max=_MISH_LINEAR))
+        sig = n / (n + 1)
+        n.mul_(n + 2)
+        t = n.div_(n + 2)                                      # tanh(softplus(x))
+        return grad * torch.addcmul(t, x * sig, 1 - t * t)
+
+
+class Mish(torch.nn.Module):
+    """``nn.Mish`` by :func:`mish`, gradient included (no parameters: a drop-in replacement)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return _MishFunction.apply(x)
+
+
+def use_fast_mish(module: torch.nn.Module) -> torch.nn.Module:
+    """Replace every ``nn.Mish`` inside ``module`` by :class:`Mish`, in place (the weights and
+    the state dict are unchanged); returns ``module``."""
+    for name, child in module.named_children():
+        if isinstance(child, torch.nn.Mish):
+            setattr(module, name, Mish())
+        else:
+            use_fast_mish(child)
+    return module
