@@ -1,39 +1,53 @@
 """Planning latency per replanning call: DG-MAP as the kit runs it vs the `reference`
 configuration (the released code's way with the same networks: DDPM 100, arms sampled one
-after another, PyBullet checks pair by pair), on the SAME recorded planning states, in one run.
+after another, the eager network, PyBullet checks pair by pair), on the SAME recorded planning
+states, in one run, with each call's split into its parts.
 
     python bench/planning.py                 # 3..8 arms, 3 states each, plus 6 episodes each way
     python bench/planning.py --episodes 0    # latency only
 
 Planning states are recorded by running DG-MAP on hard test-namespace tasks and keeping the
-world (its 2-frame history) at a few replanning calls. Both planners see each state with the
-same seed. Success: both planners on the same small task set, with Wilson intervals.
+world (its 2-frame history) at one of its first replanning calls. Every planner sees each state
+with the same seed. Columns: the kit; the kit's search settings with the earlier default's
+sampling (B = 10, DDIM-10, eager network: what the speed work started from); the reference.
+The split (milliseconds, medians over the states): sample = the single-arm model's candidates,
+repair = the dual-arm model's Repair samples, check = self/floor checks and FindFirstCollision,
+search = bookkeeping (candidates' states and costs, nodes), observe = building observations.
+Success: the planners on the same small task set (one hard task per arm count by default), with
+Wilson intervals.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import platform
 import sys
 import time
 from pathlib import Path
 
-THREADS = next((a.split("=")[1] for a in sys.argv if a.startswith("--threads=")), "2")
+THREADS = next((a.split("=")[1] for a in sys.argv if a.startswith("--threads=")), "1")
 os.environ.setdefault("OMP_NUM_THREADS", THREADS)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from dgmap.world import tasks
+from dgmap.world import tasks  # noqa: E402
 from dgmap.world.env import World  # noqa: E402
 from dgmap.planner import DGMAP, REFERENCE, PlannerConfig, run_episode  # noqa: E402
 from dgmap.experiments.stats import wilson  # noqa: E402
 from dgmap.models.train import load_checkpoint  # noqa: E402
 
+PARTS = ("sample", "repair", "check", "search", "observe")
+EARLIER = dict(samples=10, denoise_steps=10, engine="eager")
+"""The default sampling this work started from (B = 10, DDIM-10, the eager network)."""
+
 
 def record_states(planner, n_arms: int, count: int, seed: int) -> list[tuple]:
-    """(task, history) pairs: the world before ``count`` replanning calls of DG-MAP episodes."""
+    """(task, history) pairs: the world before one of the first three replanning calls of
+    ``count`` DG-MAP episodes on hard tasks."""
     out = []
     for task in tasks.generate_tasks(n_arms, "hard", count, seed=seed, split="test"):
         ep = run_episode(planner, task)
@@ -44,13 +58,26 @@ def record_states(planner, n_arms: int, count: int, seed: int) -> list[tuple]:
     return out
 
 
-def time_call(planner, task, hist, seed: int) -> float:
+def time_call(planner, task, hist, seed: int) -> tuple[float, dict[str, float]]:
+    """Seconds of one ``plan`` call from the recorded state, and its parts (seconds)."""
     with World(task) as world:
         world.set_history(hist)
         planner.reset(seed)
         t0 = time.perf_counter()
-        planner.plan(world)
-        return time.perf_counter() - t0
+        _, _, record = planner.plan(world)
+        seconds = time.perf_counter() - t0
+    return seconds, {p: getattr(record, f"{p}_seconds") for p in PARTS}
+
+
+def measure(planner, states) -> tuple[float, dict[str, float]]:
+    """Median seconds per call over ``states`` and the median of each part."""
+    calls = [time_call(planner, t, h, k) for k, (t, h) in enumerate(states)]
+    return (float(np.median([c[0] for c in calls])),
+            {p: float(np.median([c[1][p] for c in calls])) for p in PARTS})
+
+
+def split(parts: dict[str, float]) -> str:
+    return "/".join(f"{parts[p] * 1e3:.0f}" for p in PARTS)
 
 
 def main() -> None:
@@ -61,30 +88,44 @@ def main() -> None:
     ap.add_argument("--arms", type=int, nargs="+", default=[3, 4, 5, 6, 7, 8])
     ap.add_argument("--episodes", type=int, default=6,
                     help="hard tasks for the success comparison (spread over the arm counts)")
-    ap.add_argument("--threads", default=THREADS, help="torch threads for both (--threads=N)")
+    ap.add_argument("--threads", default=THREADS, help="torch threads for every planner (--threads=N)")
+    ap.add_argument("--no-earlier", action="store_true", help="skip the earlier default's column")
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
-    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+    threads = int(args.threads)
+    torch.set_num_threads(threads)
     d = Path(args.checkpoints)
     single = load_checkpoint(d / f"single_{args.profile}.safetensors", "single").eval()
     dual = load_checkpoint(d / f"dual_{args.profile}.safetensors", "dual").eval()
-    fast, ref = DGMAP(single, dual, PlannerConfig()), DGMAP(single, dual, REFERENCE)
-    print(f"torch threads {torch.get_num_threads()}; kit: DDIM-{fast.config.denoise_steps}, all arms "
-          f"in one batch, compiled checks; reference: DDPM-{REFERENCE.denoise_steps}, arm by arm, "
-          f"PyBullet pair by pair; B = {fast.config.samples}")
-    print(f"{'arms':>4} {'states':>6} {'kit s/call':>11} {'reference s/call':>17} {'ratio':>7}")
+    kit_config = dataclasses.replace(PlannerConfig(), threads=threads)
+    planners = {"kit": DGMAP(single, dual, kit_config)}
+    if not args.no_earlier:
+        planners["earlier"] = DGMAP(single, dual, dataclasses.replace(kit_config, **EARLIER))
+    planners["reference"] = DGMAP(single, dual, dataclasses.replace(REFERENCE, threads=threads))
+    k = planners["kit"].config
+    print(f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} with "
+          f"{threads} thread(s) for every planner")
+    print(f"kit: B = {k.samples}, {k.sampler.upper()}-{k.denoise_steps}, {k.engine} network, all "
+          f"arms in one batch, compiled checks; earlier: B = 10, DDIM-10, eager network; "
+          f"reference: B = {REFERENCE.samples}, DDPM-{REFERENCE.denoise_steps}, eager network, "
+          f"arm by arm, PyBullet pair by pair")
+    print(f"split in ms: {'/'.join(PARTS)}")
+    head = f"{'arms':>4} " + " ".join(f"{name + ' s/call':>15} {'split':>17}" for name in planners)
+    print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else ""))
     for n in args.arms:
-        states = record_states(fast, n, args.states, args.seed + n)
-        kit = [time_call(fast, t, h, k) for k, (t, h) in enumerate(states)]
-        refs = [time_call(ref, t, h, k) for k, (t, h) in enumerate(states)]
-        print(f"{n:>4} {len(states):>6} {np.median(kit):>11.3f} {np.median(refs):>17.3f} "
-              f"{np.median(refs) / np.median(kit):>6.1f}x", flush=True)
+        states = record_states(planners["kit"], n, args.states, args.seed + n)
+        got = {name: measure(p, states) for name, p in planners.items()}
+        row = f"{n:>4} " + " ".join(f"{s:>15.3f} {split(parts):>17}" for s, parts in got.values())
+        row += f" {got['reference'][0] / got['kit'][0]:>6.1f}x"
+        if "earlier" in planners:
+            row += f" {got['earlier'][0] / got['kit'][0]:>9.1f}x"
+        print(row, flush=True)
     if args.episodes:
         per = max(1, args.episodes // len(args.arms))
         task_set = [t for n in args.arms for t in tasks.generate_tasks(n, "hard", per,
                                                                        seed=args.seed + 100 + n,
                                                                        split="test")]
-        for name, planner in (("kit", fast), ("reference", ref)):
+        for name, planner in planners.items():
             t0 = time.perf_counter()
             ok = sum(run_episode(planner, t).success for t in task_set)
             lo, hi = wilson(ok, len(task_set))

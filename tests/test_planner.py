@@ -30,7 +30,7 @@ class Scripted:
         self.config = ModelConfig("single", horizon=T)
         self.plans = torch.as_tensor(np.array(plans, dtype=np.float64))
 
-    def sample(self, obs, sampler, steps, generator):
+    def sample(self, obs, sampler, steps, generator, engine="fast"):
         return self.plans.reshape(-1, T, 6)
 
 

@@ -194,6 +194,7 @@ def _record(spec, task, ep, wall, error, recheck=None) -> dict:
         "plan_seconds_total": float(secs.sum()),
         "sample_seconds": total("sample_seconds"), "repair_seconds": total("repair_seconds"),
         "check_seconds": total("check_seconds"), "search_seconds": total("search_seconds"),
+        "observe_seconds": total("observe_seconds"),
         "expanded": int(total("expanded")), "repairs": int(total("repairs")),
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
         "collision_free_calls": int(sum(c.collision_free for c in calls)),

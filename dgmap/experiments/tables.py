@@ -20,6 +20,10 @@ from dgmap.world.tasks import Task, load_task
 
 BUCKETS = ("easy", "medium", "hard")
 ARMS = (3, 4, 5, 6, 7, 8)
+LATENCY_PARTS = ("sample_seconds", "repair_seconds", "check_seconds", "search_seconds",
+                 "observe_seconds")
+"""A replanning call's parts (``CallRecord``); records made before observation was timed on its
+own lack ``observe_seconds`` (0 here; it was inside sampling and Repair)."""
 
 # Tables 1 and 2 of the paper (success rates; None where the paper prints "-": no successes).
 PAPER = {
@@ -110,7 +114,8 @@ def methods_table(summary: dict, fmt: str = "md") -> str:
 def timing_table(records: list[dict], fmt: str = "md") -> str:
     """Median steps of successful episodes and median planning time per replanning call."""
     cols = ["Method", "Arms", "Episodes", "Median steps (success)", "Median s / call",
-            "Sampling %", "Repair %", "Checking %", "Search %", "Episodes with a conflict",
+            "Sampling %", "Repair %", "Checking %", "Search %", "Observing %",
+            "Episodes with a conflict",
             "Failures: collision / step limit / error"]
     rows = []
     groups: dict = {}
@@ -123,9 +128,8 @@ def timing_table(records: list[dict], fmt: str = "md") -> str:
                 continue
             steps = [r["steps"] for r in rs if r["success"]]
             per_call = [r["plan_seconds_median"] for r in rs if r["plan_seconds_median"] is not None]
-            split = np.array([[r[k] for k in ("sample_seconds", "repair_seconds", "check_seconds",
-                                              "search_seconds")] for r in rs]).sum(0)
-            share = split / split.sum() * 100 if split.sum() > 0 else np.zeros(4)
+            split = np.array([[r.get(k, 0.0) for k in LATENCY_PARTS] for r in rs]).sum(0)
+            share = split / split.sum() * 100 if split.sum() > 0 else np.zeros(len(LATENCY_PARTS))
             rows.append([LABELS[planner], str(n), str(len(rs)),
                          f"{np.median(steps):.0f}" if steps else "n/a",
                          f"{np.median(per_call):.3f}" if per_call else "n/a",
@@ -237,7 +241,7 @@ def plot_latency(records: list[dict], planner: str = "dgmap", ax=None):
     import matplotlib.pyplot as plt
 
     ax = ax or plt.gca()
-    parts = ("sample_seconds", "repair_seconds", "check_seconds", "search_seconds")
+    parts = LATENCY_PARTS
     arms = sorted({int(r["arms"]) for r in records if r["planner"] == planner})
     bottom = np.zeros(len(arms))
     for k, part in enumerate(parts):
@@ -245,7 +249,7 @@ def plot_latency(records: list[dict], planner: str = "dgmap", ax=None):
         for n in arms:
             rs = [r for r in records if r["planner"] == planner and int(r["arms"]) == n]
             calls = sum(r["calls"] for r in rs)
-            vals.append(sum(r[part] for r in rs) / max(calls, 1))
+            vals.append(sum(r.get(part, 0.0) for r in rs) / max(calls, 1))
         ax.bar(arms, vals, bottom=bottom, label=part.replace("_seconds", ""), color=f"C{k}")
         bottom += np.array(vals)
     ax.set(xlabel="arms", ylabel="seconds per replanning call (mean)",

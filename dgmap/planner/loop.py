@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 import zlib
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,11 @@ class PlannerConfig:
     """Sample the arms one after another (the released code's way) instead of in one batch."""
     checker: str = "compiled"
     """'compiled' (the numba capsule kernels) or 'pybullet' (pair by pair, the released way)."""
+    engine: str = "fast"
+    """How the network is evaluated: 'fast' (:mod:`dgmap.models.engine`) or 'eager' (the
+    module as Diffusion Policy writes it, the released way); equal within float32 rounding."""
+    threads: int = 1
+    """torch threads while this planner samples (set for each call, restored after it)."""
     seed: int = 0
 
     def __post_init__(self):
@@ -52,9 +58,14 @@ class PlannerConfig:
                              f"{self.samples} and {self.denoise_steps}")
         if self.sampler not in ("ddim", "ddpm"):
             raise ValueError(f"unknown sampler {self.sampler!r}: expected 'ddim' or 'ddpm'")
+        if self.engine not in ("fast", "eager"):
+            raise ValueError(f"unknown engine {self.engine!r}: expected 'fast' or 'eager'")
+        if self.threads < 1:
+            raise ValueError(f"threads must be at least 1, got {self.threads}")
 
 
-REFERENCE = PlannerConfig(sampler="ddpm", denoise_steps=100, per_arm=True, checker="pybullet")
+REFERENCE = PlannerConfig(sampler="ddpm", denoise_steps=100, per_arm=True, checker="pybullet",
+                          engine="eager")
 """The released code's way of planning with the same networks: DDPM 100, arms sampled one
 after another, PyBullet checks pair by pair. For the latency comparison (bench/planning.py)."""
 
@@ -64,8 +75,22 @@ def sample_segments(policy, obs: np.ndarray, config: PlannerConfig,
     """Segments ``(M, T_p, 6)`` from ``policy`` for observations ``(M, W)``: ``config``'s sampler
     and denoising steps, drawn from ``generator``."""
     obs = torch.as_tensor(obs, dtype=torch.float32)
-    return policy.sample(obs, sampler=config.sampler, steps=config.denoise_steps,
-                         generator=generator).double().numpy()
+    with torch_threads(config.threads):
+        return policy.sample(obs, sampler=config.sampler, steps=config.denoise_steps,
+                             generator=generator, engine=config.engine).double().numpy()
+
+
+@contextmanager
+def torch_threads(n: int):
+    """torch with ``n`` threads inside the block, its previous count restored after it."""
+    before = torch.get_num_threads()
+    if n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n != before:
+            torch.set_num_threads(before)
 
 
 @dataclass
@@ -78,9 +103,15 @@ class CallRecord:
     collision_free: bool
     reason: str
     sample_seconds: float = 0.0
+    """The single-arm model's candidates (observations excluded)."""
     search_seconds: float = 0.0
+    """Bookkeeping: the rest of the call (candidates' states and costs, nodes, the heap)."""
     repair_seconds: float = 0.0
+    """The dual-arm model's Repair samples (observations excluded)."""
     check_seconds: float = 0.0
+    """Collision checks: the samples' self/floor checks and FindFirstCollision."""
+    observe_seconds: float = 0.0
+    """Building the models' observations (single and pairs)."""
     expanded: int = 0
     repairs: int = 0
     checks: int = 0
@@ -128,6 +159,7 @@ class DGMAP:
         self.last: LastCall | None = None
         self._held: set[int] = set()
         self._last_step = -1
+        self._times: dict[str, float] = {}
 
     def reset(self, seed: int) -> None:
         """Reseed before an episode, so that its result does not depend on what ran before."""
@@ -142,8 +174,9 @@ class DGMAP:
     def plan(self, world: World) -> tuple[np.ndarray, int, CallRecord]:
         """One replanning call from the world's current state."""
         t0 = time.perf_counter()
+        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0}
         acts = self._sample_candidates(world)
-        sample_seconds = time.perf_counter() - t0
+        sample_seconds = time.perf_counter() - t0 - self._times["observe"]
         cands = Candidates(world.q, world.base_poses, world.targets, self.single.config.horizon,
                            world.config.max_joint_step, self.config.search.margin,
                            self.config.checker)
@@ -162,14 +195,16 @@ class DGMAP:
         self._last_step = world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
-                              result, held, in_collision)
+                              result, held, in_collision, self._times)
         return chosen, steps, record
 
     def _sample_candidates(self, world: World) -> np.ndarray:
         """Every arm's B samples from the single-arm model, ``(N, B, T_p, 6)``: one batch of
         N x B rows, or arm after arm (``per_arm``)."""
         cfg, n = self.config, world.n_arms
+        t = time.perf_counter()
         obs = world.observe(self.single.config.layout)                      # (N, cond)
+        self._times["observe"] += time.perf_counter() - t
         if cfg.per_arm:
             return np.stack([self.sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
                              for i in range(n)])
@@ -188,7 +223,9 @@ class DGMAP:
             if cfg.hold_plan:
                 hold[i] = idx[-1]
             samples = idx[:cfg.samples]
+            t = time.perf_counter()
             solo = {b: cands.checker.solo(i, b) for b in samples}
+            self._times["solo"] += time.perf_counter() - t
             kept = [b for b in samples if solo[b] is None]
             if not kept and not cfg.hold_plan:  # an arm needs a plan: the least bad sample
                 kept = [min(samples, key=lambda b: (-solo[b].step, cands.unary[i][b]))]
@@ -209,7 +246,9 @@ class DGMAP:
         layout, horizon = self.dual.config.layout, self.single.config.horizon
 
         def repair(requests, node):
-            pairs = np.stack([world.observe_pair(ego, other, layout) for ego, other in requests])
+            t = time.perf_counter()
+            pairs = world.observe_pairs(requests, layout)
+            self._times["observe_repair"] += time.perf_counter() - t
             if cfg.per_arm:
                 return [self.sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
                         for p in pairs]
@@ -242,14 +281,19 @@ class DGMAP:
 
 
 def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
-                 result: SearchResult, held: tuple[int, ...], in_collision: bool) -> CallRecord:
-    """The statistics of one call: ``seconds`` in all, ``steps`` to execute, the search's."""
+                 result: SearchResult, held: tuple[int, ...], in_collision: bool,
+                 times: dict[str, float]) -> CallRecord:
+    """The statistics of one call: ``seconds`` in all, ``steps`` to execute, the search's;
+    ``times``: the call's seconds observing (initial and Repair's) and self/floor checking."""
     s = result.stats
+    observe_total = times["observe"] + times["observe_repair"]
+    repair = s["repair_seconds"] - times["observe_repair"]
+    check = s["check_seconds"] + times["solo"]
     return CallRecord(
         step=step, seconds=seconds, safe_steps=steps, collision_free=result.collision_free,
         reason=result.reason, sample_seconds=sample_seconds,
-        search_seconds=s["seconds"] - s["repair_seconds"] - s["check_seconds"],
-        repair_seconds=s["repair_seconds"], check_seconds=s["check_seconds"],
+        search_seconds=max(0.0, seconds - sample_seconds - observe_total - repair - check),
+        repair_seconds=repair, check_seconds=check, observe_seconds=observe_total,
         expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
         cache_hits=s["cache_hits"], held=",".join(map(str, held)), in_collision=in_collision)
 
