@@ -84,14 +84,14 @@ def time_batches(path: str, config, reps: int = 50) -> float:
     return (time.perf_counter() - t0) / reps
 
 
-def main() -> None:
+def main(argv=None) -> dict[str, float]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--model", default="single", choices=("single", "dual"))
     ap.add_argument("--steps", type=int, default=20, help="timed steps per way")
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--data", help="a dataset file: also time drawing real batches")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     config = profiles.train(args.profile, args.model)
     print(f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} with "
@@ -108,6 +108,7 @@ def main() -> None:
           f"bf16 autocast / kit: {rate['kit + bf16 autocast'] / rate['kit']:.2f}x")
     if args.data:
         print(f"drawing one batch of real windows: {time_batches(args.data, config) * 1e3:.1f} ms")
+    return rate
 
 
 if __name__ == "__main__":

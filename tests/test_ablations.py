@@ -11,25 +11,25 @@ def record(arms, success, steps=100, per_call=0.5):
 
 
 def test_rows_count_successes_and_take_medians_per_setting_and_arm_count():
-    results = {"B=5": [record(4, True, 100, 0.2), record(4, True, 300, None), record(4, False, 400, 0.6),
+    results = {"B=10": [record(4, True, 100, 0.2), record(4, True, 300, None), record(4, False, 400, 0.6),
                        record(6, False, 400, 1.0)],
-               "DDIM-5": [record(4, True, 50, 0.1)]}
+               "DDIM-10": [record(4, True, 50, 0.1)]}
     rows = ablations.summarise(results, arms=(4, 6))
-    assert [(r["setting"], r["arms"]) for r in rows] == [("B=5", 4), ("B=5", 6), ("DDIM-5", 4), ("DDIM-5", 6)]
+    assert [(r["setting"], r["arms"]) for r in rows] == [("B=10", 4), ("B=10", 6), ("DDIM-10", 4), ("DDIM-10", 6)]
     b5 = rows[0]
     assert (b5["success"], b5["episodes"]) == (2, 3)
     assert b5["median_steps"] == 200.0  # of the successful episodes only
     assert b5["median_s_per_call"] == pytest.approx(0.4)  # episodes without a call left out
     assert 0 < b5["wilson"][0] < 2 / 3 < b5["wilson"][1] < 1
     assert rows[1]["median_steps"] is None and rows[1]["success"] == 0
-    assert rows[3] == {"setting": "DDIM-5", "arms": 6, "success": 0, "episodes": 0, "wilson": [0.0, 1.0],
+    assert rows[3] == {"setting": "DDIM-10", "arms": 6, "success": 0, "episodes": 0, "wilson": [0.0, 1.0],
                        "median_s_per_call": None, "median_steps": None}
 
 
 def test_unknown_settings_are_named():
     with pytest.raises(DgmapError, match="'B=7'"):
-        ablations.check(["B=5", "B=7"])
-    assert ablations.check(("B=5",)) == ["B=5"]
+        ablations.check(["B=10", "B=7"])
+    assert ablations.check(("B=10",)) == ["B=10"]
 
 
 def test_the_table_shows_missing_medians_as_na():
@@ -45,9 +45,9 @@ def test_the_plot_has_a_bar_per_setting_and_arm_count():
     import matplotlib
 
     matplotlib.use("Agg")
-    rows = ablations.summarise({"B=5": [record(4, True)], "B=20": [record(6, True)],
+    rows = ablations.summarise({"B=10": [record(4, True)], "B=20": [record(6, True)],
                                 "DDPM-100": [record(4, False)]}, arms=(4, 6))
     fig = ablations.plot(rows)
     success, latency = fig.axes
     assert len(success.patches) == len(latency.patches) == 3 * 2
-    assert [t.get_text() for t in success.get_xticklabels()] == ["B=5", "B=20", "DDPM-100"]
+    assert [t.get_text() for t in success.get_xticklabels()] == ["B=10", "B=20", "DDPM-100"]

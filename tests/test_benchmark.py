@@ -64,6 +64,33 @@ def test_an_interrupted_benchmark_resumes_without_repeating_an_episode(task_dir,
         assert (out / "trajectories" / f"{r['task_id']}.npz").exists()
 
 
+def test_a_run_made_under_other_planner_defaults_is_not_resumed(task_dir, ckpts, tmp_path,
+                                                                monkeypatch):
+    from dgmap import planner
+
+    out = tmp_path / "run"
+    _run(task_dir, out, ckpts, limit=1)
+    run = json.loads((out / "run.json").read_text())
+    assert run["settings"]["planner_config"]["samples"] == FAST["samples"]
+    assert run["settings"]["planner_config"]["engine"] == "fast"
+    _run(task_dir, out, ckpts, limit=2)  # the same settings: resumes
+    assert len(benchmark.read_results(out)) == 2
+    monkeypatch.setattr(planner.PlannerConfig, "__init__", _with_default(planner.PlannerConfig,
+                                                                         engine="eager"))
+    with pytest.raises(benchmark.BenchmarkError, match="settings"):
+        _run(task_dir, out, ckpts)
+
+
+def _with_default(cls, **defaults):
+    """``cls.__init__`` with some defaults changed (as a new kit version would)."""
+    init = cls.__init__
+
+    def changed(self, *a, **kw):
+        init(self, *a, **{**defaults, **kw})
+
+    return changed
+
+
 def test_recorded_trajectories_recheck_collision_free_in_pybullet_where_the_record_says_so(
         task_dir, ckpts, tmp_path):
     out = tmp_path / "run"

@@ -30,15 +30,16 @@ class Setting:
 
 
 SETTINGS = {
-    "default (B=10, DDIM-10)": Setting("dgmap"),
-    "B=5": Setting("dgmap", {"samples": 5}),
+    "default (B=5, DDIM-5)": Setting("dgmap"),
+    "B=10": Setting("dgmap", {"samples": 10}),
     "B=20": Setting("dgmap", {"samples": 20}),
-    "DDIM-5": Setting("dgmap", {"denoise_steps": 5}),
+    "DDIM-10": Setting("dgmap", {"denoise_steps": 10}),
     "DDIM-20": Setting("dgmap", {"denoise_steps": 20}),
     "DDPM-100": Setting("dgmap", {"sampler": "ddpm", "denoise_steps": 100}),
     "Rebranch only": Setting("dgmap-rebranch"),
     "Repair only": Setting("dgmap-repair"),
     "position control": Setting("dgmap", world={"dynamics": "position_control"}),
+    "B=10, DDIM-10 (the default before)": Setting("dgmap", {"samples": 10, "denoise_steps": 10}),
 }
 
 

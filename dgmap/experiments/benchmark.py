@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, is_dataclass
 from functools import partial
 from pathlib import Path
 from typing import Callable
@@ -75,7 +75,7 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     s_opts = {k: v for k, v in options.items() if k in search_names}
     p_opts = {k: v for k, v in options.items() if k in plan_names}
     if kind == "no-search":
-        return planner.NoSearch(single, planner.PlannerConfig(**{"samples": 1, **p_opts}))
+        return planner.NoSearch(single, planner.PlannerConfig(**{**planner.NO_SEARCH, **p_opts}))
     if kind == "rebranch":
         s_opts["repair"] = False
     if kind == "repair":
@@ -270,8 +270,13 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
             "options": dict(options or {}), "world": world, "recheck": recheck,
             "out": str(out.resolve())}
-    make_planner(planner, checkpoints, profile, options)  # bad names and checkpoints fail here, once
+    made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here
     settings = {k: v for k, v in spec.items() if k != "out"}
+    # The planner's whole configuration, defaults included: a run resumes only with the same
+    # effective settings, not merely the same options (a changed default is a new run).
+    config = getattr(made, "config", None)
+    if is_dataclass(config):
+        settings["planner_config"] = json.loads(json.dumps(asdict(config)))
     claim_folder(out, "run.json", settings, "benchmark run", BenchmarkError,
                  notes={"tasks": str(tasks_dir)})
     results = out / "results.jsonl"

@@ -2,8 +2,8 @@
 (``conflicts``), the ``search`` (Algorithm 1 with Rebranch and Repair) and the receding-horizon
 ``loop`` (the planners and ``run_episode``), whose names are re-exported here."""
 
-from dgmap.planner.loop import (REFERENCE, CallRecord, DGMAP, Episode, LastCall, NoSearch,
-                                PlannerConfig, run_episode)
+from dgmap.planner.loop import (NO_SEARCH, REFERENCE, CallRecord, DGMAP, Episode, LastCall,
+                                NoSearch, PlannerConfig, run_episode)
 
-__all__ = ["REFERENCE", "CallRecord", "DGMAP", "Episode", "LastCall", "NoSearch", "PlannerConfig",
+__all__ = ["NO_SEARCH", "REFERENCE", "CallRecord", "DGMAP", "Episode", "LastCall", "NoSearch", "PlannerConfig",
            "run_episode"]

@@ -35,10 +35,12 @@ from dgmap.world.tasks import Task
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    samples: int = 10
-    """B: candidates per arm from the single-arm model, and per Repair from the dual-arm one."""
+    samples: int = 5
+    """B: candidates per arm from the single-arm model, and per Repair from the dual-arm one
+    (5, and DDIM-5: the cpu benchmark lost no success against 10 and DDIM-10 at a third of the
+    time per call, README "Planning latency")."""
     sampler: str = "ddim"
-    denoise_steps: int = 10
+    denoise_steps: int = 5
     hold_plan: bool = True
     search: SearchConfig = field(default_factory=SearchConfig)
     per_arm: bool = False
@@ -64,8 +66,8 @@ class PlannerConfig:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
 
 
-REFERENCE = PlannerConfig(sampler="ddpm", denoise_steps=100, per_arm=True, checker="pybullet",
-                          engine="eager")
+REFERENCE = PlannerConfig(samples=10, sampler="ddpm", denoise_steps=100, per_arm=True,
+                          checker="pybullet", engine="eager")
 """The released code's way of planning with the same networks: DDPM 100, arms sampled one
 after another, PyBullet checks pair by pair. For the latency comparison (bench/planning.py)."""
 
@@ -320,11 +322,16 @@ def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
     return safe, tuple(sorted(held)), False
 
 
+NO_SEARCH = dict(samples=1, denoise_steps=10)
+"""The decentralised policy's sampling: one sample per arm, DDIM-10 (DG-MAP's DDIM-5 default was
+chosen for DG-MAP, which picks the best of B; a lone sample is executed as it comes)."""
+
+
 class NoSearch:
     """The decentralised diffusion policy: every arm executes its first single-model sample for
     the whole horizon, with no search and no knowledge of the other arms' plans."""
 
-    def __init__(self, single, config: PlannerConfig = PlannerConfig(samples=1)):
+    def __init__(self, single, config: PlannerConfig = PlannerConfig(**NO_SEARCH)):
         if single.config.model != "single":
             raise ValueError("no-search needs a single-arm model")
         self.single, self.config = single, config

@@ -1,0 +1,29 @@
+"""The speed scripts' code paths run (their figures are machine-dependent and not asserted):
+bench/training.py and bench/gpu.py on the CPU at the smoke profile."""
+
+import importlib.util
+from pathlib import Path
+
+import torch
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+def load(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_bench_training_times_every_way(capsys):
+    rate = load("training").main(["--profile", "smoke", "--steps", "1", "--threads", "1"])
+    assert set(rate) == {"before", "kit", "kit + bf16 autocast"}
+    assert all(r > 0 for r in rate.values())
+    assert "kit / before" in capsys.readouterr().out
+
+
+def test_bench_gpu_runs_on_the_cpu():
+    r = load("gpu").measure("smoke", "single", torch.device("cpu"), steps=1, batch=8,
+                            samplers=(("ddim", 2),))
+    assert r["train_steps_per_s"] > 0 and r["call_80_rows_ddim2_s"] > 0
