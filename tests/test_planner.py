@@ -163,3 +163,38 @@ def test_an_arm_whose_every_sample_is_pruned_holds_or_keeps_the_sample_that_hits
         assert np.all(actions[0] == 0) and steps == T and record.collision_free
     else:
         assert np.all(actions[0] == FLOOR) and steps == 7  # up to its contact with the floor
+
+
+@pytest.mark.parametrize("execute", ["plan", "t_star"])
+def test_t_star_as_algorithm_1_cuts_even_a_collision_free_plan_at_the_first_conflict_met(execute):
+    # the root (GO, GO) meets at step 3; one arm holding is collision-free
+    planner, actions, steps, record, roll = _plan([[GO], [GO]], (0.0, 1.3), (1,), execute=execute)
+    assert record.collision_free and planner.last.result.stats["t_star"] == 3
+    assert steps == (3 if execute == "t_star" else T)
+    assert roll.collision is None
+
+
+@pytest.mark.parametrize("breaker", [True, False])
+def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_its_target(
+        breaker, monkeypatch):
+    from dgmap.planner import loop
+
+    planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1, deadlock_breaker=breaker))
+    world = _world((0.0, 1.3), (1,))
+    lean = np.broadcast_to(LEAN, (2, 6))
+    world.targets[:] = kinematics.ee_pose(lean, world.base_poses)  # both arms short of it
+    actions, steps, _ = planner.plan(world)
+    held = [i for i in range(2) if np.all(actions[i] == 0)]
+    assert len(held) == 1 and steps == T
+    world.rollout(np.swapaxes(actions, 0, 1))
+    seen = []
+
+    def spy(cands, repair, config, initial, excluded):
+        seen.append({i: set(e) for i, e in excluded.items()})
+        return search_fn(cands, repair, config, initial, excluded)
+
+    search_fn = loop.dg_search
+    monkeypatch.setattr(loop, "dg_search", spy)
+    planner.plan(world)
+    hold_index = 1  # the one sample, then the hold plan
+    assert (hold_index in seen[0][held[0]]) == breaker

@@ -40,6 +40,12 @@ SETTINGS = {
     "Repair only": Setting("dgmap-repair"),
     "position control": Setting("dgmap", world={"dynamics": "position_control"}),
     "B=10, DDIM-10 (the default before)": Setting("dgmap", {"samples": 10, "denoise_steps": 10}),
+    "hold plans off": Setting("dgmap", {"hold_plan": False}),
+    "deadlock breaker off": Setting("dgmap", {"deadlock_breaker": False}),
+    "t* as Algorithm 1": Setting("dgmap", {"execute": "t_star"}),
+    "the paper as written": Setting("dgmap", {"hold_plan": False, "deadlock_breaker": False,
+                                              "samples": 10, "sampler": "ddpm",
+                                              "denoise_steps": 100, "execute": "t_star"}),
 }
 
 

@@ -42,6 +42,13 @@ class PlannerConfig:
     sampler: str = "ddim"
     denoise_steps: int = 5
     hold_plan: bool = True
+    deadlock_breaker: bool = True
+    """An arm short of its target that held in the previous call may not hold again unless
+    nothing collision-free exists without it (docs/planner.md, "The deadlock breaker")."""
+    execute: str = "plan"
+    """'plan': a collision-free plan is executed whole, a colliding one up to its first contact;
+    't_star': Algorithm 1 as written, t* = the earliest conflict step met anywhere in the search,
+    even when the plan returned is collision-free (at least one step)."""
     search: SearchConfig = field(default_factory=SearchConfig)
     per_arm: bool = False
     """Sample the arms one after another (the released code's way) instead of in one batch."""
@@ -64,6 +71,8 @@ class PlannerConfig:
             raise ValueError(f"unknown engine {self.engine!r}: expected 'fast' or 'eager'")
         if self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
+        if self.execute not in ("plan", "t_star"):
+            raise ValueError(f"unknown execute {self.execute!r}: expected 'plan' or 't_star'")
 
 
 REFERENCE = PlannerConfig(samples=10, sampler="ddpm", denoise_steps=100, per_arm=True,
@@ -192,6 +201,8 @@ class DGMAP:
         finally:
             cands.close()
         steps = result.safe_steps or 1
+        if self.config.execute == "t_star" and result.safe_steps:
+            steps = max(1, min(steps, result.stats["t_star"]))
         self.last = LastCall(cands, root.plans, root_hit, result)
         self._held = {i for i, b in enumerate(plan) if root.hold.get(i) == b}
         self._last_step = world.steps + steps
@@ -268,7 +279,7 @@ class DGMAP:
         if world.steps == 0 or world.steps != self._last_step:
             self._held = set()  # a new episode, or the world moved without this planner
         blocked = {}
-        if self._held:
+        if self._held and self.config.deadlock_breaker:
             at_target = world.at_target()
             blocked = {i: {root.hold[i]} for i in self._held if i in root.hold and not at_target[i]}
         repair, search = self._repair_fn(world), self.config.search
