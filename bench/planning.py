@@ -5,6 +5,7 @@ states, in one run, with each call's split into its parts.
 
     python bench/planning.py                 # 3..8 arms, 3 states each, plus 6 episodes each way
     python bench/planning.py --episodes 0    # latency only
+    python bench/planning.py --plot docs/figures/latency.png --json latency.json
 
 Planning states are recorded by running DG-MAP on hard test-namespace tasks and keeping the
 world (its 2-frame history) at one of its first replanning calls. Every planner sees each state
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import platform
 import sys
@@ -80,6 +82,32 @@ def split(parts: dict[str, float]) -> str:
     return "/".join(f"{parts[p] * 1e3:.0f}" for p in PARTS)
 
 
+def plot(rows: list[dict], path: str) -> None:
+    """Seconds per call vs arms (log scale): every planner's median, and the kit's split."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arms = [r["arms"] for r in rows]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for k, name in enumerate(rows[0]["planners"]):
+        ax.plot(arms, [r["planners"][name]["seconds"] for r in rows], "o-", color=f"C{k}", label=name)
+    ax.set(yscale="log", xlabel="arms", ylabel="seconds per replanning call (median)",
+           title="DG-MAP's replanning call")
+    ax.legend(fontsize=8)
+    bottom = np.zeros(len(rows))
+    for k, part in enumerate(PARTS):
+        vals = np.array([r["planners"]["kit"]["parts"][part] * 1e3 for r in rows])
+        bx.bar(arms, vals, bottom=bottom, color=f"C{k}", label=part)
+        bottom += vals
+    bx.set(xlabel="arms", ylabel="milliseconds (medians of each part)", title="the kit's call, split")
+    bx.legend(fontsize=8)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoints", default="checkpoints")
@@ -91,6 +119,8 @@ def main() -> None:
     ap.add_argument("--threads", default=THREADS, help="torch threads for every planner (--threads=N)")
     ap.add_argument("--no-earlier", action="store_true", help="skip the earlier default's column")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--plot", help="write the latency figure here (PNG)")
+    ap.add_argument("--json", help="write the measured rows here")
     args = ap.parse_args()
     threads = int(args.threads)
     torch.set_num_threads(threads)
@@ -112,14 +142,20 @@ def main() -> None:
     print(f"split in ms: {'/'.join(PARTS)}")
     head = f"{'arms':>4} " + " ".join(f"{name + ' s/call':>15} {'split':>17}" for name in planners)
     print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else ""))
+    rows = []
     for n in args.arms:
         states = record_states(planners["kit"], n, args.states, args.seed + n)
         got = {name: measure(p, states) for name, p in planners.items()}
+        rows.append({"arms": n, "states": len(states), "planners": {
+            name: {"seconds": s, "parts": parts} for name, (s, parts) in got.items()}})
         row = f"{n:>4} " + " ".join(f"{s:>15.3f} {split(parts):>17}" for s, parts in got.values())
         row += f" {got['reference'][0] / got['kit'][0]:>6.1f}x"
         if "earlier" in planners:
             row += f" {got['earlier'][0] / got['kit'][0]:>9.1f}x"
         print(row, flush=True)
+    if args.plot:
+        plot(rows, args.plot)
+    success = {}
     if args.episodes:
         per = max(1, args.episodes // len(args.arms))
         task_set = [t for n in args.arms for t in tasks.generate_tasks(n, "hard", per,
@@ -128,9 +164,15 @@ def main() -> None:
         for name, planner in planners.items():
             t0 = time.perf_counter()
             ok = sum(run_episode(planner, t).success for t in task_set)
+            success[name] = [ok, len(task_set)]
             lo, hi = wilson(ok, len(task_set))
             print(f"success {name:>9}: {ok}/{len(task_set)} (Wilson 95% {lo:.2f}-{hi:.2f}) "
                   f"in {time.perf_counter() - t0:.0f} s", flush=True)
+
+    if args.json:
+        Path(args.json).write_text(json.dumps({
+            "machine": platform.machine(), "cores": os.cpu_count(), "threads": threads,
+            "torch": torch.__version__, "rows": rows, "success": success}, indent=1))
 
 
 if __name__ == "__main__":
