@@ -29,7 +29,7 @@ import sys
 import time
 from pathlib import Path
 
-THREADS = next((a.split("=")[1] for a in sys.argv if a.startswith("--threads=")), "1")
+THREADS = next((a.split("=")[1] for a in sys.argv if a.startswith("--threads=")), "2")
 os.environ.setdefault("OMP_NUM_THREADS", THREADS)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 

@@ -19,6 +19,7 @@ plan go ahead for one step: holding would never leave that contact.
 
 from __future__ import annotations
 
+import os
 import time
 import zlib
 from contextlib import contextmanager
@@ -57,8 +58,11 @@ class PlannerConfig:
     engine: str = "fast"
     """How the network is evaluated: 'fast' (:mod:`dgmap.models.engine`) or 'eager' (the
     module as Diffusion Policy writes it, the released way); equal within float32 rounding."""
-    threads: int = 1
-    """torch threads while this planner samples (set for each call, restored after it)."""
+    threads: int | None = None
+    """torch threads while this planner samples, set for each call and restored after it. None:
+    ``OMP_NUM_THREADS`` when set (the benchmark's workers run with 1), else every core this
+    process may use. Two threads on an idle 2-core machine sample 1.6x faster than one; beside
+    another busy process they are slower than one (docs/models.md, "The sampling engine")."""
     seed: int = 0
 
     def __post_init__(self):
@@ -69,7 +73,7 @@ class PlannerConfig:
             raise ValueError(f"unknown sampler {self.sampler!r}: expected 'ddim' or 'ddpm'")
         if self.engine not in ("fast", "eager"):
             raise ValueError(f"unknown engine {self.engine!r}: expected 'fast' or 'eager'")
-        if self.threads < 1:
+        if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
         if self.execute not in ("plan", "t_star"):
             raise ValueError(f"unknown execute {self.execute!r}: expected 'plan' or 't_star'")
@@ -86,9 +90,17 @@ def sample_segments(policy, obs: np.ndarray, config: PlannerConfig,
     """Segments ``(M, T_p, 6)`` from ``policy`` for observations ``(M, W)``: ``config``'s sampler
     and denoising steps, drawn from ``generator``."""
     obs = torch.as_tensor(obs, dtype=torch.float32)
-    with torch_threads(config.threads):
+    with torch_threads(config.threads or default_threads()):
         return policy.sample(obs, sampler=config.sampler, steps=config.denoise_steps,
                              generator=generator, engine=config.engine).double().numpy()
+
+
+def default_threads() -> int:
+    """``OMP_NUM_THREADS`` when set, else the number of cores this process may run on."""
+    try:
+        return max(1, int(os.environ.get("OMP_NUM_THREADS", "")))
+    except ValueError:
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 @contextmanager
