@@ -24,7 +24,6 @@ import torch  # noqa: E402
 
 from dgmap.experiments import profiles  # noqa: E402
 from dgmap.models.diffusion import DiffusionPolicy  # noqa: E402
-from dgmap.models.engine import use_fast_mish  # noqa: E402
 
 
 def sync(device: torch.device) -> None:
@@ -32,7 +31,7 @@ def sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-SAMPLERS = (("ddim", 10), ("ddim", 5), ("ddpm", 100))
+SAMPLERS = (("ddim", 10), ("ddim", 4), ("ddpm", 100))
 
 
 def measure(profile: str, model: str, device: torch.device, steps: int, batch: int | None,
@@ -40,7 +39,6 @@ def measure(profile: str, model: str, device: torch.device, steps: int, batch: i
     config = profiles.train(profile, model)
     batch = batch or config.batch_size
     policy = DiffusionPolicy(config.model, 0.02).to(device)
-    use_fast_mish(policy.net)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, fused=True)
     obs = torch.rand(batch, config.model.cond_dim, device=device)
     act = (torch.rand(batch, config.model.horizon, 6, device=device) - 0.5) * 0.04
@@ -87,8 +85,8 @@ def main() -> None:
         r = measure(args.profile, model, device, args.steps, args.batch)
         results.append(r)
         print(f"{model}: {r['params_M']:.1f} M parameters, {r['train_steps_per_s']:.2f} steps/s at batch "
-              f"{r['batch']}; 80-row call: DDIM-10 {r['call_80_rows_ddim10_s']:.3f} s, DDIM-5 "
-              f"{r['call_80_rows_ddim5_s']:.3f} s, DDPM-100 {r['call_80_rows_ddpm100_s']:.3f} s",
+              f"{r['batch']}; 80-row call: DDIM-10 {r['call_80_rows_ddim10_s']:.3f} s, DDIM-4 "
+              f"{r['call_80_rows_ddim4_s']:.3f} s, DDPM-100 {r['call_80_rows_ddpm100_s']:.3f} s",
               flush=True)
     if args.out:
         Path(args.out).write_text(json.dumps({"device": name, "results": results}, indent=1))

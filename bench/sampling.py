@@ -1,7 +1,7 @@
 """Time to denoise the candidates of one 8-arm replanning call, side by side in one run: the
 eager network (as Diffusion Policy writes it) against the kit's sampling engine
 (dgmap.models.engine), at the earlier default (8 x 10 rows, DDIM-10), with the full DDPM chain,
-and at the kit's default (8 x 5 rows, DDIM-5); and torch's Mish against the engine's.
+and at the planner's default (8 x 5 rows, DDIM-4); and torch's Mish against the engine's.
 
 For the `cpu` and the `paper` network (untrained weights: the arithmetic is the same).
 Run: ``python bench/sampling.py`` (``--threads``, ``--reps``, ``--models``, ``--profiles``).
@@ -24,6 +24,7 @@ import torch.nn.functional as F  # noqa: E402
 from dgmap.experiments import profiles  # noqa: E402
 from dgmap.models import engine  # noqa: E402
 from dgmap.models.diffusion import DiffusionPolicy  # noqa: E402
+from dgmap.planner import PlannerConfig  # noqa: E402
 
 
 def time_sampling(policy: DiffusionPolicy, batch: int, sampler: str, steps: int, reps: int,
@@ -69,8 +70,11 @@ def main(argv=None) -> int:
     torch_mish, fast_mish = time_mish()
     print(f"Mish on 80 x 64 x 16: torch {torch_mish * 1e6:.0f} us, engine {fast_mish * 1e6:.0f} us "
           f"({torch_mish / fast_mish:.1f}x)")
+    kit = PlannerConfig()
+    default = f"B={kit.samples} DDIM-{kit.denoise_steps} fast"
     cols = [("DDPM-100 eager", 10, "ddpm", 100, "eager"), ("DDIM-10 eager", 10, "ddim", 10, "eager"),
-            ("DDIM-10 fast", 10, "ddim", 10, "fast"), ("B=5 DDIM-5 fast", 5, "ddim", 5, "fast")]
+            ("DDIM-10 fast", 10, "ddim", 10, "fast"),
+            (default, kit.samples, kit.sampler, kit.denoise_steps, kit.engine)]
     if args.no_ddpm:
         cols = cols[1:]
     print(f"{'profile':8s} {'model':7s} {'params':>8s} " + " ".join(f"{c[0]:>16s}" for c in cols)
@@ -84,9 +88,9 @@ def main(argv=None) -> int:
                  for c in cols}
             print(f"{name:8s} {model:7s} {n:7.1f}M " + " ".join(f"{t[c[0]]:>15.3f}s" for c in cols)
                   + f" {t['DDIM-10 eager'] / t['DDIM-10 fast']:>6.2f}x"
-                  + f" {t['DDIM-10 eager'] / t['B=5 DDIM-5 fast']:>7.1f}x", flush=True)
-    print("engine: DDIM-10 eager / DDIM-10 fast; default: DDIM-10 eager at B = 10 / the kit's "
-          "default (B = 5, DDIM-5, fast)")
+                  + f" {t['DDIM-10 eager'] / t[default]:>7.1f}x", flush=True)
+    print(f"engine: DDIM-10 eager / DDIM-10 fast; default: DDIM-10 eager at B = 10 / the kit's "
+          f"default ({default})")
     return 0
 
 

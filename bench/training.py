@@ -1,13 +1,14 @@
 """Training throughput: optimiser steps per second of one diffusion model, as `dgmap train` runs
-them now (Mish by one exponential with its gradient, fused AdamW) and as it ran them before
-(torch's Mish, AdamW's default), side by side in one run, with each step's split.
+them now (fused AdamW) and as it ran them before (AdamW's default), side by side in one run,
+with each step's split; and two ways measured and not taken: the sampling engine's Mish (with
+its own gradient) and bf16 autocast.
 
     python bench/training.py                       # the cpu profile's single-arm model, batch 256
     python bench/training.py --data data/cpu/single_arm.h5   # also time drawing real batches
 
 The arithmetic does not depend on the data, so batches are random tensors of the model's shapes;
 ``--data`` adds the time to draw and convert a batch of real windows (what `dgmap train` does
-before every step). Also printed: bf16 autocast (measured, not used: see docs/models.md).
+before every step).
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ from dgmap.models.diffusion import DiffusionPolicy  # noqa: E402
 from dgmap.models.engine import use_fast_mish  # noqa: E402
 
 WAYS = {"before": dict(fast_mish=False, fused=False, bf16=False),
-        "kit": dict(fast_mish=True, fused=True, bf16=False),
-        "kit + bf16 autocast": dict(fast_mish=True, fused=True, bf16=True)}
+        "kit": dict(fast_mish=False, fused=True, bf16=False),
+        "kit + engine Mish": dict(fast_mish=True, fused=True, bf16=False),
+        "kit + bf16 autocast": dict(fast_mish=False, fused=True, bf16=True)}
 
 
 def time_steps(config, way: dict, steps: int, seed: int = 0) -> dict[str, float]:
@@ -104,8 +106,9 @@ def main(argv=None) -> dict[str, float]:
         rate[name] = 1.0 / sum(parts.values())
         print(f"{name:>20} {rate[name]:>8.2f} " + " ".join(
             f"{parts[p] * 1e3:>{w}.0f}" for p, w in zip(parts, (8, 9, 10, 6))), flush=True)
-    print(f"kit / before: {rate['kit'] / rate['before']:.2f}x; "
-          f"bf16 autocast / kit: {rate['kit + bf16 autocast'] / rate['kit']:.2f}x")
+    print(f"kit / before: {rate['kit'] / rate['before']:.2f}x; engine Mish / kit: "
+          f"{rate['kit + engine Mish'] / rate['kit']:.2f}x; bf16 autocast / kit: "
+          f"{rate['kit + bf16 autocast'] / rate['kit']:.2f}x")
     if args.data:
         print(f"drawing one batch of real windows: {time_batches(args.data, config) * 1e3:.1f} ms")
     return rate

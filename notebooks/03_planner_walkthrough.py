@@ -38,7 +38,7 @@ checkpoints_dir = ""       # empty: the shipped checkpoints/ folder (where 02 wr
 checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02 writes <profile>)
 seed = 0
 samples = 10               # B (the kit's default is 5; see below)
-denoise_steps = 10         # DDIM steps (default 5)
+denoise_steps = 10         # DDIM steps (default 4)
 threads = 0                # torch threads while sampling (0: the planner's default; 1 beside a running benchmark)
 task_index = 8             # which 4-arm hard test task (index in the seed's sequence)
 conflict_call = 0          # which of the episode's calls whose root collides (0: the first)
@@ -59,9 +59,9 @@ from dgmap.world.env import World
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
-# B = 10 and DDIM-10 here, not the kit's defaults (5 and 5): this task is one of the few hard
-# ones that the defaults do not finish (they run into the 400-step limit, conflicting at every
-# call from step 80 on), while 10 and 10 solve it, after 12 calls whose root collides.
+# B = 10 and DDIM-10 here, not the kit's defaults (5 and 4): this task is one of the few hard
+# ones that B = 5 does not finish (with DDIM-5 it runs into the 400-step limit, conflicting at
+# every call from step 80 on), while 10 and 10 solve it, after 12 calls whose root collides.
 options = {"samples": samples, "denoise_steps": denoise_steps, **({"threads": threads} if threads else {})}
 planner = benchmark.make_planner("dgmap", ckpt, checkpoints_profile, options)
 print(planner.config)

@@ -17,12 +17,15 @@
 # # 05 · Ablations
 #
 # On hard tasks at the profile's arm counts (cpu: 20 hard tasks each at 6 and 8 arms), one
-# setting changed at a time from the default DG-MAP (B = 5, DDIM-5, Rebranch and Repair,
+# setting changed at a time from the default DG-MAP (B = 5, DDIM-4, Rebranch and Repair,
 # kinematic world):
 #
 # * B, the candidates per arm and per Repair: 5, 10, 20; and B = 10 with DDIM-10 together (the
 #   kit's default before the speed work);
 # * the sampler: DDIM with 5, 10 or 20 steps, DDPM with 100;
+# * what the kit adds to the paper's loop: hold plans off, the deadlock breaker off, t* as
+#   Algorithm 1 returns it, and all of the paper as written (no hold, no breaker, B = 10,
+#   DDPM-100, that t*);
 # * the search: Rebranch only, Repair only;
 # * the dynamics: position control (12 PyBullet sub-steps per action, collisions checked at each).
 

@@ -18,7 +18,7 @@ def load(name: str):
 
 def test_bench_training_times_every_way(capsys):
     rate = load("training").main(["--profile", "smoke", "--steps", "1", "--threads", "1"])
-    assert set(rate) == {"before", "kit", "kit + bf16 autocast"}
+    assert set(rate) == {"before", "kit", "kit + engine Mish", "kit + bf16 autocast"}
     assert all(r > 0 for r in rate.values())
     assert "kit / before" in capsys.readouterr().out
 

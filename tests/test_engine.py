@@ -28,6 +28,16 @@ def test_mish_by_one_exponential_equals_torchs_mish():
     assert torch.isfinite(got).all()
 
 
+def test_the_engines_mish_has_torchs_gradient():
+    from dgmap.models.engine import Mish
+
+    x = torch.linspace(-30, 30, 6001, dtype=torch.float64, requires_grad=True)
+    F.mish(x).sum().backward()
+    xf = x.detach().float().requires_grad_()
+    Mish()(xf).sum().backward()
+    assert torch.allclose(xf.grad.double(), x.grad, atol=1e-5)
+
+
 def _policies():
     torch.manual_seed(0)
     yield DiffusionPolicy(ModelConfig("single", down_dims=(16, 32, 64)), max_joint_step=0.02).eval()

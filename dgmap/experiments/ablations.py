@@ -30,7 +30,7 @@ class Setting:
 
 
 SETTINGS = {
-    "default (B=5, DDIM-5)": Setting("dgmap"),
+    "default (B=5, DDIM-4)": Setting("dgmap"),
     "B=10": Setting("dgmap", {"samples": 10}),
     "B=20": Setting("dgmap", {"samples": 20}),
     "DDIM-10": Setting("dgmap", {"denoise_steps": 10}),
@@ -43,6 +43,7 @@ SETTINGS = {
     "hold plans off": Setting("dgmap", {"hold_plan": False}),
     "deadlock breaker off": Setting("dgmap", {"deadlock_breaker": False}),
     "t* as Algorithm 1": Setting("dgmap", {"execute": "t_star"}),
+    "DDIM-5": Setting("dgmap", {"denoise_steps": 5}),
     "the paper as written": Setting("dgmap", {"hold_plan": False, "deadlock_breaker": False,
                                               "samples": 10, "sampler": "ddpm",
                                               "denoise_steps": 100, "execute": "t_star"}),

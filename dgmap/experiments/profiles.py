@@ -164,7 +164,7 @@ SMOKE = Profile(
     benchmark=BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
                                birrt_arms=(3,), max_steps=120),
     ablations=AblationProfile(arms=(4,), tasks=1,
-                              settings=("default (B=5, DDIM-5)", "B=10", "DDIM-10",
+                              settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
     ships=False,
     models="cpu",

@@ -60,37 +60,60 @@ class Denoiser:
                 w_step, w_obs = linear.weight[:, :width], linear.weight[:, width:]
                 self._obs_terms.append(torch.addmm(linear.bias, obs, w_obs.T))   # (R, 2C)
                 self._step_terms.append(steps @ w_step.T)                        # (S, 2C)
+            # every kernel as a 2-D one over a height of 1, in channels-last memory: made once per
+            # call rather than reordered by every convolution of every step
+            self._kernels = {
+                m: m.weight.detach().unsqueeze(2).contiguous(memory_format=torch.channels_last)
+                for m in net.modules() if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))}
         self._film: dict[FiLMResidualBlock, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @torch.no_grad()
     def __call__(self, x: torch.Tensor, s: int) -> torch.Tensor:
         for block, obs, step in zip(self.blocks, self._obs_terms, self._step_terms):
-            scale, bias = (obs + step[s]).unsqueeze(-1).chunk(2, dim=1)
+            scale, bias = (obs + step[s])[..., None, None].chunk(2, dim=1)
             self._film[block] = (scale, bias)
         net = self.net
-        h = x.transpose(1, 2)
+        # (R, C, 1, T) in channels-last memory: the convolutions run as 2-D ones over a height
+        # of 1, whose kernels are faster at these sizes than the 1-D ones (bench/sampling.py)
+        h = x.transpose(1, 2).unsqueeze(2).contiguous(memory_format=torch.channels_last)
         skips = []
         for first, second, down in net.down:
             h = self._block(second, self._block(first, h))
             skips.append(h)
-            h = down(h)
+            h = self._layer(down, h)
         for block in net.mid:
             h = self._block(block, h)
         for first, second, up in net.up:
             h = torch.cat([h, skips.pop()], dim=1)
-            h = up(self._block(second, self._block(first, h)))
+            h = self._layer(up, self._block(second, self._block(first, h)))
         head, out = net.final
-        return out(_conv_block(head, h)).transpose(1, 2)
+        return self._layer(out, self._conv_block(head, h)).squeeze(2).transpose(1, 2).contiguous()
 
     def _block(self, block: FiLMResidualBlock, x: torch.Tensor) -> torch.Tensor:
         scale, bias = self._film[block]
-        h = torch.addcmul(bias, _conv_block(block.first, x), scale)
-        return _conv_block(block.second, h).add_(block.skip(x))
+        h = torch.addcmul(bias, self._conv_block(block.first, x), scale)
+        return self._conv_block(block.second, h).add_(self._layer(block.skip, x))
+
+    def _conv_block(self, block: ConvBlock, x: torch.Tensor) -> torch.Tensor:
+        conv, norm, _ = block
+        return mish(F.group_norm(self._layer(conv, x), norm.num_groups, norm.weight, norm.bias,
+                                 norm.eps))
+
+    def _layer(self, layer: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+        """A UNet layer (Conv1d, ConvTranspose1d or Identity) on ``x`` ``(R, C, 1, T)``: the 2-D
+        layer over a height of 1 with the same kernel."""
+        if isinstance(layer, torch.nn.Identity):
+            return x
+        return _conv2d(layer, self._kernels[layer], x)
 
 
-def _conv_block(block: ConvBlock, x: torch.Tensor) -> torch.Tensor:
-    conv, norm, _ = block
-    return mish(F.group_norm(conv(x), norm.num_groups, norm.weight, norm.bias, norm.eps))
+def _conv2d(layer: torch.nn.Module, kernel: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``layer`` (Conv1d or ConvTranspose1d) with ``kernel`` (its weight, 2-D) on ``x``."""
+    stride, padding = (1, layer.stride[0]), (0, layer.padding[0])
+    if isinstance(layer, torch.nn.ConvTranspose1d):
+        return F.conv_transpose2d(x, kernel, layer.bias, stride, padding,
+                                  (0, layer.output_padding[0]), layer.groups, (1, layer.dilation[0]))
+    return F.conv2d(x, kernel, layer.bias, stride, padding, (1, layer.dilation[0]), layer.groups)
 
 
 class _MishFunction(torch.autograd.Function):
@@ -113,7 +136,9 @@ class _MishFunction(torch.autograd.Function):
 
 
 class Mish(torch.nn.Module):
-    """``nn.Mish`` by :func:`mish`, gradient included (no parameters: a drop-in replacement)."""
+    """``nn.Mish`` by :func:`mish`, gradient included (no parameters: a drop-in replacement).
+    Measured for training and not taken there: at batch 256 its backward is slower than torch's
+    fused one and the step gains nothing (``python bench/training.py``)."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return _MishFunction.apply(x)

@@ -31,7 +31,6 @@ import torch
 from dgmap.data import dataset as ds
 from dgmap.world import observation
 from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
-from dgmap.models.engine import use_fast_mish
 from dgmap.errors import DgmapError
 from dgmap.models.windows import Windows, split_streams
 
@@ -110,10 +109,11 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
                          steps=steps_for_epochs(epochs, len(windows), config.batch_size))
     dev = device()
     policy = DiffusionPolicy(config.model, max_joint_step).to(dev)
-    use_fast_mish(policy.net)  # the same Mish, by one exponential with its gradient (engine.py)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
     policy.fit_normaliser(torch.from_numpy(window_observations(windows, sample_idx)).to(dev))
     ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
+    # fused: one kernel for the whole update (26 -> 7 ms per step at the cpu profile, 2 cores;
+    # python bench/training.py)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay,
                             fused=True)
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)

@@ -38,10 +38,10 @@ from dgmap.world.tasks import Task
 class PlannerConfig:
     samples: int = 5
     """B: candidates per arm from the single-arm model, and per Repair from the dual-arm one
-    (5, and DDIM-5: the cpu benchmark lost no success against 10 and DDIM-10 at a third of the
-    time per call, README "Planning latency")."""
+    (5 with DDIM-4: on the cpu benchmark's 612 tasks no arm count lost success against 10 with
+    DDIM-10, at a fifth of the sampling per call; README, "Planning latency")."""
     sampler: str = "ddim"
-    denoise_steps: int = 5
+    denoise_steps: int = 4
     hold_plan: bool = True
     deadlock_breaker: bool = True
     """An arm short of its target that held in the previous call may not hold again unless
@@ -346,7 +346,7 @@ def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
 
 
 NO_SEARCH = dict(samples=1, denoise_steps=10)
-"""The decentralised policy's sampling: one sample per arm, DDIM-10 (DG-MAP's DDIM-5 default was
+"""The decentralised policy's sampling: one sample per arm, DDIM-10 (DG-MAP's DDIM-4 default was
 chosen for DG-MAP, which picks the best of B; a lone sample is executed as it comes)."""
 
 
