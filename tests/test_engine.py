@@ -46,14 +46,19 @@ def _policies():
     yield load_checkpoint("checkpoints/dual_cpu.safetensors", "dual").eval()
 
 
+@pytest.mark.parametrize("two_d", [True, False], ids=["2-D layout", "1-D layout"])
 @pytest.mark.parametrize("k", range(4), ids=["single-small", "dual-small", "single-cpu", "dual-cpu"])
-def test_the_denoiser_predicts_the_eager_networks_noise(k):
+def test_the_denoiser_predicts_the_eager_networks_noise(k, two_d, monkeypatch):
+    from dgmap.models import engine
+
+    monkeypatch.setattr(engine, "TWO_D_MAX_CHANNELS", 10_000 if two_d else 0)
     policy = list(_policies())[k]
     g = torch.Generator().manual_seed(k)
     obs = torch.randn(12, policy.config.cond_dim, generator=g)
     cond = policy.normalise_obs(obs)
     timesteps = torch.tensor([99, 71, 30, 1, 0])
     denoiser = Denoiser(policy.net, cond, timesteps)
+    assert denoiser.two_d == two_d
     x = torch.randn(12, policy.config.horizon, 6, generator=g)
     with torch.no_grad():
         for s, t in enumerate(timesteps):

@@ -12,13 +12,18 @@ Three things the eager module repeats at every denoising step, done here once pe
   (measured about 4x faster on a 2-core AVX-512 machine, ``python bench/sampling.py``).
 - **The step encoder** runs once per timestep, not per row.
 
-Everything else (convolutions, GroupNorm, the skips) is the module's own. Outputs equal the
-eager module within float32 rounding (``tests/test_engine.py``: at most 1e-4 absolute on the
+And for the narrow networks of the cpu profile on the CPU (at most :data:`TWO_D_MAX_CHANNELS`
+channels), the convolutions run as 2-D ones over a height of 1 in channels-last memory, with
+their kernels reordered once per call: oneDNN's 2-D kernels are faster there (7-23% per layer);
+for the paper's 1024-channel network they are much slower, and it keeps the 1-D layers.
+
+Everything else (GroupNorm, the skips, the layers' weights) is the module's own. Outputs equal
+the eager module within float32 rounding (``tests/test_engine.py``: at most 1e-4 absolute on the
 predicted noise, whose entries are of order 1).
 
-Measured alternatives, on the shipped cpu network at 80 rows (docs/models.md, "Inference
-engine"): ``torch.jit.trace`` + ``freeze`` 6% faster than eager, ``torch.compile`` (inductor,
-64 s to compile per shape) 25% slower, ONNX Runtime 1.30 3x slower, bf16 autocast no faster.
+Measured alternatives, on the shipped cpu network (docs/models.md, "The sampling engine"):
+``torch.jit.trace`` + ``freeze`` 6% faster than eager, ``torch.compile`` (inductor, 64 s to
+compile per shape) 25% slower, ONNX Runtime 1.30 3x slower, bf16 autocast no faster.
 """
 
 from __future__ import annotations
@@ -30,6 +35,10 @@ from dgmap.models.unet import ConditionalUnet1D, ConvBlock, FiLMResidualBlock
 
 _MISH_LINEAR = 20.0
 """Above this, Mish(x) = x to float32 precision (softplus's own threshold)."""
+TWO_D_MAX_CHANNELS = 256
+"""The 2-D channels-last layout is used on the CPU for networks no wider than this (the cpu
+profile's): there oneDNN's 2-D kernels beat the 1-D ones, while for the paper's network (1024
+channels) they took 1.6x as long as eager torch (``python bench/sampling.py``)."""
 
 
 def mish(x: torch.Tensor) -> torch.Tensor:
@@ -60,22 +69,23 @@ class Denoiser:
                 w_step, w_obs = linear.weight[:, :width], linear.weight[:, width:]
                 self._obs_terms.append(torch.addmm(linear.bias, obs, w_obs.T))   # (R, 2C)
                 self._step_terms.append(steps @ w_step.T)                        # (S, 2C)
+            convs = [m for m in net.modules() if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))]
+            self.two_d = cond.device.type == "cpu" and max(m.out_channels for m in convs) <= TWO_D_MAX_CHANNELS
             # every kernel as a 2-D one over a height of 1, in channels-last memory: made once per
             # call rather than reordered by every convolution of every step
-            self._kernels = {
-                m: m.weight.detach().unsqueeze(2).contiguous(memory_format=torch.channels_last)
-                for m in net.modules() if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))}
+            self._kernels = {m: m.weight.detach().unsqueeze(2).contiguous(memory_format=torch.channels_last)
+                             for m in convs} if self.two_d else {}
         self._film: dict[FiLMResidualBlock, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @torch.no_grad()
     def __call__(self, x: torch.Tensor, s: int) -> torch.Tensor:
         for block, obs, step in zip(self.blocks, self._obs_terms, self._step_terms):
-            scale, bias = (obs + step[s])[..., None, None].chunk(2, dim=1)
-            self._film[block] = (scale, bias)
+            film = (obs + step[s])[..., None, None] if self.two_d else (obs + step[s])[..., None]
+            self._film[block] = film.chunk(2, dim=1)
         net = self.net
-        # (R, C, 1, T) in channels-last memory: the convolutions run as 2-D ones over a height
-        # of 1, whose kernels are faster at these sizes than the 1-D ones (bench/sampling.py)
-        h = x.transpose(1, 2).unsqueeze(2).contiguous(memory_format=torch.channels_last)
+        h = x.transpose(1, 2)
+        if self.two_d:  # (R, C, 1, T) in channels-last memory
+            h = h.unsqueeze(2).contiguous(memory_format=torch.channels_last)
         skips = []
         for first, second, down in net.down:
             h = self._block(second, self._block(first, h))
@@ -87,7 +97,8 @@ class Denoiser:
             h = torch.cat([h, skips.pop()], dim=1)
             h = self._layer(up, self._block(second, self._block(first, h)))
         head, out = net.final
-        return self._layer(out, self._conv_block(head, h)).squeeze(2).transpose(1, 2).contiguous()
+        h = self._layer(out, self._conv_block(head, h))
+        return (h.squeeze(2) if self.two_d else h).transpose(1, 2).contiguous()
 
     def _block(self, block: FiLMResidualBlock, x: torch.Tensor) -> torch.Tensor:
         scale, bias = self._film[block]
@@ -100,10 +111,10 @@ class Denoiser:
                                  norm.eps))
 
     def _layer(self, layer: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
-        """A UNet layer (Conv1d, ConvTranspose1d or Identity) on ``x`` ``(R, C, 1, T)``: the 2-D
-        layer over a height of 1 with the same kernel."""
-        if isinstance(layer, torch.nn.Identity):
-            return x
+        """A UNet layer (Conv1d, ConvTranspose1d or Identity) on ``x``: the module itself, or (in
+        the 2-D layout, ``x`` ``(R, C, 1, T)``) the 2-D layer over a height of 1 with its kernel."""
+        if isinstance(layer, torch.nn.Identity) or not self.two_d:
+            return layer(x)
         return _conv2d(layer, self._kernels[layer], x)
 
 
