@@ -135,10 +135,10 @@ def main() -> None:
     k = planners["kit"].config
     print(f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} with "
           f"{threads} thread(s) for every planner")
+    earlier = "earlier: B = 10, DDIM-10, eager network; " if "earlier" in planners else ""
     print(f"kit: B = {k.samples}, {k.sampler.upper()}-{k.denoise_steps}, {k.engine} network, all "
-          f"arms in one batch, compiled checks; earlier: B = 10, DDIM-10, eager network; "
-          f"reference: B = {REFERENCE.samples}, DDPM-{REFERENCE.denoise_steps}, eager network, "
-          f"arm by arm, PyBullet pair by pair")
+          f"arms in one batch, compiled checks; {earlier}reference: B = {REFERENCE.samples}, "
+          f"DDPM-{REFERENCE.denoise_steps}, eager network, arm by arm, PyBullet pair by pair")
     print(f"split in ms: {'/'.join(PARTS)}")
     head = f"{'arms':>4} " + " ".join(f"{name + ' s/call':>15} {'split':>17}" for name in planners)
     print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else ""))
