@@ -77,14 +77,38 @@ tables: venv
 	$(call notebook,06_tables)
 
 # The whole paper on this machine, 01-06 in order; ends with the tables and the time per stage.
-reproduce: venv
-	mkdir -p $(RUNS) && rm -f $(RUNS)/stages.tsv
+# Each stage leaves a stamp, $(RUNS)/.done/NN_name, when its notebook has finished: an
+# interrupted `make reproduce` starts again at the first stage without one (and the benchmark
+# and the ablations resume inside their stage). Delete a stamp to redo that stage and the ones
+# after it; delete $(RUNS)/.done (or use a new RUNS) to start from scratch.
+DONE = $(RUNS)/.done
+
+$(DONE)/01_collect_data: | venv
+	mkdir -p $(DONE) && rm -f $(RUNS)/stages.tsv
 	$(call notebook,01_collect_data)
+	touch $@
+
+$(DONE)/02_train_models: $(DONE)/01_collect_data
 	$(call notebook,02_train_models)
+	touch $@
+
+$(DONE)/03_planner_walkthrough: $(DONE)/02_train_models
 	$(call notebook,03_planner_walkthrough,$(WALKTHROUGH))
+	touch $@
+
+$(DONE)/04_benchmark: $(DONE)/03_planner_walkthrough
 	$(call notebook,04_benchmark)
+	touch $@
+
+$(DONE)/05_ablations: $(DONE)/04_benchmark
 	$(call notebook,05_ablations)
+	touch $@
+
+$(DONE)/06_tables: $(DONE)/05_ablations
 	$(call notebook,06_tables)
+	touch $@
+
+reproduce: venv $(DONE)/06_tables
 	@cat $(RUNS)/06_tables/tables.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 

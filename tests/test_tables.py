@@ -42,3 +42,11 @@ def test_failures_come_first_and_episodes_without_a_trajectory_are_left_out(two_
     assert [(name, r["task_id"]) for name, r, _, _ in picked] == [("dgmap", ids[1]), ("dgmap", ids[0])]
     assert picked[0][2].id == ids[1] and picked[0][3].shape == (5, 3, 6) and picked[0][3].max() == 1
     assert len(tables.failures_first({"dgmap": run / "results.jsonl"}, [main, birrt], per_run=1)) == 0
+
+
+def test_the_stage_table_counts_a_restarted_stage_once_with_its_last_run(tmp_path):
+    path = tmp_path / "stages.tsv"
+    path.write_text("01_collect_data\t60\n02_train_models\t600\n04_benchmark\t300\n04_benchmark\t120\n")
+    md = tables.stage_table(path)
+    assert "| 04_benchmark | 2.0 |" in md and "| 04_benchmark | 5.0 |" not in md
+    assert "| total | 13.0 |" in md

@@ -181,14 +181,19 @@ def markdown_tables(records: list[dict]) -> str:
 
 
 def stage_table(path: str | Path) -> str:
-    """The time per stage of ``make reproduce`` from its ``stages.tsv`` (stage, seconds)."""
-    rows, total = [], 0.0
+    """The time per stage of ``make reproduce`` from its ``stages.tsv`` (stage, seconds). A
+    stage that ran more than once (an interrupted run, restarted) counts with its last run, and
+    keeps its place."""
+    latest: dict[str, float] = {}
     for line in Path(path).read_text().splitlines():
         if not line.strip():
             continue
         stage, seconds = line.split("\t")[:2]
-        total += float(seconds)
-        rows.append([stage, f"{float(seconds) / 60:.1f}"])
+        latest[stage] = float(seconds)
+    rows, total = [], 0.0
+    for stage, seconds in latest.items():
+        total += seconds
+        rows.append([stage, f"{seconds / 60:.1f}"])
     rows.append(["total", f"{total / 60:.1f}"])
     return _render(["Stage", "Minutes"], rows, "md", "Time per stage")
 
