@@ -27,3 +27,18 @@ def test_bench_gpu_runs_on_the_cpu():
     r = load("gpu").measure("smoke", "single", torch.device("cpu"), steps=1, batch=8,
                             samplers=(("ddim", 2),))
     assert r["train_steps_per_s"] > 0 and r["call_80_rows_ddim2_s"] > 0
+
+
+def test_bench_engines_every_way_predicts_the_same_noise_shape():
+    from dgmap.models.train import load_checkpoint
+
+    mod = load("engines")
+    policy = load_checkpoint(mod.ROOT / "checkpoints" / "single_cpu.safetensors", "single").eval()
+    cond = policy.normalise_obs(torch.rand(2, policy.config.cond_dim))
+    x, k = torch.randn(2, policy.config.horizon, 6), torch.tensor(49)
+    with torch.no_grad():
+        eager = policy.net(x, k, cond)
+        for name, fn in mod.ways(policy.net, cond, x, k, compile_=False).items():
+            out = torch.as_tensor(fn()[0] if name == "ONNX Runtime" else fn()).float()
+            assert out.shape == eager.shape, name
+            assert (out - eager).abs().max() < (0.2 if name == "bf16 autocast" else 1e-3), name

@@ -9,21 +9,21 @@ Three things the eager module repeats at every denoising step, done here once pe
   once per timestep for all rows. The eager module recomputes both, for every row, at every step.
 - **Mish.** ``x * tanh(softplus(x))`` equals ``x * n (n + 2) / (n (n + 2) + 2)`` with
   ``n = exp(x)``: one exponential and a division, in place, against torch's Mish kernel
-  (measured about 4x faster on a 2-core AVX-512 machine, ``python bench/sampling.py``).
+  (2.9x faster on a 2-core AVX-512 machine, ``python bench/sampling.py``).
 - **The step encoder** runs once per timestep, not per row.
 
 And for the narrow networks of the cpu profile on the CPU (at most :data:`TWO_D_MAX_CHANNELS`
 channels), the convolutions run as 2-D ones over a height of 1 in channels-last memory, with
-their kernels reordered once per call: oneDNN's 2-D kernels are faster there (7-23% per layer);
-for the paper's 1024-channel network they are much slower, and it keeps the 1-D layers.
+their kernels reordered once per call: oneDNN's 2-D kernels are faster there (``python
+bench/engines.py``); for the paper's 1024-channel network they are much slower, and it keeps the
+1-D layers.
 
 Everything else (GroupNorm, the skips, the layers' weights) is the module's own. Outputs equal
 the eager module within float32 rounding (``tests/test_engine.py``: at most 1e-4 absolute on the
 predicted noise, whose entries are of order 1).
 
-Measured alternatives, on the shipped cpu network (docs/models.md, "The sampling engine"):
-``torch.jit.trace`` + ``freeze`` 6% faster than eager, ``torch.compile`` (inductor, 64 s to
-compile per shape) 25% slower, ONNX Runtime 1.30 3x slower, bf16 autocast no faster.
+The alternatives measured against it (jit trace + freeze, bf16 autocast, torch.compile, ONNX
+Runtime) are in ``python bench/engines.py`` and docs/models.md, "The sampling engine".
 """
 
 from __future__ import annotations

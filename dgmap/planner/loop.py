@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from dgmap.models.diffusion import ENGINES, SAMPLERS
 from dgmap.world import collision
 from dgmap.world.env import World, WorldConfig
 from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResult, dg_search
@@ -61,18 +62,18 @@ class PlannerConfig:
     threads: int | None = None
     """torch threads while this planner samples, set for each call and restored after it. None:
     ``OMP_NUM_THREADS`` when set (the benchmark's workers run with 1), else every core this
-    process may use. Two threads on an idle 2-core machine sample 1.6x faster than one; beside
-    another busy process they are slower than one (docs/models.md, "The sampling engine")."""
+    process may use. Two threads on an idle 2-core machine sample 1.4x faster than one; beside
+    another busy process they are slower than one (``python bench/engines.py --busy 1``)."""
     seed: int = 0
 
     def __post_init__(self):
         if self.samples < 1 or self.denoise_steps < 1:
             raise ValueError(f"samples and denoise_steps must be at least 1, got "
                              f"{self.samples} and {self.denoise_steps}")
-        if self.sampler not in ("ddim", "ddpm"):
-            raise ValueError(f"unknown sampler {self.sampler!r}: expected 'ddim' or 'ddpm'")
-        if self.engine not in ("fast", "eager"):
-            raise ValueError(f"unknown engine {self.engine!r}: expected 'fast' or 'eager'")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}: expected one of {SAMPLERS}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"unknown engine {self.engine!r}: expected one of {ENGINES}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
         if self.execute not in ("plan", "t_star"):
