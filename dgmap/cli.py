@@ -139,6 +139,25 @@ def _cmd_benchmark(args) -> int:
     return 0
 
 
+def _cmd_conflicts(args) -> int:
+    from dgmap.experiments import benchmark, evaluation
+    from dgmap.models import train
+
+    paths = benchmark.checkpoint_paths(args.checkpoints, args.profile)
+    missing = [str(paths[m]) for m in ("single", "dual") if not paths[m].exists()]
+    if missing:
+        raise DgmapError(f"no checkpoint at {', '.join(missing)} (train them: make train)")
+    models = {m: train.load_checkpoint(paths[m], model=m) for m in ("single", "dual")}
+    picks = evaluation.conflict_states(args.states, seed=args.seed, progress=not args.quiet)
+    rates = evaluation.collision_rates(models["single"], models["dual"], picks,
+                                       samples=args.samples, denoise_steps=args.denoise_steps,
+                                       seed=args.seed)
+    print(f"{len(picks)} held-out conflict states, {rates['samples']} ego segments per model: "
+          f"collision rate with the other arm: single-arm model {rates['single']:.3f}, "
+          f"dual-arm model {rates['dual']:.3f} (ratio {rates['dual'] / max(rates['single'], 1e-9):.2f})")
+    return 0
+
+
 def _cmd_tables(args) -> int:
     from dgmap.experiments import tables
 
@@ -225,6 +244,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the PyBullet re-check of every executed trajectory")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_benchmark)
+
+    p = sub.add_parser("conflicts", help="how often each model's ego segments hit the other arm "
+                                         "on held-out dual-arm conflict states")
+    p.add_argument("--checkpoints", default="checkpoints")
+    p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
+                   help="which models: <model>_<profile>.safetensors")
+    p.add_argument("--states", type=_positive_int, default=100)
+    p.add_argument("--samples", type=_positive_int, default=10, help="B: segments per state")
+    p.add_argument("--denoise-steps", type=_positive_int, default=10, help="DDIM steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_conflicts)
 
     p = sub.add_parser("tables", help="the paper's Tables 1-2 and figures from benchmark results")
     p.add_argument("results", nargs="+", help="results.jsonl files or run folders")

@@ -168,7 +168,7 @@ for name, r in (("best of %d" % samples, reach), ("one sample", reach1)):
 # demonstration meanwhile), from the single-arm model and from the dual-arm model.
 
 # %%
-picks = evaluation.conflict_states(dataset.load_dataset(data_paths["dual"]), conflict_states, seed=seed)
+picks = evaluation.conflict_states(conflict_states, seed=seed, progress=True)
 rates = evaluation.collision_rates(policies["single"], policies["dual"], picks, samples=samples,
                                 denoise_steps=denoise_steps, seed=seed)
 print(f"collision rate with the other arm: single-arm model {rates['single']:.3f}, "

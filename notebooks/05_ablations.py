@@ -57,13 +57,21 @@ workers = workers or prof.benchmark.workers
 task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "ablation", ap.arms, ap.tasks, seed,
                                    buckets=("hard",))
 chosen = ablations.check(settings or ap.settings or ablations.SETTINGS)
+# The costly settings (cpu: the DDPM-100 ones) run on the first tasks of the same set.
+costly = {}
+if ap.costly_tasks:
+    first = benchmark.make_task_set(Path(data_dir) / "tasks" / f"ablation-first{ap.costly_tasks}",
+                                    ap.arms, ap.costly_tasks, seed, buckets=("hard",))
+    costly = {name: first for name in chosen if name in ap.costly}
 print(len(list(task_dir.glob("*.json"))), "hard tasks;", chosen)
+if costly:
+    print(f"on the first {ap.costly_tasks} per arm count only:", list(costly))
 for name, s in ablations.SETTINGS.items():
     print(f"{name:<26} {s.planner:<15} options {s.options} world {s.world}")
 
 # %%
 runs = ablations.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
-                     prof.benchmark.max_steps)
+                     prof.benchmark.max_steps, task_dirs=costly)
 rows = ablations.summarise({name: benchmark.read_results(path) for name, path in runs.items()},
                            ap.arms)
 (out / "ablations.json").write_text(json.dumps(rows, indent=1))

@@ -51,3 +51,17 @@ def test_the_plot_has_a_bar_per_setting_and_arm_count():
     success, latency = fig.axes
     assert len(success.patches) == len(latency.patches) == 3 * 2
     assert [t.get_text() for t in success.get_xticklabels()] == ["B=10", "B=20", "DDPM-100"]
+
+
+def test_the_costly_settings_run_on_a_prefix_of_the_same_tasks(tmp_path):
+    """profiles.CPU runs its DDPM-100 rows on the first 10 tasks per arm count: a smaller task
+    set with the same seed is a prefix of the full one, file for file."""
+    from dgmap.experiments import benchmark, profiles
+
+    full = benchmark.make_task_set(tmp_path / "full", (3,), 3, seed=4, buckets=("hard",))
+    first = benchmark.make_task_set(tmp_path / "first", (3,), 2, seed=4, buckets=("hard",))
+    small = {p.name: p.read_bytes() for p in first.glob("*.json")}
+    assert len(small) == 2
+    assert all((full / name).read_bytes() == data for name, data in small.items())
+    cpu = profiles.CPU.ablations
+    assert set(cpu.costly) <= set(ablations.SETTINGS) and cpu.costly_tasks < cpu.tasks

@@ -69,6 +69,45 @@ def test_dual_data_prefers_conflicting_tasks_and_overlapping_workspaces(collecte
     assert data.n_streams == 2 * data.attrs["episodes"]
 
 
+def test_aconflict_lead_in_follows_the_own_plans_to_a_few_steps_before_their_collision():
+    cfg = CollectConfig(kind="dual", conflict_gap=(2, 5))
+    rng = np.random.default_rng(0)
+    q = np.cumsum(rng.uniform(-0.02, 0.02, (2, 40, 6)), axis=1)
+    for _ in range(20):
+        lead = collect.conflict_lead(q, 30, cfg, rng)
+        assert lead.shape[1:] == (2, 6) and 25 <= len(lead) <= 28
+        assert np.allclose(q[:, 0] + lead.sum(0), q[:, len(lead)])
+    assert len(collect.conflict_lead(q, 1, cfg, rng)) == 0  # a collision at once: no lead-in
+
+
+def test_held_out_conflict_episodes_replay_collision_free_from_the_task_start():
+    cfg = CollectConfig(kind="dual", seed=collect.HELDOUT_SEED + 7, dual_free_keep=0.0,
+                        dual_variants=(0.0, 1.0), **SMALL)
+    demos = collect.conflict_demonstrations(3, cfg=cfg)
+    assert len(demos) == 3
+    for task, states, n_lead in demos:
+        assert np.array_equal(states[0], task.start_config) and 0 <= n_lead < len(states) - 1
+        assert np.abs(np.diff(states, axis=0)).max() <= 0.02 + 1e-6
+        with sim.PyBulletChecker(task.base_poses) as checker:
+            assert checker.first_collision_step(states) is None
+    with pytest.raises(CollectError, match="held-out"):
+        collect.conflict_demonstrations(1, cfg=CollectConfig(kind="dual", seed=0))
+
+
+def test_dual_data_mixes_plain_and_conflict_episodes(tmp_path):
+    cfg = CollectConfig(kind="dual", seed=5, **SMALL)
+    data = dataset.load_dataset(collect.collect(cfg, 8, tmp_path / "dual", progress=False))
+    variants = data.meta["variant"].tolist()
+    conflict = dataset.VARIANTS.index("conflict")
+    assert set(variants) <= {0, conflict} and conflict in variants
+    lead = ~data.data["expert"]
+    assert lead.any()  # conflict lead-ins are context, not labels
+    with pytest.raises(CollectError, match="dual_variants"):
+        CollectConfig(kind="dual", dual_variants=(0.5, 0.6))
+    with pytest.raises(CollectError, match="conflict_gap"):
+        CollectConfig(kind="dual", conflict_gap=(0, 4))
+
+
 def test_worker_counts_give_byte_identical_datasets(tmp_path):
     cfg = CollectConfig(kind="single", seed=3, **SMALL)
     a = collect.collect(cfg, 10, tmp_path / "w1", workers=1, progress=False)

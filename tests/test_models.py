@@ -272,3 +272,17 @@ def test_training_records_the_new_convention_and_re_signs_legacy_data(tiny_singl
     idx = np.arange(len(Windows(data, policy.config)))
     np.testing.assert_array_equal(tr.window_observations(Windows(old, policy.config), idx),
                                   Windows(data, policy.config).obs(idx))
+
+
+def test_dgmap_conflicts_prints_both_models_rates_on_held_out_states(tmp_path, capsys):
+    """The README's command for the conflict-resolution figure, on the shipped models."""
+    from dgmap import cli
+
+    args = ["conflicts", "--checkpoints", str(profiles.shipped_checkpoints()), "--profile", "cpu",
+            "--states", "2", "--samples", "2", "--denoise-steps", "2", "--quiet"]
+    assert cli.main(args) == 0
+    out = capsys.readouterr().out
+    assert "2 held-out conflict states, 4 ego segments per model" in out
+    assert "single-arm model" in out and "dual-arm model" in out
+    assert cli.main(["conflicts", "--checkpoints", str(tmp_path), "--quiet"]) == 2
+    assert "no checkpoint at" in capsys.readouterr().err

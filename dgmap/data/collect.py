@@ -16,6 +16,12 @@ Kinds:
   straight expert lines keeps its velocity and overshoots (docs/data.md, recovery episodes).
 * ``dual``: two arms whose workspaces overlap (difficulty >= 0.35, no upper cap), preferring
   tasks where the arms' independent single-arm plans collide: Repair is called in such states.
+  Besides plain episodes (the joint expert from the task's start), ``conflict`` episodes: both
+  arms first follow their own single-arm expert plans (what the single-arm model proposes) until
+  a few steps before those plans would collide, recorded with ``expert = False``, then the joint
+  expert plans from there. Plain demonstrations are mostly straight lines that the single-arm
+  model already makes; the conflict ones start where Repair is called, with both arms heading
+  into each other, and show the way out (docs/data.md, conflict episodes).
 * ``multi``: 3 or 4 arms, any bucket, for the extended-data baseline.
 """
 
@@ -65,6 +71,11 @@ class CollectConfig:
     dual_min_difficulty: float = 0.35
     dual_free_keep: float = 0.25
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
+    dual_variants: tuple[float, float] = (0.3, 0.7)
+    """Dual-arm mix of plain and conflict episodes (a task whose plans do not collide is plain)."""
+    conflict_gap: tuple[int, int] = (2, 12)
+    """Range of steps before the independent plans' first collision at which a conflict
+    episode's lead-in ends and the joint expert takes over."""
     multi_arms: tuple[int, ...] = (3, 4)
     planner: BiRRTConfig = field(default_factory=BiRRTConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -74,8 +85,12 @@ class CollectConfig:
             raise CollectError(f"unknown kind {self.kind!r}: expected one of {', '.join(KINDS)}")
         if self.shard_size < 1 or self.max_attempts < 1:
             raise CollectError("shard_size and max_attempts must be at least 1")
-        if abs(sum(self.variants) - 1.0) > 1e-9 or min(self.variants) < 0:
-            raise CollectError(f"variants must be a probability mix, got {self.variants}")
+        for name in ("variants", "dual_variants"):
+            mix = getattr(self, name)
+            if abs(sum(mix) - 1.0) > 1e-9 or min(mix) < 0:
+                raise CollectError(f"{name} must be a probability mix, got {mix}")
+        if not 1 <= self.conflict_gap[0] <= self.conflict_gap[1]:
+            raise CollectError(f"conflict_gap must be a range of at least 1 step, got {self.conflict_gap}")
         if self.planner.resolution != self.world.max_joint_step:
             raise CollectError("the planner's edge resolution must equal the world's "
                                "max_joint_step, so that every replayed state was checked")
@@ -93,7 +108,7 @@ class CollectConfig:
         s = dict(s)
         s["planner"] = BiRRTConfig(**s["planner"])
         s["world"] = WorldConfig(**s["world"])
-        for key in ("variants", "lead_in", "multi_arms"):
+        for key in ("variants", "dual_variants", "conflict_gap", "lead_in", "multi_arms"):
             s[key] = tuple(s[key])
         return cls(**s)
 
@@ -129,7 +144,7 @@ def _along(path_actions: np.ndarray, start: np.ndarray, frac: float) -> np.ndarr
 
 def _single_start(task, cfg, rng, stats):
     """(start state, lead-in actions) of a single-arm episode of a random variant."""
-    variant = int(rng.choice(len(dataset.VARIANTS), p=cfg.variants))
+    variant = int(rng.choice(len(cfg.variants), p=cfg.variants))
     goal, start = task.goal_config, task.start_config
     space = JointSpace(task.base_poses, cfg.planner)
     lead = np.zeros((0, 1, 6))
@@ -156,8 +171,10 @@ def _single_start(task, cfg, rng, stats):
     return variant, start, lead
 
 
-def _independent_plans_collide(task, cfg, rng, stats) -> bool:
-    """Would the arms' own single-arm plans, executed together, collide?"""
+def _independent_plans(task, cfg, rng, stats) -> tuple[np.ndarray, int | None]:
+    """The arms' own single-arm expert plans executed together: the states ``(N, T + 1, 6)``
+    (an arm that has arrived waits at its goal) and the index of their first colliding state,
+    or None where they do not collide."""
     actions = []
     for i in range(task.n_arms):
         solo = tasks.Task(task.id, task.base_poses[i:i + 1], task.start_config[i:i + 1],
@@ -167,21 +184,32 @@ def _independent_plans_collide(task, cfg, rng, stats) -> bool:
     q = np.stack([np.concatenate([task.start_config[i][None],
                                   task.start_config[i] + np.cumsum(np.pad(a, ((0, horizon - len(a)), (0, 0))), 0)])
                   for i, a in enumerate(actions)])
-    segs = collision.arm_segments(q, task.base_poses[:, None])
-    return collision.first_collision(segs) is not None
+    hit = collision.first_collision(collision.arm_segments(q, task.base_poses[:, None]))
+    return q, (None if hit is None else hit.step)
 
 
-def _attempt(cfg: CollectConfig, slot: int, rng, stats) -> dict:
+def conflict_lead(q: np.ndarray, hit: int, cfg: CollectConfig, rng) -> np.ndarray:
+    """The lead-in of a conflict episode: the independent plans' actions up to a random gap
+    of ``conflict_gap`` steps before their first colliding state ``hit``, ``(L, N, 6)``."""
+    gap = int(rng.integers(cfg.conflict_gap[0], cfg.conflict_gap[1] + 1))
+    steps = max(hit - gap, 0)
+    return np.diff(q[:, :steps + 1], axis=1).transpose(1, 0, 2)
+
+
+def _attempt(cfg: CollectConfig, slot: int, rng, stats):
+    """(task, variant, world rollout, lead-in steps) of one attempt, or _Reject."""
     task_id = f"{cfg.kind}-s{cfg.seed}-{slot:07d}"
     if cfg.kind == "single":
         task = tasks.generate_task(1, "easy", rng, task_id)
         variant, start, lead = _single_start(task, cfg, rng, stats)
     elif cfg.kind == "dual":
         task = tasks.generate_task(2, (cfg.dual_min_difficulty, 1.0), rng, task_id)
-        conflict = _independent_plans_collide(task, cfg, rng, stats)
-        if not conflict and rng.uniform() >= cfg.dual_free_keep:
+        q, hit = _independent_plans(task, cfg, rng, stats)
+        if hit is None and rng.uniform() >= cfg.dual_free_keep:
             raise _Reject("no_conflict")
         variant, start, lead = 0, task.start_config, np.zeros((0, 2, 6))
+        if hit is not None and rng.uniform() < cfg.dual_variants[1]:
+            variant, lead = dataset.VARIANTS.index("conflict"), conflict_lead(q, hit, cfg, rng)
     else:
         n = int(rng.choice(cfg.multi_arms))
         bucket = str(rng.choice(list(tasks.BUCKETS)))
@@ -196,7 +224,7 @@ def _attempt(cfg: CollectConfig, slot: int, rng, stats) -> dict:
         roll = world.rollout(actions)
     if roll.collision is not None or not roll.success or len(roll.executed) <= len(lead):
         raise _Reject("replay")
-    return _record(task, variant, roll, len(lead), cfg)
+    return task, variant, roll, len(lead)
 
 
 def _record(task, variant, roll, n_lead, cfg) -> dict:
@@ -233,23 +261,67 @@ def _record(task, variant, roll, n_lead, cfg) -> dict:
     return {"streams": streams, "steps": steps}
 
 
-def run_slot(cfg: CollectConfig, slot: int) -> tuple[dict | None, dict]:
-    """The demonstration of one slot (or None) and its statistics."""
-    stats = {"slot": slot, "attempts": 0, "rejects": {}, "plan_seconds": 0.0, "plan_iterations": 0}
-    t0 = time.perf_counter()
+def _first_kept(cfg: CollectConfig, slot: int, stats: dict):
+    """The first attempt of ``slot`` that yields a demonstration (``_attempt``'s tuple) or None."""
     for attempt in range(cfg.max_attempts):
         stats["attempts"] += 1
         rng = _rng(cfg, slot, attempt)
         try:
-            rec = _attempt(cfg, slot, rng, stats)
+            return _attempt(cfg, slot, rng, stats)
         except (_Reject, TaskError) as e:
             reason = str(e) if isinstance(e, _Reject) else "task"
             stats["rejects"][reason] = stats["rejects"].get(reason, 0) + 1
+    return None
+
+
+def _new_stats(slot: int) -> dict:
+    return {"slot": slot, "attempts": 0, "rejects": {}, "plan_seconds": 0.0, "plan_iterations": 0}
+
+
+def run_slot(cfg: CollectConfig, slot: int) -> tuple[dict | None, dict]:
+    """The demonstration of one slot (or None) and its statistics."""
+    stats = _new_stats(slot)
+    t0 = time.perf_counter()
+    kept = _first_kept(cfg, slot, stats)
+    rec = None if kept is None else _record(*kept, cfg)
+    stats.update(kept=rec is not None, steps=rec["steps"] if rec else 0,
+                 seconds=time.perf_counter() - t0)
+    return rec, stats
+
+
+HELDOUT_SEED = 10_000
+"""Collection seeds from here on are held out: training data uses the profile's seed (0)."""
+
+
+def conflict_demonstrations(count: int, seed: int = 0, progress: bool = False,
+                            cfg: CollectConfig | None = None) -> list[tuple]:
+    """``count`` held-out dual-arm conflict episodes, ``[(task, states (T + 1, 2, 6), n_lead)]``:
+    the same generator as the dual-arm data (every episode a conflict one) under the collection
+    seed ``HELDOUT_SEED + seed``, so no task is one the models were trained on. ``states[n_lead]``
+    is where the joint expert takes over, a few steps before the arms' own plans would collide."""
+    cfg = cfg or CollectConfig(kind="dual", seed=HELDOUT_SEED + seed, dual_free_keep=0.0,
+                               dual_variants=(0.0, 1.0))
+    if cfg.kind != "dual" or cfg.seed < HELDOUT_SEED:
+        raise CollectError(f"held-out conflict episodes need kind 'dual' and a seed of at least "
+                           f"{HELDOUT_SEED}, got {cfg.kind!r} and {cfg.seed}")
+    out, slot = [], 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=count, desc="held-out conflict states", unit="state")
+    while len(out) < count:
+        kept = _first_kept(cfg, slot, _new_stats(slot))
+        slot += 1
+        if kept is None or kept[1] != dataset.VARIANTS.index("conflict"):
             continue
-        stats.update(kept=True, steps=rec["steps"], seconds=time.perf_counter() - t0)
-        return rec, stats
-    stats.update(kept=False, steps=0, seconds=time.perf_counter() - t0)
-    return None, stats
+        task, _, roll, n_lead = kept
+        out.append((task, roll.states, n_lead))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -59,14 +59,17 @@ def check(names) -> list[str]:
 
 
 def run(task_dir: str | Path, out: str | Path, names, workers: int, checkpoints: str | Path,
-        models: str, max_steps: int) -> dict[str, Path]:
-    """Run the settings ``names`` on every task in ``task_dir``; ``{name: results file}``."""
+        models: str, max_steps: int, task_dirs: dict[str, str | Path] | None = None) -> dict[str, Path]:
+    """Run the settings ``names`` on every task in ``task_dir`` (or, for a setting named in
+    ``task_dirs``, in its own folder: the profile's costly settings run on the first few tasks);
+    ``{name: results file}``."""
     out = Path(out)
+    task_dirs = task_dirs or {}
     results = {}
     for name in check(names):
         s = SETTINGS[name]
         results[name] = benchmark.run_benchmark(
-            task_dir, s.planner, out / f"setting{list(SETTINGS).index(name)}", workers,
+            task_dirs.get(name, task_dir), s.planner, out / f"setting{list(SETTINGS).index(name)}", workers,
             checkpoints=checkpoints, profile=models, options=s.options,
             world={"max_steps": max_steps, **s.world})
     return results

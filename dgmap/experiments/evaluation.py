@@ -57,18 +57,16 @@ def single_arm_episode(policy, task: Task, samples: int = 10, sampler: str = "dd
             calls, world.trajectory)
 
 
-def conflict_states(data, count: int, seed: int = 0):
-    """Up to ``count`` states of dual-arm demonstrations where the two arms come closest:
-    ``[(task, t, states)]`` with the demonstration's states ``(T + 1, 2, 6)``."""
-    rng = np.random.default_rng(seed)
-    sources = np.unique(data.meta["source"])
-    picks = []
-    for task, states in data.demonstrations(sources=sources[rng.permutation(len(sources))[:count]]):
-        segs = collision.arm_segments(states, task.base_poses)
-        gaps = np.array([collision.arm_distance(s[0], s[1]) for s in segs])
-        t = int(np.argmin(gaps[:-1]))
-        picks.append((task, max(t - 8, 1), states))
-    return picks
+def conflict_states(count: int, seed: int = 0, progress: bool = False):
+    """``count`` held-out dual-arm conflict states, ``[(task, t, states)]``: from held-out
+    conflict episodes (:func:`dgmap.data.collect.conflict_demonstrations`), ``t`` is the step
+    where the joint expert takes over, a few steps before the arms' own single-arm plans would
+    collide (at least 1, so that the two-frame history is a real one), and ``states``
+    ``(T + 1, 2, 6)`` the episode's states."""
+    from dgmap.data.collect import conflict_demonstrations
+
+    return [(task, max(n_lead, 1), states)
+            for task, states, n_lead in conflict_demonstrations(count, seed, progress=progress)]
 
 
 def collision_rates(single, dual, picks, samples: int = 10, denoise_steps: int = 10, seed: int = 0,

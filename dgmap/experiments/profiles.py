@@ -97,6 +97,10 @@ class AblationProfile:
     """Hard tasks per arm count for each setting."""
     settings: tuple[str, ...] | None = None
     """Names of the settings to run (``dgmap.experiments.ablations.SETTINGS``); None: all of them."""
+    costly: tuple[str, ...] = ()
+    """Settings run on only the first ``costly_tasks`` of the tasks per arm count (same tasks,
+    same seeds: a prefix of the set), for a budget."""
+    costly_tasks: int | None = None
 
 
 @dataclass(frozen=True)
@@ -181,7 +185,10 @@ CPU = Profile(
     # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
     benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
                                workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
-    ablations=AblationProfile(arms=(6, 8), tasks=20),
+    # DDPM-100 costs about 25x a DDIM-4 call: the two rows that use it run on the first 10 of
+    # the 20 tasks per arm count (README: time per stage).
+    ablations=AblationProfile(arms=(6, 8), tasks=20, costly=("DDPM-100", "the paper as written"),
+                              costly_tasks=10),
     ships=True,
     models="cpu",
 )
