@@ -26,7 +26,8 @@ def test_window_observations_equal_what_the_world_shows_the_planner(dual, model,
     streams = np.nonzero(dual.meta["source"] == dual.meta["source"][0])[0]
     for ego in (0, 1):
         offset = dual.stream_slices()[streams[ego]].start
-        for t in (0, 1, 7):
+        lead = int(windows.t[windows.first == offset].min()) - offset  # a conflict episode's lead-in
+        for t in (lead, lead + 1, lead + 7):
             with World(task) as world:
                 for k in range(t):  # replay the demonstration up to step t
                     world.rollout((states[k + 1] - states[k])[None])
@@ -48,6 +49,19 @@ def test_validation_split_keeps_both_arms_of_a_demonstration_together(dual):
     train, val = split_streams(dual, 0.34, seed=0)
     src = dual.meta["source"]
     assert set(src[train]).isdisjoint(src[val]) and len(val) >= 2
+
+
+def test_windows_after_a_lead_in_can_be_drawn_more_often(dual):
+    """The dual-arm model's focus: the windows where a conflict episode hands over to the expert."""
+    windows = Windows(dual, ModelConfig(model="dual", down_dims=(16, 32, 64)))
+    assert (~dual.data["expert"]).any()  # the fixture has conflict episodes
+    w = windows.weights(5.0, 16)
+    near = w == 5.0
+    assert near.any() and (~near).any()
+    starts = windows.t[near] - windows.first[near]
+    assert (starts > 0).all()  # only streams with a lead-in, never a plain episode's start
+    assert (windows.after_lead[near] < 16).all() and (windows.after_lead[~near] != 0).all()
+    assert np.array_equal(windows.weights(1.0, 16), np.ones(len(windows)))
 
 
 def test_the_dual_model_refuses_single_arm_data(tmp_path):

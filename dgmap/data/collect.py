@@ -69,9 +69,9 @@ class CollectConfig:
     lead_in: tuple[int, int] = (3, 10)
     """Range of lead-in steps moving away from the goal (moving_away episodes)."""
     dual_min_difficulty: float = 0.35
-    dual_free_keep: float = 0.25
+    dual_free_keep: float = 0.1
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
-    dual_variants: tuple[float, float] = (0.3, 0.7)
+    dual_variants: tuple[float, float] = (0.1, 0.9)
     """Dual-arm mix of plain and conflict episodes (a task whose plans do not collide is plain)."""
     conflict_gap: tuple[int, int] = (2, 12)
     """Range of steps before the independent plans' first collision at which a conflict

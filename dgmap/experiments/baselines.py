@@ -225,7 +225,8 @@ class BCPlanner:
     def _frames(self, world, q: np.ndarray) -> np.ndarray:
         """All frames of state ``q``; the previous step's state is this step's older frame, so
         the frames of the last state are kept (one FK per arm and step instead of two)."""
-        key = q.tobytes()
+        # The targets belong to the key: pick-and-place changes them between calls.
+        key = q.tobytes() + world.targets.tobytes() + world.goal_config.tobytes()
         if self._last is None or self._last[0] != key:
             self._last = (key, observation.all_frames(q, world.base_poses, world.targets,
                                                       world.goal_config, "goal"))

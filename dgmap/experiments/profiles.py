@@ -139,19 +139,23 @@ MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
 
 
 def _train(model: str, name: str) -> TrainConfig:
+    # The dual-arm model draws the windows where its conflict episodes hand over to the expert
+    # 6x as often as the others (about a third of its batches): what Repair is called on
+    # (docs/models.md, "Training").
+    focus = {"focus": 6.0} if model == "dual" else {}
     if name == "smoke":
         return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
-                           steps=40, warmup_steps=5, val_every=20)
+                           steps=40, warmup_steps=5, val_every=20, **focus)
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
         # (docs/models.md, network sizes: [64, 128, 256] forward at batch 80 in ~29 ms).
         # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
         # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=4500, lr=5e-4, warmup_steps=300)
+                           steps=4500, lr=5e-4, warmup_steps=300, **focus)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
-                       batch_size=4096, epochs=100, warmup_steps=500)
+                       batch_size=4096, epochs=100, warmup_steps=500, **focus)
 
 
 def _models(name: str) -> TrainProfile:

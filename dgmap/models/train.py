@@ -58,6 +58,11 @@ class TrainConfig:
     val_fraction: float = 0.05
     val_every: int = 250
     seed: int = 0
+    focus: float = 1.0
+    """Sampling weight of the windows that start within ``focus_span`` steps after a lead-in
+    (1: uniform). The dual-arm model's conflict episodes hand over to the expert there, and those
+    few windows (2% of them) are what Repair is called on (docs/models.md, "Training")."""
+    focus_span: int = 16
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -119,6 +124,11 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
     rng = np.random.default_rng(config.seed)
     history = {"loss": [], "val": [], "config": config.to_dict(), "windows": len(windows)}
+    cum = None
+    if config.focus != 1.0:
+        w = windows.weights(config.focus, config.focus_span)
+        cum = np.cumsum(w)
+        history["focused_share"] = float(w[w != 1.0].sum() / cum[-1])  # of the windows drawn
     bar = None
     if progress:
         from tqdm import tqdm
@@ -126,7 +136,11 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
         bar = tqdm(total=config.steps, desc=f"train {config.model.model}", unit="step")
     t0 = time.perf_counter()
     for step in range(config.steps):
-        idx = rng.integers(0, len(windows), config.batch_size)
+        if cum is None:
+            idx = rng.integers(0, len(windows), config.batch_size)
+        else:
+            idx = np.minimum(np.searchsorted(cum, rng.uniform(0, cum[-1], config.batch_size), "right"),
+                             len(windows) - 1)
         obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
         act = torch.from_numpy(windows.actions(idx)).to(dev)
         loss = policy.compute_loss(obs, act)

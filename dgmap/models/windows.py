@@ -59,14 +59,24 @@ class Windows:
         chosen = np.arange(len(ends)) if streams is None else np.asarray(streams)
         if len(chosen) == 0:
             raise DatasetError("no streams to make windows from")
-        t, first, last = [], [], []
+        t, first, last, lead = [], [], [], []
         for e in chosen:
             steps = np.arange(starts[e], ends[e])
             steps = steps[expert[steps]]
             t.append(steps)
             first.append(np.full(len(steps), starts[e]))
             last.append(np.full(len(steps), ends[e]))
-        self.t, self.first, self.end = (np.concatenate(x) for x in (t, first, last))
+            # the steps since the lead-in's end (-1: a stream without a lead-in)
+            after = steps - steps[0] if len(steps) and steps[0] > starts[e] else np.full(len(steps), -1)
+            lead.append(after)
+        self.t, self.first, self.end, self.after_lead = (np.concatenate(x) for x in (t, first, last, lead))
+
+    def weights(self, focus: float, span: int) -> np.ndarray:
+        """Sampling weights of the windows: ``focus`` for those starting within ``span`` steps
+        after a lead-in (the first steps of the expert where a recovery or conflict episode hands
+        over), 1 for the others."""
+        near = (self.after_lead >= 0) & (self.after_lead < span)
+        return np.where(near, float(focus), 1.0)
 
     def __len__(self) -> int:
         return len(self.t)
