@@ -4,14 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables lab quick clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables pickplace lab quick clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce PROFILE=cpu notebooks 01-06 headless: data, models, benchmark, ablations, tables"
+	@echo "make reproduce PROFILE=cpu notebooks 01-07 headless: data, models, benchmark, ablations, tables, pick-and-place"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
 	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
-	@echo "make walkthrough|benchmark|ablations|tables   notebooks 03|04|05|06 alone"
+	@echo "make walkthrough|benchmark|ablations|tables|pickplace   notebooks 03|04|05|06|07 alone"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
@@ -76,6 +76,9 @@ ablations: venv
 tables: venv
 	$(call notebook,06_tables)
 
+pickplace: venv
+	$(call notebook,07_pick_and_place)
+
 # The whole paper on this machine, 01-06 in order; ends with the tables and the time per stage.
 # Each stage leaves a stamp, $(RUNS)/.done/NN_name, when its notebook has finished: an
 # interrupted `make reproduce` starts again at the first stage without one (and the benchmark
@@ -108,8 +111,13 @@ $(DONE)/06_tables: $(DONE)/05_ablations
 	$(call notebook,06_tables)
 	touch $@
 
-reproduce: venv $(DONE)/06_tables
+$(DONE)/07_pick_and_place: $(DONE)/06_tables
+	$(call notebook,07_pick_and_place)
+	touch $@
+
+reproduce: venv $(DONE)/07_pick_and_place
 	@cat $(RUNS)/06_tables/tables.md
+	@cat $(RUNS)/07_pick_and_place/table4.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 
 lab: venv

@@ -158,6 +158,23 @@ def _cmd_conflicts(args) -> int:
     return 0
 
 
+def _cmd_pickplace(args) -> int:
+    from dgmap.pickplace import run
+
+    config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps)
+    results = run.run_pickplace(args.planner, args.trials, args.out, args.workers, args.backend,
+                                args.checkpoints, args.profile, config=config,
+                                progress=not args.quiet)
+    from dgmap.experiments.benchmark import read_results
+
+    s = run.summarise([r for r in read_results(results) if r["k"] < args.trials])
+    lo, hi = s["wilson95"]
+    print(f"{results}: {s['success']}/{s['trials']} trials binned every object "
+          f"(Wilson 95% {lo:.3f}-{hi:.3f}); mean steps of successes {s['mean_steps']}; "
+          f"failures {s['failures']}")
+    return 0
+
+
 def _cmd_tables(args) -> int:
     from dgmap.experiments import tables
 
@@ -256,6 +273,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_conflicts)
+
+    from dgmap.pickplace.run import PLANNERS as PP_PLANNERS
+
+    p = sub.add_parser("pickplace", help="4-arm pick-and-place trials into one tote (Table 4; resumable)")
+    p.add_argument("--planner", choices=PP_PLANNERS, required=True)
+    p.add_argument("--trials", type=_positive_int, required=True)
+    p.add_argument("--workers", type=_positive_int, default=1)
+    p.add_argument("--backend", choices=BACKENDS, default="process")
+    p.add_argument("--out", required=True, help="run folder (results.jsonl, trials/)")
+    p.add_argument("--checkpoints", default="checkpoints")
+    p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
+                   help="which models: <model>_<profile>.*")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-steps", type=_positive_int, default=3000, help="control steps per trial")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(run=_cmd_pickplace)
 
     p = sub.add_parser("tables", help="the paper's Tables 1-2 and figures from benchmark results")
     p.add_argument("results", nargs="+", help="results.jsonl files or run folders")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "dgmap"
-LAYERS = ("world", "data", "models", "planner", "experiments", "viz")
+LAYERS = ("world", "data", "models", "planner", "experiments", "viz", "pickplace")
 BASE = ("errors", "io", "manifest", "runner")
 """Used by every layer."""
 NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make"}
@@ -15,7 +15,7 @@ NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make"}
 
 
 def _rank(module: str) -> int:
-    """dgmap.world.x -> 1 ... dgmap.viz.x -> 6; dgmap.errors etc. 0; dgmap.cli the top."""
+    """dgmap.world.x -> 1 ... dgmap.pickplace.x -> 7; dgmap.errors etc. 0; dgmap.cli the top."""
     parts = module.split(".")
     if len(parts) < 2:
         return 0

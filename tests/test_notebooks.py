@@ -57,12 +57,15 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     rows = json.loads((runs / "05_ablations" / "ablations.json").read_text())
     assert [r["setting"] for r in rows] == list(profiles.SMOKE.ablations.settings)
     assert all(r["setting"] in (runs / "06_tables" / "ablations.md").read_text() for r in rows)
+    table4 = (runs / "07_pick_and_place" / "table4.md").read_text()
+    assert "DG-MAP" in table4 and "Baseline-ED" in table4 and "0.890" in table4
+    assert list((runs / "07_pick_and_place").glob("*.rrd"))
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 
 def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
-    """After a run killed in stage 04 (no stamp for 04-06: a stage's stamp is written only when
-    its notebook has finished), `make reproduce` runs 04-06 again and not 01-03; after a whole
+    """After a run killed in stage 04 (no stamp for 04-07: a stage's stamp is written only when
+    its notebook has finished), `make reproduce` runs 04-07 again and not 01-03; after a whole
     run it runs no notebook. Make's dry run says what it would do."""
     def planned():
         out = subprocess.run(["make", "-n", "-C", str(root), "reproduce", "PROFILE=smoke",
@@ -71,6 +74,7 @@ def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
         return [p.stem for p in NOTEBOOKS if f"papermill notebooks/{p.name}" in out]
 
     assert planned() == []
-    for stage in ("04_benchmark", "05_ablations", "06_tables"):
+    later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place"]
+    for stage in later:
         (runs / ".done" / stage).unlink()
-    assert planned() == ["04_benchmark", "05_ablations", "06_tables"]
+    assert planned() == later

@@ -104,6 +104,15 @@ class AblationProfile:
 
 
 @dataclass(frozen=True)
+class PickPlaceProfile:
+    """The 4-arm pick-and-place trials (notebook 07, ``dgmap pickplace``)."""
+
+    trials: int
+    planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld")
+    workers: int = 1
+
+
+@dataclass(frozen=True)
 class Profile:
     """Every stage's settings under one name."""
 
@@ -114,6 +123,7 @@ class Profile:
     evaluation: EvaluationProfile
     benchmark: BenchmarkProfile
     ablations: AblationProfile
+    pickplace: PickPlaceProfile
     ships: bool
     """The run makes the kit's own artifacts: notebooks 01-02 record them in data_manifest.json,
     02 trains into checkpoints/ and 04 behaviour-clones the baselines there before the benchmark.
@@ -174,6 +184,7 @@ SMOKE = Profile(
     ablations=AblationProfile(arms=(4,), tasks=1,
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
+    pickplace=PickPlaceProfile(trials=1),
     ships=False,
     models="cpu",
 )
@@ -193,6 +204,8 @@ CPU = Profile(
     # the 20 tasks per arm count (README: time per stage).
     ablations=AblationProfile(arms=(6, 8), tasks=20, costly=("DDPM-100", "the paper as written"),
                               costly_tasks=10),
+    # The paper's 100 trials per planner (README: time per stage).
+    pickplace=PickPlaceProfile(trials=100, workers=2),
     ships=True,
     models="cpu",
 )
@@ -210,6 +223,7 @@ PAPER = Profile(
                                workers=32, backend="ray", birrt_arms=(3, 4, 5, 6),
                                birrt_tasks_per_cell=50),
     ablations=AblationProfile(arms=(4, 6, 8), tasks=200),
+    pickplace=PickPlaceProfile(trials=100, workers=32),
     ships=True,
     models="paper",
 )

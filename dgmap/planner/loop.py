@@ -195,19 +195,24 @@ class DGMAP:
         dual-arm model) for observations ``(M, W)``, with this planner's sampler and generator."""
         return sample_segments(policy, obs, self.config, self.generator)
 
-    def plan(self, world: World) -> tuple[np.ndarray, int, CallRecord]:
-        """One replanning call from the world's current state."""
+    def plan(self, world: World, fixed: dict[int, np.ndarray] | None = None
+             ) -> tuple[np.ndarray, int, CallRecord]:
+        """One replanning call from the world's current state. ``fixed``: arms whose next
+        segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it is their only
+        candidate, so the search plans the other arms around it and never Repairs it (when it
+        collides at its first action, such an arm still holds, like any other)."""
         t0 = time.perf_counter()
         self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0}
-        acts = self._sample_candidates(world)
+        fixed = {} if fixed is None else fixed
+        acts = self._sample_candidates(world, [i for i in range(world.n_arms) if i not in fixed])
         sample_seconds = time.perf_counter() - t0 - self._times["observe"]
         cands = Candidates(world.q, world.base_poses, world.targets, self.single.config.horizon,
                            world.config.max_joint_step, self.config.search.margin,
                            self.config.checker)
         try:
-            root = self._root(cands, acts)
+            root = self._root(cands, acts, fixed)
             root_hit = cands.first_collision(root.plans)
-            result = self._search(world, cands, root)
+            result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
             if result.safe_steps == 0:
                 plan, held, in_collision = _hold_first_step(cands, result.plan, root.hold)
@@ -224,25 +229,35 @@ class DGMAP:
                               result, held, in_collision, self._times)
         return chosen, steps, record
 
-    def _sample_candidates(self, world: World) -> np.ndarray:
-        """Every arm's B samples from the single-arm model, ``(N, B, T_p, 6)``: one batch of
-        N x B rows, or arm after arm (``per_arm``)."""
-        cfg, n = self.config, world.n_arms
+    def _sample_candidates(self, world: World, arms: list[int]) -> dict[int, np.ndarray]:
+        """The B samples of each arm of ``arms`` from the single-arm model, ``{arm: (B, T_p, 6)}``:
+        one batch of len(arms) x B rows, or arm after arm (``per_arm``)."""
+        cfg = self.config
+        if not arms:
+            return {}
         t = time.perf_counter()
-        obs = world.observe(self.single.config.layout)                      # (N, cond)
+        obs = world.observe(self.single.config.layout)[arms]                 # (M, cond)
         self._times["observe"] += time.perf_counter() - t
         if cfg.per_arm:
-            return np.stack([self.sample(self.single, np.repeat(obs[i:i + 1], cfg.samples, axis=0))
-                             for i in range(n)])
+            return {i: self.sample(self.single, np.repeat(obs[k:k + 1], cfg.samples, axis=0))
+                    for k, i in enumerate(arms)}
         acts = self.sample(self.single, np.repeat(obs, cfg.samples, axis=0))
-        return acts.reshape(n, cfg.samples, self.single.config.horizon, 6)
+        acts = acts.reshape(len(arms), cfg.samples, self.single.config.horizon, 6)
+        return dict(zip(arms, acts))
 
-    def _root(self, cands: Candidates, acts: np.ndarray) -> _Root:
-        """Add every arm's samples ``(N, B, T_p, 6)`` (and its hold plan) to ``cands``; prune the
-        samples that hit the arm itself or the floor; choose the root's plans."""
+    def _root(self, cands: Candidates, acts: dict[int, np.ndarray],
+              fixed: dict[int, np.ndarray]) -> _Root:
+        """Add every arm's samples ``(B, T_p, 6)`` (and its hold plan) to ``cands``, or its fixed
+        segment alone; prune the samples that hit the arm itself or the floor; choose the
+        root's plans."""
         cfg = self.config
         plans, hold, pruned = [], {}, {}
-        for i, samples_i in enumerate(acts):
+        for i in range(cands.n_arms):
+            if i in fixed:
+                plans.append(cands.add(i, np.asarray(fixed[i], dtype=np.float64)[None])[0])
+                pruned[i] = set()
+                continue
+            samples_i = acts[i]
             if cfg.hold_plan:
                 samples_i = np.concatenate([samples_i, np.zeros((1, cands.horizon, 6))])
             idx = cands.add(i, samples_i)
@@ -263,15 +278,23 @@ class DGMAP:
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
         return _Root(tuple(plans), pruned, hold)
 
-    def _repair_fn(self, world: World) -> RepairFn | None:
+    def _repair_fn(self, world: World, fixed: set[int] = frozenset()) -> RepairFn | None:
         """Repair's sampler: B plans of the ego arm per request from the dual-arm model,
-        conditioned on the pair's observation (None without a dual-arm model or Repair)."""
+        conditioned on the pair's observation (None without a dual-arm model or Repair); an
+        arm in ``fixed`` gets none."""
         cfg = self.config
         if self.dual is None or not cfg.search.repair:
             return None
         layout, horizon = self.dual.config.layout, self.single.config.horizon
 
         def repair(requests, node):
+            if any(ego in fixed for ego, _ in requests):
+                asked = [k for k, (ego, _) in enumerate(requests) if ego not in fixed]
+                news = repair([requests[k] for k in asked], node) if asked else []
+                out = [None] * len(requests)
+                for k, new in zip(asked, news):
+                    out[k] = new
+                return out
             t = time.perf_counter()
             pairs = world.observe_pairs(requests, layout)
             self._times["observe_repair"] += time.perf_counter() - t
@@ -283,7 +306,8 @@ class DGMAP:
 
         return repair
 
-    def _search(self, world: World, cands: Candidates, root: _Root) -> SearchResult:
+    def _search(self, world: World, cands: Candidates, root: _Root,
+                fixed: set[int] = frozenset()) -> SearchResult:
         """The search from ``root``, with the deadlock breaker: an arm short of its target that
         held still in the previous call may not hold again unless no collision-free plan exists
         without it (then the search runs again with every hold plan allowed, and the result
@@ -295,7 +319,7 @@ class DGMAP:
         if self._held and self.config.deadlock_breaker:
             at_target = world.at_target()
             blocked = {i: {root.hold[i]} for i in self._held if i in root.hold and not at_target[i]}
-        repair, search = self._repair_fn(world), self.config.search
+        repair, search = self._repair_fn(world, fixed), self.config.search
         excluded = {i: root.pruned[i] | blocked.get(i, set()) for i in range(world.n_arms)}
         result = dg_search(cands, repair, search, root.plans, excluded)
         if blocked and not result.collision_free:

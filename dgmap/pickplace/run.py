@@ -1,0 +1,390 @@
+"""Pick-and-place trials (the paper's Table 4): four UR5 arms bin one object each into a shared
+tote, all at once, each in its own phase of its cycle.
+
+The scene is Ha et al.'s demo: arms at (+-0.6, +-0.6, 0.01), yaw 0 where x > 0 and pi
+otherwise; one object per arm on the floor at (1, 0), (0, -1), (0, 1), (-1, 0); the tote in the
+middle; the grasp point released 0.5 m over (+-0.2, +-0.2). A trial draws each arm's object
+(of seven) and its yaw and the arms' start configurations (home + U(-0.4, 0.4) per joint,
+redrawn while any arm collides or has its EE below 0.2 m) from ``(seed, trial)``.
+
+Success: every cycle ends and every object lies in the tote. Failures: ``collision`` (arm-arm,
+self or floor, by the world's capsule checks, as in the benchmark), ``outside`` (an object
+ended outside the tote), ``timeout`` (the step limit), ``error`` (the planner raised).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import zlib
+from dataclasses import asdict, dataclass, field
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from dgmap.errors import DgmapError
+from dgmap.pickplace import assets
+from dgmap.pickplace.cycle import Cycle, GraspError, cycle_phases
+from dgmap.pickplace.scene import Placement, Scene
+from dgmap.runner import Runner, check_request, claim_folder
+from dgmap.world import collision, kinematics, ur5
+from dgmap.world.env import World, WorldConfig
+from dgmap.world.tasks import Task
+
+ARM_XY = ((0.6, 0.6), (0.6, -0.6), (-0.6, 0.6), (-0.6, -0.6))
+OBJECT_XY = ((1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (-1.0, 0.0))
+DUMP_XY = ((0.2, 0.2), (0.2, -0.2), (-0.2, 0.2), (-0.2, -0.2))
+PLANNERS = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
+"""``scripted``: no learned planner, the planner phases are straight joint moves too (the
+stand-in for tests; it knows nothing of the other arms)."""
+FAILURES = ("collision", "outside", "timeout", "error")
+
+
+class PickPlaceError(DgmapError):
+    pass
+
+
+def base_poses() -> np.ndarray:
+    """``(4, 7)`` the arms' base poses."""
+    poses = []
+    for x, y in ARM_XY:
+        yaw = 0.0 if x > 0 else np.pi
+        poses.append([x, y, 0.01, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+    return np.array(poses)
+
+
+@dataclass(frozen=True)
+class PickPlaceConfig:
+    """What a pick-and-place run is; two runs with equal configs give the same trials."""
+
+    seed: int = 0
+    max_steps: int = 3000
+    """Control steps (20 Hz) before a trial times out (150 s)."""
+    pos_tolerance: float = 0.2
+    """Metres: a planner phase is over within this of its target (the paper's DG-MAP: 0.2)."""
+    rot_tolerance: float = 0.5
+    settle_steps: int = 240
+    """Physics steps (1 s) after the last cycle, before the objects are judged."""
+
+    def world(self) -> WorldConfig:
+        return WorldConfig(pos_tolerance=self.pos_tolerance, rot_tolerance=self.rot_tolerance,
+                           max_steps=self.max_steps)
+
+
+@dataclass
+class Trial:
+    id: str
+    start: np.ndarray
+    placements: list[Placement]
+    cycles: list[Cycle] = field(default_factory=list)
+
+
+def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
+    """Trial ``k`` of ``seed``: objects, yaws and start configurations drawn from
+    ``SeedSequence([seed, 4, k])``, redrawn (same stream) until every arm has a grasp and a dump
+    pose that work."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 4, k]))
+    bases = base_poses()
+    names = sorted(assets.OBJECTS)
+    for _ in range(100):
+        placements = [Placement(str(rng.choice(names)), xy, float(rng.uniform(0, np.pi)))
+                      for xy in OBJECT_XY]
+        try:
+            cycles = [Cycle(i, *cycle_phases(bases[i], p, DUMP_XY[i], step))
+                      for i, p in enumerate(placements)]
+        except GraspError:
+            continue
+        break
+    else:
+        raise PickPlaceError(f"trial {k} of seed {seed}: no grasps in 100 draws")
+    while True:
+        start = ur5.HOME + rng.uniform(-0.4, 0.4, (4, 6))
+        ee = kinematics.ee_pose(start, bases)
+        segs = collision.arm_segments(start, bases)
+        if (ee[:, 2] > 0.2).all() and collision.first_collision(segs[:, None]) is None:
+            break
+    return Trial(f"pickplace-s{seed}-{k:05d}", start, placements, cycles)
+
+
+def trial_task(trial: Trial) -> Task:
+    """The world's task: the arms, their start and their first targets (the approach poses)."""
+    goals = np.stack([c.phases[0].q for c in trial.cycles])
+    targets = kinematics.ee_pose(goals, base_poses())
+    return Task(trial.id, base_poses(), trial.start.copy(), goals, targets, 0.0)
+
+
+def _set_targets(world: World, cycles: list[Cycle]) -> None:
+    """Each arm in a planner phase aims at its phase's target (the goal-layout observation's
+    q_goal - q too)."""
+    for c in cycles:
+        if c.planned:
+            world.goal_config[c.arm] = c.phase.q
+            world.targets[c.arm] = kinematics.ee_pose(c.phase.q, world.base_poses[c.arm])
+
+
+class ScriptedPlanner:
+    """The planner phases as straight joint moves to their targets (no models, no knowledge of
+    the other arms): the stand-in planner of the tests."""
+
+    def reset(self, seed: int) -> None:
+        pass
+
+    def plan(self, world: World, fixed=None):
+        horizon = 16
+        acts = np.zeros((world.n_arms, horizon, 6))
+        step = world.config.max_joint_step
+        for i in range(world.n_arms):
+            rest = world.goal_config[i] - world.q[i]
+            n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
+            if n:
+                acts[i, :min(n, horizon)] = rest / n
+        for i, seg in (fixed or {}).items():
+            acts[i] = seg
+        return acts, horizon, None
+
+
+def _plan(planner, world: World, fixed: dict[int, np.ndarray]):
+    """One call: DG-MAP plans around the fixed arms; a planner that knows nothing of fixed plans
+    plans every arm and the fixed ones execute their script instead."""
+    from dgmap.planner import DGMAP
+
+    if isinstance(planner, (DGMAP, ScriptedPlanner)):
+        return planner.plan(world, fixed)
+    acts, steps, record = planner.plan(world)
+    acts = np.array(acts)
+    for i, seg in fixed.items():
+        acts[i] = seg[:acts.shape[1]]
+    return acts, steps, record
+
+
+def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | Path) -> dict:
+    """Run one trial; returns its record and, under ``"arrays"``, what a recording needs
+    (trajectory, object poses and finger gaps per step, phase starts)."""
+    task = trial_task(trial)
+    cycles = trial.cycles
+    horizon = 16
+    if hasattr(planner, "reset"):
+        planner.reset(zlib.crc32(trial.id.encode()))
+    calls, failure, t0 = [], None, time.perf_counter()
+    with World(task, config.world()) as world, Scene(task.base_poses, trial.placements, asset_dir) as scene:
+        step = world.config.max_joint_step
+        scene.openings = np.array([c.opening() for c in cycles])
+        scene.set_arms(world.q)
+        scene.simulate(60)  # objects settle on the floor
+        poses, gaps = [scene.object_poses()], [scene.openings.copy()]
+        for c in cycles:
+            c.log.append((0, c.phase.label))
+        hit = world.in_collision()
+        try:
+            while failure is None and not all(c.done for c in cycles):
+                fixed = {c.arm: c.segment(world.q[c.arm], horizon, step) for c in cycles if not c.planned}
+                acts, k, record = _plan(planner, world, fixed)
+                if record is not None:
+                    calls.append(record.seconds)
+                for t in range(max(1, min(k, acts.shape[1]))):
+                    result = world.step(acts[:, t])
+                    at = world.at_target()
+                    changed = False
+                    for c in cycles:
+                        before = c.index
+                        event = c.advance(world.q[c.arm], bool(at[c.arm]) and c.planned, world.steps)
+                        if event == "attach":
+                            scene.attach(c.arm, c.arm)
+                        elif event == "detach":
+                            scene.detach(c.arm)
+                        changed |= c.index != before
+                    scene.openings = np.array([c.opening() for c in cycles])
+                    scene.set_arms(world.q)
+                    scene.simulate()
+                    poses.append(scene.object_poses())
+                    gaps.append(scene.openings.copy())
+                    if result.collision is not None:
+                        failure, hit = "collision", result.collision
+                        break
+                    if world.steps >= config.max_steps:
+                        failure = "timeout"
+                        break
+                    if changed:
+                        _set_targets(world, cycles)
+                        break
+        except Exception as e:  # noqa: BLE001 - recorded, the run goes on
+            failure, hit = "error", f"{type(e).__name__}: {e}"
+        if failure is None:
+            scene.simulate(config.settle_steps)
+            poses[-1] = scene.object_poses()
+        binned = [scene.in_tote(k) for k in range(len(trial.placements))]
+        if failure is None and not all(binned):
+            failure = "outside"
+        arrays = {"trajectory": world.trajectory, "object_poses": np.array(poses),
+                  "gaps": np.array(gaps), "base_poses": task.base_poses}
+    record = {
+        "trial": trial.id, "success": failure is None, "failure": failure,
+        "collision": None if not isinstance(hit, collision.Collision) else hit._asdict(),
+        "error": hit if failure == "error" else None,
+        "steps": int(world.steps), "binned": int(sum(binned)),
+        "objects": [p.name for p in trial.placements],
+        "phases": [c.phase.label for c in cycles], "calls": len(calls),
+        "plan_seconds_median": float(np.median(calls)) if calls else None,
+        "wall_seconds": round(time.perf_counter() - t0, 3),
+        "phase_log": [[[int(s), lab] for s, lab in c.log] for c in cycles],
+    }
+    return record | {"arrays": arrays}
+
+
+# -- a whole run -------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _planner(spec: dict):
+    key = json.dumps(spec, sort_keys=True)
+    if _WORKER.get("key") != key:
+        if spec["planner"] == "scripted":
+            _WORKER["planner"] = ScriptedPlanner()
+        else:
+            from dgmap.experiments.benchmark import make_planner
+
+            _WORKER["planner"] = make_planner(spec["planner"], spec["checkpoints"], spec["profile"],
+                                              spec["options"])
+        _WORKER["key"] = key
+    return _WORKER["planner"]
+
+
+def run_one(spec: dict, k: int) -> dict:
+    """Trial ``k`` of a run: its arrays into ``out/trials/<id>.npz``, its record returned."""
+    config = PickPlaceConfig(**spec["config"])
+    trial = make_trial(config.seed, k)
+    out = Path(spec["out"])
+    rec = run_trial(_planner(spec), trial, config, out / "assets")
+    arrays = rec.pop("arrays")
+    folder = out / "trials"
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{trial.id}.tmp.npz"
+    np.savez_compressed(tmp, **arrays, phase_log=json.dumps(rec["phase_log"]),
+                        objects=np.array(rec["objects"]))
+    os.replace(tmp, folder / f"{trial.id}.npz")
+    return rec | {"k": k, "planner": spec["planner"]}
+
+
+def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
+                  backend: str = "process", checkpoints: str | Path = "checkpoints",
+                  profile: str = "cpu", options: dict | None = None,
+                  config: PickPlaceConfig = PickPlaceConfig(), progress: bool = True) -> Path:
+    """Run ``trials`` trials with ``planner``; returns ``out/results.jsonl``. Resumes a run
+    already in ``out`` (the same settings), without redoing finished trials."""
+    from tqdm import tqdm
+
+    from dgmap.experiments.benchmark import read_results
+
+    if planner not in PLANNERS:
+        raise PickPlaceError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
+    if trials < 1:
+        raise PickPlaceError(f"--trials must be at least 1, got {trials}")
+    check_request(backend, workers, PickPlaceError)
+    out = Path(out)
+    spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
+            "options": dict(options or {}), "config": asdict(config), "out": str(out.resolve())}
+    if planner != "scripted":
+        _planner(spec)  # bad names and missing checkpoints fail here, before any trial
+    claim_folder(out, "run.json", {k: v for k, v in spec.items() if k != "out"},
+                 "pick-and-place run", PickPlaceError)
+    results = out / "results.jsonl"
+    if results.exists():
+        data = results.read_bytes()
+        if data and not data.endswith(b"\n"):
+            with open(results, "r+b") as f:
+                f.truncate(data.rfind(b"\n") + 1)
+    done = {r["k"] for r in read_results(results)} if results.exists() else set()
+    todo = [k for k in range(trials) if k not in done]
+    bar = tqdm(total=trials, initial=trials - len(todo), desc=f"pick-and-place {planner}",
+               unit="trial", disable=not progress)
+    with open(results, "a") as sink, Runner(partial(run_one, spec), backend, workers) as runner:
+        for _, rec in runner.map(todo):
+            sink.write(json.dumps(rec) + "\n")
+            sink.flush()
+            os.fsync(sink.fileno())
+            bar.update()
+            bar.set_postfix(success=rec["success"])
+    bar.close()
+    return results
+
+
+def summarise(records: list[dict]) -> dict:
+    """Success with its Wilson interval, mean steps over successes, failures by kind."""
+    from dgmap.experiments.stats import wilson
+
+    n = len(records)
+    wins = [r for r in records if r["success"]]
+    return {"trials": n, "success": len(wins), "rate": len(wins) / n if n else 0.0,
+            "wilson95": wilson(len(wins), n) if n else (0.0, 1.0),
+            "mean_steps": float(np.mean([r["steps"] for r in wins])) if wins else None,
+            "failures": {f: sum(r["failure"] == f for r in records) for f in FAILURES},
+            "objects_binned": sum(r["binned"] for r in records)}
+
+
+# -- recordings --------------------------------------------------------------------------------
+
+
+def _parts(placement: Placement) -> list[tuple[str, tuple, float]]:
+    """(shape, size, centre height) of each primitive of a stand-in, from its centre of mass
+    (the pose PyBullet reports)."""
+    spec = placement.spec
+    com = spec.height / 2
+    parts = [(spec.shape, spec.size, spec.size[2] / 2 - com)]
+    if spec.cap:
+        d, h = spec.cap
+        parts.append(("cylinder", (d, d, h), spec.size[2] + h / 2 - com))
+    return parts
+
+
+def save_recording(trial_file: str | Path, path: str | Path) -> Path:
+    """A Rerun recording of one finished trial (its ``trials/<id>.npz``): the arms' capsules,
+    the grippers' fingers, the objects and the tote on the ``step`` timeline, and each arm's
+    phase starts as text logs."""
+    import rerun as rr
+
+    from dgmap.viz import recording
+
+    z = np.load(trial_file)
+    traj, poses, gaps, bases = z["trajectory"], z["object_poses"], z["gaps"], z["base_poses"]
+    names = [str(n) for n in z["objects"]]
+    log = json.loads(str(z["phase_log"]))
+    task = Task(Path(trial_file).stem, bases, traj[0], traj[0],
+                kinematics.ee_pose(traj[0], bases), 0.0)
+    placements = [Placement(n, xy, 0.0) for n, xy in zip(names, OBJECT_XY)]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream("dgmap-pickplace")
+    rec.save(path)
+    try:
+        recording.log_episode(rec, task, traj, prefix="world")
+        x, y, h = assets.TOTE_SIZE
+        rec.log("world/tote", rr.Boxes3D(centers=[(0, 0, h / 2)], half_sizes=[(x / 2, y / 2, h / 2)],
+                                         colors=[(70, 100, 230)], fill_mode="majorwireframe"), static=True)
+        flanges = kinematics.matrix_to_pose(kinematics.link_frames(traj, bases)[..., ur5.FLANGE_LINK, :, :])
+        hx, hy, hz = assets.FINGER_HALF
+        for t in range(len(traj)):
+            rec.set_time("step", sequence=t)
+            for k, (pl, pose) in enumerate(zip(placements, poses[min(t, len(poses) - 1)])):
+                for m, (shape, size, zc) in enumerate(_parts(pl)):
+                    centre = kinematics.transform_points(pose, np.array([[0.0, 0.0, zc]]))[0]
+                    half = (size[0] / 2, size[1] / 2, size[2] / 2)
+                    rec.log(f"world/objects/{k}_{names[k]}/part{m}", rr.Boxes3D(
+                        centers=[centre], half_sizes=[half], quaternions=[pose[3:]],
+                        colors=[(220, 140, 50)]))
+            for i in range(len(bases)):
+                gap = gaps[min(t, len(gaps) - 1), i]
+                local = np.array([[s * assets.finger_x(gap), 0.0, assets.FINGER_TIP - hz] for s in (1, -1)])
+                centres = kinematics.transform_points(flanges[t, i], local)
+                rec.log(f"world/arm{i}/fingers", rr.Boxes3D(
+                    centers=centres, half_sizes=[(hx, hy, hz)] * 2,
+                    quaternions=[flanges[t, i, 3:]] * 2, colors=[(40, 40, 40)]))
+        for i, starts in enumerate(log):
+            for step, label in starts:
+                rec.set_time("step", sequence=int(step))
+                rec.log(f"phases/arm{i}", rr.TextLog(f"arm {i}: {label}"))
+    finally:
+        rec.disconnect()
+    return path

@@ -1,0 +1,116 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: dgmap (.venv)
+#     language: python
+#     name: dgmap
+# ---
+
+# %% [markdown]
+# # 07 · Pick-and-place (the paper's Table 4)
+#
+# Four UR5 arms at the corners of a tote each pick one object off the floor and drop it into
+# the tote, all at once, each in its own phase: the planner drives the arms in their planner
+# phases (to the approach pose, to the tote) while the arms in scripted phases (down to the
+# grasp, lift, lower, release, home) enter the search as fixed plans, their scripted segment
+# their only candidate. The gripper, the tote and the objects are the kit's own primitives
+# (`dgmap.pickplace.assets`: which are stand-ins and how they differ from YCB). A trial
+# succeeds when every object ends in the tote with no arm-arm, self or floor collision.
+#
+# Steps are 20 Hz control steps; the paper's steps are not said to be the same unit (x12 gives
+# 240 Hz physics steps), so compare success, and steps only between the rows of our table.
+
+# %% tags=["parameters"]
+profile = "smoke"          # smoke (a trial per planner) | cpu (100 trials each, < 45 min on 2 cores) | paper
+data_dir = "data/smoke"
+out_dir = "runs/smoke/07_pick_and_place"
+checkpoints_dir = ""       # "": the shipped checkpoints/ folder
+checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
+trials = None              # None: the profile's
+planners = None            # None: the profile's (DG-MAP, Baseline-ED, Baseline-LD)
+workers = None
+seed = 0
+recordings = 2             # Rerun recordings of the first trials of each planner
+
+# %%
+import json
+from pathlib import Path
+
+from IPython.display import Markdown, display
+
+from dgmap.experiments import benchmark, profiles
+from dgmap.pickplace import assets, run
+
+prof = profiles.get(profile)
+pp = prof.pickplace
+trials = trials or pp.trials
+planners = list(planners or pp.planners)
+workers = workers or pp.workers
+ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
+models = checkpoints_profile or prof.models
+out = Path(out_dir)
+out.mkdir(parents=True, exist_ok=True)
+print(f"{trials} trials x {planners}, {workers} workers, models {ckpt}/*_{models}")
+display(Markdown("| object | stand-in | YCB extents (m) | note |\n|---|---|---|---|\n" + "\n".join(
+    f"| {o.name} | {o.shape} {'x'.join(f'{v:.3f}' for v in o.size)}"
+    f"{' + cap ' + 'x'.join(f'{v:.3f}' for v in o.cap) if o.cap else ''} | "
+    f"{'x'.join(f'{v:.3f}' for v in o.ycb)} | {o.note} |" for o in assets.OBJECTS.values())))
+
+# %% [markdown]
+# ## The trials
+#
+# Each planner runs the same trials (objects, yaws and start configurations drawn from the seed
+# and the trial's number); a run resumes where it stopped.
+
+# %%
+config = run.PickPlaceConfig(seed=seed)
+results = {}
+for name in planners:
+    results[name] = run.run_pickplace(name, trials, out / name, workers, checkpoints=ckpt,
+                                      profile=models, config=config)
+
+# %% [markdown]
+# ## Table 4
+
+# %%
+PAPER = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED", 0.714, 6018),
+         "baseline-ld": ("Baseline-LD", 0.375, 4479)}
+rows = {}
+lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | "
+         "Failures: collision / outside / timeout / error | Paper: success | Paper: steps |",
+         "|---|---|---|---|---|---|---|"]
+for name, path in results.items():
+    recs = [r for r in benchmark.read_results(path) if r["k"] < trials]
+    s = rows[name] = run.summarise(recs)
+    label, p_success, p_steps = PAPER.get(name, (name, None, None))
+    f = s["failures"]
+    steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
+    lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
+                 f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
+                 f"{f['collision']} / {f['outside']} / {f['timeout']} / {f['error']} | "
+                 f"{'' if p_success is None else p_success} | {p_steps or ''} |")
+table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
+(out / "table4.md").write_text(table)
+(out / "table4.json").write_text(json.dumps(rows, indent=1))
+display(Markdown(table))
+
+# %% [markdown]
+# ## Recordings
+#
+# `rerun <file>.rrd`: the arms' capsules, the fingers, the objects and the tote on the `step`
+# timeline, each arm's phase starts as text logs.
+
+# %%
+for name, path in results.items():
+    recs = sorted(benchmark.read_results(path), key=lambda r: r["k"])[:recordings]
+    for r in recs:
+        rrd = run.save_recording(out / name / "trials" / f"{r['trial']}.npz",
+                                 out / f"{name}_{r['trial']}.rrd")
+        print(name, r["trial"], "success" if r["success"] else r["failure"], rrd)

@@ -1,0 +1,133 @@
+"""Pick-and-place: the kit's own assets, grasps, the per-arm cycle in the physics world, fixed
+plans in the search, and resumable runs."""
+
+import json
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from dgmap.pickplace import assets, cycle, run
+from dgmap.pickplace.scene import Placement, Scene
+from dgmap.world import kinematics, ur5
+
+
+def test_the_gripper_fully_open_lies_inside_the_tool_capsule():
+    tool = next(c for c in ur5.CAPSULES if c.name == "tool")
+    a, b = np.array(tool.a), np.array(tool.b)
+    pts = assets.gripper_corners(assets.MAX_OPENING)
+    t = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+    dist = np.linalg.norm(pts - (a + t[:, None] * (b - a)), axis=1)
+    assert dist.max() <= tool.radius
+    # and the grasp point is where the docs say, behind the EE point the models know
+    assert assets.GRASP_BEHIND_EE == pytest.approx(ur5.TOOL_LENGTH - assets.GRASP_FROM_FLANGE)
+
+
+def test_every_asset_loads_in_pybullet(tmp_path):
+    paths = assets.write_assets(tmp_path)
+    assert set(paths) == {"gripper", "tote"} | set(assets.OBJECTS)
+    c = pb.connect(pb.DIRECT)
+    try:
+        for name, path in paths.items():
+            body = pb.loadURDF(str(path), physicsClientId=c)
+            assert body >= 0, name
+        g = pb.loadURDF(str(paths["gripper"]), physicsClientId=c)
+        assert pb.getNumJoints(g, physicsClientId=c) == 2
+        assert pb.getJointInfo(g, 0, physicsClientId=c)[9] == pytest.approx(assets.MAX_OPENING / 2)
+    finally:
+        pb.disconnect(c)
+    before = {p: p.read_text() for p in paths.values()}
+    assets.write_assets(tmp_path)  # idempotent
+    assert {p: p.read_text() for p in paths.values()} == before
+
+
+@pytest.mark.parametrize("name", sorted(assets.OBJECTS))
+def test_grasps_fit_the_gripper_and_keep_the_tool_off_the_floor(name):
+    grasps = cycle.grasp_candidates(Placement(name, (1.0, 0.0), 0.4))
+    assert grasps
+    for g in grasps:
+        assert g.width < g.opening <= assets.MAX_OPENING
+        assert cycle.ee_point(g.point)[2] >= 0.005 - 1e-9  # the capsule's lowest point, pointing down
+        tips = g.point[2] - (assets.FINGER_TIP - assets.GRASP_FROM_FLANGE)
+        assert tips <= assets.OBJECTS[name].height - 0.005  # the fingers hold 5 mm of it at least
+
+
+def test_a_held_object_moves_with_its_gripper(tmp_path):
+    bases = run.base_poses()[:1]
+    place = Placement("sugar_box", run.OBJECT_XY[0], 0.3)
+    phases, grasp = cycle.cycle_phases(bases[0], place, run.DUMP_XY[0], 0.02)
+    q = {ph.label: ph.q for ph in phases if ph.q is not None}
+    with Scene(bases, [place], tmp_path) as scene:
+        scene.set_arms(q["grasp"][None])
+        scene.simulate(60)
+        scene.attach(0, 0)
+        rel = kinematics.compose_poses(kinematics.invert_pose(scene.flange_poses(q["grasp"][None])[0]),
+                                       scene.object_pose(0))
+        for s in np.linspace(0, 1, 40):  # grasp -> lift -> dump, one control step each
+            qs = (1 - s) * q["lift"] + s * q["dump"] if s else q["lift"]
+            scene.set_arms(qs[None])
+            scene.simulate()
+        now = kinematics.compose_poses(kinematics.invert_pose(scene.flange_poses(q["dump"][None])[0]),
+                                       scene.object_pose(0))
+        assert np.linalg.norm(now[:3] - rel[:3]) < 0.01
+        assert kinematics.rotation_distance(now[3:], rel[3:]) < 0.05
+        assert scene.object_pose(0)[2] > 0.3  # carried, not left on the floor
+        scene.detach(0)
+        scene.simulate(240)
+        assert scene.in_tote(0)  # released over the tote, it falls in
+
+
+def test_a_scripted_cycle_bins_all_four_objects(tmp_path):
+    trial = run.make_trial(0, 0)
+    rec = run.run_trial(run.ScriptedPlanner(), trial, run.PickPlaceConfig(), tmp_path)
+    assert rec["success"] and rec["failure"] is None and rec["binned"] == 4
+    assert rec["phases"] == ["done"] * 4
+    for log in rec["phase_log"]:  # every arm went through every phase, in order
+        labels = [lab for _, lab in log]
+        assert labels == [ph.label for ph in trial.cycles[0].phases]
+        assert [s for s, _ in log] == sorted(s for s, _ in log)
+    arrays = rec["arrays"]
+    assert arrays["trajectory"].shape == (rec["steps"] + 1, 4, 6)
+    assert len(arrays["object_poses"]) == rec["steps"] + 1
+
+
+def test_trials_are_reproducible_and_start_clear_and_high():
+    a, b = run.make_trial(3, 2), run.make_trial(3, 2)
+    assert np.array_equal(a.start, b.start) and a.placements == b.placements
+    assert (kinematics.ee_pose(a.start, run.base_poses())[:, 2] > 0.2).all()
+    assert not np.array_equal(a.start, run.make_trial(3, 3).start)
+
+
+def test_dgmap_plans_around_fixed_arms_and_never_repairs_them():
+    from dgmap.experiments import benchmark, profiles
+    from dgmap.world.env import World
+
+    planner = benchmark.make_planner("dgmap", profiles.shipped_checkpoints(), "cpu")
+    trial = run.make_trial(0, 1)
+    world = World(run.trial_task(trial), run.PickPlaceConfig().world())
+    seg = np.tile(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.02]), (16, 1))  # turn the last wrist joint
+    for _ in range(4):
+        acts, steps, _ = planner.plan(world, fixed={2: seg})
+        assert np.array_equal(acts[2], seg) or not acts[2].any()  # its segment, or held
+        # its segment is its only candidate: no samples, no Repair (a zero plan only if held)
+        assert len(planner.last.candidates.actions[2]) <= 2
+        assert all(len(planner.last.candidates.actions[i]) > 2 for i in (0, 1, 3))
+        world.rollout(np.swapaxes(acts[:, :steps], 0, 1))
+
+
+def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
+    out = tmp_path / "run"
+    res = run.run_pickplace("scripted", 1, out, progress=False)
+    first = res.read_text()
+    res = run.run_pickplace("scripted", 2, out, progress=False)
+    recs = [json.loads(line) for line in res.read_text().splitlines()]
+    assert res.read_text().startswith(first) and sorted(r["k"] for r in recs) == [0, 1]
+    assert (out / "trials" / f"{recs[1]['trial']}.npz").exists()
+    s = run.summarise(recs)
+    assert s["trials"] == 2 and s["success"] == 2 and s["mean_steps"] > 0
+    with pytest.raises(run.PickPlaceError, match="unknown planner"):
+        run.run_pickplace("telepathy", 1, tmp_path / "x", progress=False)
+    with pytest.raises(run.PickPlaceError, match="other settings"):
+        run.run_pickplace("scripted", 1, out, config=run.PickPlaceConfig(seed=5), progress=False)
+    rrd = run.save_recording(out / "trials" / f"{recs[0]['trial']}.npz", tmp_path / "t.rrd")
+    assert rrd.stat().st_size > 10_000
