@@ -95,7 +95,7 @@ for name, path in results.items():
     lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
                  f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
                  f"{f['collision']} / {f['outside']} / {f['timeout']} / {f['error']} | "
-                 f"{'' if p_success is None else p_success} | {p_steps or ''} |")
+                 f"{'' if p_success is None else f'{p_success:.3f}'} | {p_steps or ''} |")
 table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
 (out / "table4.md").write_text(table)
 (out / "table4.json").write_text(json.dumps(rows, indent=1))

@@ -80,10 +80,21 @@ def test_aconflict_lead_in_follows_the_own_plans_to_a_few_steps_before_their_col
     assert len(collect.conflict_lead(q, 1, cfg, rng)) == 0  # a collision at once: no lead-in
 
 
+def test_in_a_yield_episode_the_arm_farther_from_its_goal_waits_for_the_other():
+    demos = collect.conflict_demonstrations(4, seed=3, variant="yield")
+    for task, states, n_lead in demos:
+        rest = np.abs(task.goal_config - states[n_lead]).sum(-1)
+        yielder = int(np.argmax(rest))
+        moves = np.abs(np.diff(states[n_lead:], axis=0)).max(-1)          # (T, 2)
+        assert moves[0, yielder] == 0 and moves[0, 1 - yielder] > 0     # it waits, the other goes
+        first = int(np.argmax(moves[:, yielder] > 0))
+        assert first >= 1 and (moves[:first, yielder] == 0).all()       # then it goes too
+
+
 def test_held_out_conflict_episodes_replay_collision_free_from_the_task_start():
     cfg = CollectConfig(kind="dual", seed=collect.HELDOUT_SEED + 7, dual_free_keep=0.0,
-                        dual_variants=(0.0, 1.0), **SMALL)
-    demos = collect.conflict_demonstrations(3, cfg=cfg)
+                        dual_variants=(0.0, 1.0, 0.0), **SMALL)
+    demos = collect.conflict_demonstrations(3, cfg=cfg, variant="conflict")
     assert len(demos) == 3
     for task, states, n_lead in demos:
         assert np.array_equal(states[0], task.start_config) and 0 <= n_lead < len(states) - 1
@@ -98,12 +109,14 @@ def test_dual_data_mixes_plain_and_conflict_episodes(tmp_path):
     cfg = CollectConfig(kind="dual", seed=5, **SMALL)
     data = dataset.load_dataset(collect.collect(cfg, 8, tmp_path / "dual", progress=False))
     variants = data.meta["variant"].tolist()
-    conflict = dataset.VARIANTS.index("conflict")
-    assert set(variants) <= {0, conflict} and conflict in variants
+    given = dataset.VARIANTS.index("conflict")
+    assert set(variants) <= {0, given} and given in variants
     lead = ~data.data["expert"]
     assert lead.any()  # conflict lead-ins are context, not labels
     with pytest.raises(CollectError, match="dual_variants"):
-        CollectConfig(kind="dual", dual_variants=(0.5, 0.6))
+        CollectConfig(kind="dual", dual_variants=(0.5, 0.6, 0.0))
+    with pytest.raises(CollectError, match="dual_variants"):
+        CollectConfig(kind="dual", dual_variants=(0.5, 0.5))
     with pytest.raises(CollectError, match="conflict_gap"):
         CollectConfig(kind="dual", conflict_gap=(0, 4))
 

@@ -71,8 +71,11 @@ class CollectConfig:
     dual_min_difficulty: float = 0.35
     dual_free_keep: float = 0.1
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
-    dual_variants: tuple[float, float] = (0.1, 0.9)
-    """Dual-arm mix of plain and conflict episodes (a task whose plans do not collide is plain)."""
+    dual_variants: tuple[float, float, float] = (0.1, 0.9, 0.0)
+    """Dual-arm mix of plain, conflict and yield episodes (a task whose plans do not collide is
+    plain)."""
+    max_wait: int = 60
+    """Steps a yield episode's yielding arm may wait for the other to pass."""
     conflict_gap: tuple[int, int] = (2, 12)
     """Range of steps before the independent plans' first collision at which a conflict
     episode's lead-in ends and the joint expert takes over."""
@@ -85,10 +88,10 @@ class CollectConfig:
             raise CollectError(f"unknown kind {self.kind!r}: expected one of {', '.join(KINDS)}")
         if self.shard_size < 1 or self.max_attempts < 1:
             raise CollectError("shard_size and max_attempts must be at least 1")
-        for name in ("variants", "dual_variants"):
+        for name, size in (("variants", 4), ("dual_variants", 3)):
             mix = getattr(self, name)
-            if abs(sum(mix) - 1.0) > 1e-9 or min(mix) < 0:
-                raise CollectError(f"{name} must be a probability mix, got {mix}")
+            if len(mix) != size or abs(sum(mix) - 1.0) > 1e-9 or min(mix) < 0:
+                raise CollectError(f"{name} must be a probability mix of {size}, got {mix}")
         if not 1 <= self.conflict_gap[0] <= self.conflict_gap[1]:
             raise CollectError(f"conflict_gap must be a range of at least 1 step, got {self.conflict_gap}")
         if self.planner.resolution != self.world.max_joint_step:
@@ -196,9 +199,31 @@ def conflict_lead(q: np.ndarray, hit: int, cfg: CollectConfig, rng) -> np.ndarra
     return np.diff(q[:, :steps + 1], axis=1).transpose(1, 0, 2)
 
 
+def yield_actions(q: np.ndarray, start: int, base_poses: np.ndarray, max_wait: int) -> np.ndarray | None:
+    """A yield episode's expert from state ``start`` of the arms' own plans ``q`` ``(2, T + 1, 6)``:
+    the arm farther from its goal (joint distance) waits, the other carries on along its own
+    plan; after the fewest steps of waiting (1..``max_wait``) that make the two clear of each
+    other, the waiting arm follows its own plan too. ``(T', 2, 6)`` actions, or None."""
+    rest = np.abs(q[:, -1] - q[:, start]).sum(-1)
+    yielder = int(np.argmax(rest))
+    goer = 1 - yielder
+    own = [q[i, start:] for i in range(2)]
+    for wait in range(1, max_wait + 1):
+        y = np.concatenate([np.repeat(own[yielder][:1], wait, 0), own[yielder]])
+        g = own[goer]
+        length = max(len(y), len(g))
+        y = np.concatenate([y, np.repeat(y[-1:], length - len(y), 0)])
+        g = np.concatenate([g, np.repeat(g[-1:], length - len(g), 0)])
+        states = np.stack([y, g] if yielder == 0 else [g, y])
+        if collision.first_motion_collision(states, base_poses) is None:
+            return np.diff(states, axis=1).transpose(1, 0, 2)
+    return None
+
+
 def _attempt(cfg: CollectConfig, slot: int, rng, stats):
     """(task, variant, world rollout, lead-in steps) of one attempt, or _Reject."""
     task_id = f"{cfg.kind}-s{cfg.seed}-{slot:07d}"
+    expert = None
     if cfg.kind == "single":
         task = tasks.generate_task(1, "easy", rng, task_id)
         variant, start, lead = _single_start(task, cfg, rng, stats)
@@ -208,15 +233,25 @@ def _attempt(cfg: CollectConfig, slot: int, rng, stats):
         if hit is None and rng.uniform() >= cfg.dual_free_keep:
             raise _Reject("no_conflict")
         variant, start, lead = 0, task.start_config, np.zeros((0, 2, 6))
-        if hit is not None and rng.uniform() < cfg.dual_variants[1]:
-            variant, lead = dataset.VARIANTS.index("conflict"), conflict_lead(q, hit, cfg, rng)
+        expert = None
+        if hit is not None:
+            kind = int(rng.choice(3, p=cfg.dual_variants))
+            if kind:
+                lead = conflict_lead(q, hit, cfg, rng)
+                variant = dataset.VARIANTS.index("conflict" if kind == 1 else "yield")
+            if kind == 2:
+                expert = yield_actions(q, len(lead), task.base_poses, cfg.max_wait)
+                if expert is None:
+                    raise _Reject("yield")
     else:
         n = int(rng.choice(cfg.multi_arms))
         bucket = str(rng.choice(list(tasks.BUCKETS)))
         task = tasks.generate_task(n, bucket, rng, task_id)
         variant, start, lead = 0, task.start_config, np.zeros((0, n, 6))
     lead_end = start + lead.sum(0)
-    actions = np.concatenate([lead, _expert_actions(task, lead_end, cfg, rng, stats)])
+    if expert is None:
+        expert = _expert_actions(task, lead_end, cfg, rng, stats)
+    actions = np.concatenate([lead, expert])
     task = replace(task, start_config=start)
     with World(task, cfg.world) as world:
         if world.at_target().all():
@@ -294,13 +329,13 @@ HELDOUT_SEED = 10_000
 
 
 def conflict_demonstrations(count: int, seed: int = 0, progress: bool = False,
-                            cfg: CollectConfig | None = None) -> list[tuple]:
+                            cfg: CollectConfig | None = None, variant: str = "conflict") -> list[tuple]:
     """``count`` held-out dual-arm conflict episodes, ``[(task, states (T + 1, 2, 6), n_lead)]``:
     the same generator as the dual-arm data (every episode a conflict one) under the collection
     seed ``HELDOUT_SEED + seed``, so no task is one the models were trained on. ``states[n_lead]``
     is where the joint expert takes over, a few steps before the arms' own plans would collide."""
     cfg = cfg or CollectConfig(kind="dual", seed=HELDOUT_SEED + seed, dual_free_keep=0.0,
-                               dual_variants=(0.0, 1.0))
+                               dual_variants=(0.0, 0.0, 1.0) if variant == "yield" else (0.0, 1.0, 0.0))
     if cfg.kind != "dual" or cfg.seed < HELDOUT_SEED:
         raise CollectError(f"held-out conflict episodes need kind 'dual' and a seed of at least "
                            f"{HELDOUT_SEED}, got {cfg.kind!r} and {cfg.seed}")
@@ -313,7 +348,7 @@ def conflict_demonstrations(count: int, seed: int = 0, progress: bool = False,
     while len(out) < count:
         kept = _first_kept(cfg, slot, _new_stats(slot))
         slot += 1
-        if kept is None or kept[1] != dataset.VARIANTS.index("conflict"):
+        if kept is None or kept[1] != dataset.VARIANTS.index(variant):
             continue
         task, _, roll, n_lead = kept
         out.append((task, roll.states, n_lead))
