@@ -119,15 +119,24 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def parse_option(item: str) -> tuple[str, object]:
+    """``--option KEY=VALUE``: the value as JSON where it is JSON (5, 0.5, false, [1, 2]), else
+    the text itself (ddpm, t_star)."""
+    from dgmap.experiments.benchmark import BenchmarkError
+
+    key, eq, value = item.partition("=")
+    if not eq or not key:
+        raise BenchmarkError(f"--option {item!r}: expected KEY=VALUE")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
 def _cmd_benchmark(args) -> int:
     from dgmap.experiments import benchmark
 
-    options = {}
-    for item in args.option or []:
-        key, _, value = item.partition("=")
-        if not _:
-            raise benchmark.BenchmarkError(f"--option {item!r}: expected KEY=VALUE")
-        options[key] = json.loads(value) if value[:1] in "0123456789-[{tf" else value
+    options = dict(parse_option(item) for item in args.option or [])
     world = {"dynamics": args.dynamics} if args.dynamics else None
     results = benchmark.run_benchmark(args.tasks, args.planner, args.out, args.workers,
                                       args.backend, args.checkpoints, args.profile, options, world,

@@ -275,3 +275,15 @@ def test_every_task_file_is_checked_before_the_first_episode(task_dir, ckpts, tm
     twin = json.loads(good[1].read_text())["id"]
     assert f"{folder / 'zz-twin.json'}: task id '{twin}' is also the id of {good[1]}" in msg
     assert not (tmp_path / "run").exists()  # no episode ran, no run folder was made
+
+
+def test_benchmark_options_parse_as_json_or_as_text():
+    """--option values: JSON where they are JSON, else the text (t_star once raised a traceback)."""
+    from dgmap import cli
+
+    assert cli.parse_option("execute=t_star") == ("execute", "t_star")
+    assert cli.parse_option("hold_plan=false") == ("hold_plan", False)
+    assert cli.parse_option("samples=5") == ("samples", 5)
+    assert cli.parse_option("sampler=ddpm") == ("sampler", "ddpm")
+    with pytest.raises(benchmark.BenchmarkError, match="KEY=VALUE"):
+        cli.parse_option("samples")
