@@ -153,6 +153,7 @@ def _cmd_conflicts(args) -> int:
     from dgmap.models import train
 
     paths = benchmark.checkpoint_paths(args.checkpoints, args.profile)
+    paths |= {m: Path(getattr(args, m)) for m in ("single", "dual") if getattr(args, m)}
     missing = [str(paths[m]) for m in ("single", "dual") if not paths[m].exists()]
     if missing:
         raise DgmapError(f"no checkpoint at {', '.join(missing)} (train them: make train)")
@@ -276,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoints", default="checkpoints")
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
                    help="which models: <model>_<profile>.safetensors")
+    p.add_argument("--single", default=None, help="a single-arm checkpoint instead of the profile's")
+    p.add_argument("--dual", default=None, help="a dual-arm checkpoint instead of the profile's")
     p.add_argument("--states", type=_positive_int, default=100)
     p.add_argument("--samples", type=_positive_int, default=10, help="B: segments per state")
     p.add_argument("--denoise-steps", type=_positive_int, default=10, help="DDIM steps")

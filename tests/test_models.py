@@ -286,3 +286,8 @@ def test_dgmap_conflicts_prints_both_models_rates_on_held_out_states(tmp_path, c
     assert "single-arm model" in out and "dual-arm model" in out
     assert cli.main(["conflicts", "--checkpoints", str(tmp_path), "--quiet"]) == 2
     assert "no checkpoint at" in capsys.readouterr().err
+    shipped = profiles.shipped_checkpoints()
+    assert cli.main(["conflicts", "--checkpoints", str(tmp_path), "--single",
+                     str(shipped / "single_cpu.safetensors"), "--dual", str(shipped / "dual_cpu.safetensors"),
+                     "--states", "2", "--samples", "2", "--denoise-steps", "2", "--quiet"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == out.splitlines()[-1]  # the same models

@@ -280,23 +280,31 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     claim_folder(out, "run.json", settings, "benchmark run", BenchmarkError,
                  notes={"tasks": str(tasks_dir)})
     results = out / "results.jsonl"
-    _drop_torn_tail(results)
+    drop_torn_tail(results)
     done = {r["task_id"] for r in read_results(results)} if results.exists() else set()
     todo = [f for f in files if ids[f] not in done]
     bar = tqdm(total=len(files), initial=len(files) - len(todo), desc=planner, unit="episode",
                disable=not progress)
-    with open(results, "a") as sink, Runner(partial(run_one, spec), backend, workers) as runner:
-        for _, rec in runner.map([str(f) for f in todo]):
-            sink.write(json.dumps(rec) + "\n")
-            sink.flush()
-            os.fsync(sink.fileno())
-            bar.update()
-            bar.set_postfix(success=rec["success"])
+    with Runner(partial(run_one, spec), backend, workers) as runner:
+        append_records(results, (rec for _, rec in runner.map([str(f) for f in todo])), bar)
     bar.close()
     return results
 
 
-def _drop_torn_tail(path: Path) -> None:
+def append_records(results: Path, records, bar=None) -> None:
+    """Append each record of ``records`` to ``results`` as one JSON line, flushed to disk before
+    the next (a run killed between two loses neither), updating the progress ``bar``."""
+    with open(results, "a") as sink:
+        for rec in records:
+            sink.write(json.dumps(rec) + "\n")
+            sink.flush()
+            os.fsync(sink.fileno())
+            if bar is not None:
+                bar.update()
+                bar.set_postfix(success=rec["success"])
+
+
+def drop_torn_tail(path: Path) -> None:
     """Cut a half-written last line (a run killed mid-write) so that appends start clean."""
     if not path.exists():
         return

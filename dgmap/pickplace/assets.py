@@ -63,6 +63,16 @@ class ObjectSpec:
     def height(self) -> float:
         return self.size[2] + (self.cap[1] if self.cap else 0.0)
 
+    def parts(self, centre_of_mass: bool = False) -> list[tuple[str, tuple, float]]:
+        """(shape, size, centre height) of each primitive: from the bottom, or from the centre of
+        mass (half the height up: the pose PyBullet reports)."""
+        below = self.height / 2 if centre_of_mass else 0.0
+        parts = [(self.shape, self.size, self.size[2] / 2 - below)]
+        if self.cap:
+            d, h = self.cap
+            parts.append(("cylinder", (d, d, h), self.size[2] + h / 2 - below))
+        return parts
+
 
 OBJECTS: dict[str, ObjectSpec] = {o.name: o for o in (
     ObjectSpec("bleach_cleanser", "box", (0.102, 0.068, 0.220), 0.6, (0.102, 0.068, 0.251),
@@ -102,11 +112,7 @@ def _shape(kind: str, shape: str, size, z: float, rgba: str = "") -> str:
 
 def object_urdf(spec: ObjectSpec, rgba: str = "0.8 0.5 0.2 1") -> str:
     """The stand-in's URDF: its base frame at the bottom centre, z up."""
-    parts = [(spec.shape, spec.size, spec.size[2] / 2)]
-    if spec.cap:
-        d, h = spec.cap
-        parts.append(("cylinder", (d, d, h), spec.size[2] + h / 2))
-    body = "".join(_shape(k, s, sz, z, rgba) for s, sz, z in parts for k in ("visual", "collision"))
+    body = "".join(_shape(k, s, sz, z, rgba) for s, sz, z in spec.parts() for k in ("visual", "collision"))
     return (f'<?xml version="1.0"?><robot name="{spec.name}"><link name="base">'
             f'<contact><lateral_friction value="1.0"/></contact>'
             f'<inertial><origin xyz="0 0 {spec.height / 2:.6g}"/><mass value="{spec.mass}"/>'

@@ -154,6 +154,17 @@ def solo_free(path: np.ndarray, base_pose: np.ndarray, step: float) -> bool:
     return collision.first_motion_collision(states[None], base_pose[None]) is None
 
 
+def joint_line(q: np.ndarray, target: np.ndarray, horizon: int, step: float) -> np.ndarray:
+    """The next ``horizon`` actions ``(horizon, 6)`` of the straight joint-space line from ``q`` to
+    ``target`` in equal steps of at most ``step`` on every joint (zeros once there)."""
+    out = np.zeros((horizon, 6))
+    rest = np.asarray(target, dtype=np.float64) - q
+    n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
+    if n > 0:
+        out[:min(n, horizon)] = rest / n
+    return out
+
+
 @dataclass
 class Phase:
     kind: str
@@ -234,6 +245,11 @@ class Cycle:
     log: list[tuple[int, str]] = field(default_factory=list)
     """(world step, phase label) at every phase start."""
 
+    def __post_init__(self):
+        # the indices of the closing and of the opening phase
+        self.grips = (next(k for k, p in enumerate(self.phases) if p.kind == "grip" and p.close),
+                      next(k for k, p in enumerate(self.phases) if p.kind == "grip" and not p.close))
+
     @property
     def phase(self) -> Phase:
         return self.phases[self.index]
@@ -250,14 +266,9 @@ class Cycle:
     def segment(self, q: np.ndarray, horizon: int, step: float) -> np.ndarray:
         """The next ``horizon`` scripted actions ``(horizon, 6)`` from ``q`` (zeros past the
         phase's end; zeros while the fingers move or when done)."""
-        out = np.zeros((horizon, 6))
         if self.phase.kind != "move":
-            return out
-        rest = self.phase.q - q
-        n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
-        if n > 0:
-            out[:min(n, horizon)] = rest / n
-        return out
+            return np.zeros((horizon, 6))
+        return joint_line(q, self.phase.q, horizon, step)
 
     def advance(self, q: np.ndarray, at_target: bool, step: int) -> str | None:
         """After a control step: move on when the phase is over. Returns the event to apply to
@@ -288,8 +299,7 @@ class Cycle:
         """The finger gap now: open before the grasp, closing on the object, holding it, and
         opening again from the release."""
         ph = self.phase
-        held_from = next(k for k, p in enumerate(self.phases) if p.kind == "grip" and p.close)
-        released = next(k for k, p in enumerate(self.phases) if p.kind == "grip" and not p.close)
+        held_from, released = self.grips
         frac = self.grip_steps / GRIP_STEPS
         if ph.kind == "grip" and ph.close:
             return self.grasp.opening + (self.grasp.width - self.grasp.opening) * frac

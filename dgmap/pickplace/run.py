@@ -26,7 +26,7 @@ import numpy as np
 
 from dgmap.errors import DgmapError
 from dgmap.pickplace import assets
-from dgmap.pickplace.cycle import Cycle, GraspError, cycle_phases
+from dgmap.pickplace.cycle import Cycle, GraspError, cycle_phases, joint_line
 from dgmap.pickplace.scene import Placement, Scene
 from dgmap.runner import Runner, check_request, claim_folder
 from dgmap.world import collision, kinematics, ur5
@@ -133,13 +133,8 @@ class ScriptedPlanner:
 
     def plan(self, world: World, fixed=None):
         horizon = 16
-        acts = np.zeros((world.n_arms, horizon, 6))
-        step = world.config.max_joint_step
-        for i in range(world.n_arms):
-            rest = world.goal_config[i] - world.q[i]
-            n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
-            if n:
-                acts[i, :min(n, horizon)] = rest / n
+        acts = np.stack([joint_line(world.q[i], world.goal_config[i], horizon,
+                                    world.config.max_joint_step) for i in range(world.n_arms)])
         for i, seg in (fixed or {}).items():
             acts[i] = seg
         return acts, horizon, None
@@ -276,7 +271,7 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
     already in ``out`` (the same settings), without redoing finished trials."""
     from tqdm import tqdm
 
-    from dgmap.experiments.benchmark import read_results
+    from dgmap.experiments.benchmark import append_records, drop_torn_tail, read_results
 
     if planner not in PLANNERS:
         raise PickPlaceError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
@@ -291,22 +286,13 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
     claim_folder(out, "run.json", {k: v for k, v in spec.items() if k != "out"},
                  "pick-and-place run", PickPlaceError)
     results = out / "results.jsonl"
-    if results.exists():
-        data = results.read_bytes()
-        if data and not data.endswith(b"\n"):
-            with open(results, "r+b") as f:
-                f.truncate(data.rfind(b"\n") + 1)
+    drop_torn_tail(results)
     done = {r["k"] for r in read_results(results)} if results.exists() else set()
     todo = [k for k in range(trials) if k not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"pick-and-place {planner}",
                unit="trial", disable=not progress)
-    with open(results, "a") as sink, Runner(partial(run_one, spec), backend, workers) as runner:
-        for _, rec in runner.map(todo):
-            sink.write(json.dumps(rec) + "\n")
-            sink.flush()
-            os.fsync(sink.fileno())
-            bar.update()
-            bar.set_postfix(success=rec["success"])
+    with Runner(partial(run_one, spec), backend, workers) as runner:
+        append_records(results, (rec for _, rec in runner.map(todo)), bar)
     bar.close()
     return results
 
@@ -325,18 +311,6 @@ def summarise(records: list[dict]) -> dict:
 
 
 # -- recordings --------------------------------------------------------------------------------
-
-
-def _parts(placement: Placement) -> list[tuple[str, tuple, float]]:
-    """(shape, size, centre height) of each primitive of a stand-in, from its centre of mass
-    (the pose PyBullet reports)."""
-    spec = placement.spec
-    com = spec.height / 2
-    parts = [(spec.shape, spec.size, spec.size[2] / 2 - com)]
-    if spec.cap:
-        d, h = spec.cap
-        parts.append(("cylinder", (d, d, h), spec.size[2] + h / 2 - com))
-    return parts
 
 
 def save_recording(trial_file: str | Path, path: str | Path) -> Path:
@@ -368,7 +342,7 @@ def save_recording(trial_file: str | Path, path: str | Path) -> Path:
         for t in range(len(traj)):
             rec.set_time("step", sequence=t)
             for k, (pl, pose) in enumerate(zip(placements, poses[min(t, len(poses) - 1)])):
-                for m, (shape, size, zc) in enumerate(_parts(pl)):
+                for m, (shape, size, zc) in enumerate(pl.spec.parts(centre_of_mass=True)):
                     centre = kinematics.transform_points(pose, np.array([[0.0, 0.0, zc]]))[0]
                     half = (size[0] / 2, size[1] / 2, size[2] / 2)
                     rec.log(f"world/objects/{k}_{names[k]}/part{m}", rr.Boxes3D(

@@ -78,13 +78,14 @@ class Scene:
     def set_arms(self, q: np.ndarray) -> None:
         """Put every gripper on its arm's flange at ``q`` and its fingers at its opening."""
         c = self.client
-        for g, pose, gap in zip(self.grippers, self.flange_poses(q), self.openings):
+        flanges = self.flange_poses(q)
+        for g, pose, gap in zip(self.grippers, flanges, self.openings):
             pb.resetBasePositionAndOrientation(g, pose[:3].tolist(), pose[3:].tolist(),
                                                physicsClientId=c)
             for k in range(2):
                 pb.resetJointState(g, k, float(gap / 2), physicsClientId=c)
         for arm, (_, cid) in self.held.items():
-            pose = self.flange_poses(q)[arm]
+            pose = flanges[arm]
             pb.changeConstraint(cid, pose[:3].tolist(), pose[3:].tolist(), maxForce=1000.0,
                                 physicsClientId=c)
 
