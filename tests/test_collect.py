@@ -91,10 +91,12 @@ def test_in_a_yield_episode_the_arm_farther_from_its_goal_waits_for_the_other():
         assert first >= 1 and (moves[:first, yielder] == 0).all()       # then it goes too
 
 
-def test_held_out_conflict_episodes_replay_collision_free_from_the_task_start():
+@pytest.mark.parametrize("variant", ["conflict", "give_way"])
+def test_held_out_conflict_episodes_replay_collision_free_from_the_task_start(variant):
+    mix = tuple(float(v == variant) for v in ("plain", "conflict", "yield", "give_way"))
     cfg = CollectConfig(kind="dual", seed=collect.HELDOUT_SEED + 7, dual_free_keep=0.0,
-                        dual_variants=(0.0, 1.0, 0.0), **SMALL)
-    demos = collect.conflict_demonstrations(3, cfg=cfg, variant="conflict")
+                        dual_variants=mix, **SMALL)
+    demos = collect.conflict_demonstrations(3, cfg=cfg, variant=variant)
     assert len(demos) == 3
     for task, states, n_lead in demos:
         assert np.array_equal(states[0], task.start_config) and 0 <= n_lead < len(states) - 1
@@ -103,10 +105,36 @@ def test_held_out_conflict_episodes_replay_collision_free_from_the_task_start():
             assert checker.first_collision_step(states) is None
     with pytest.raises(CollectError, match="held-out"):
         collect.conflict_demonstrations(1, cfg=CollectConfig(kind="dual", seed=0))
+    with pytest.raises(CollectError, match="conflict variant"):
+        collect.conflict_demonstrations(1, variant="plain")
+
+
+def test_in_a_give_way_episode_the_other_arm_keeps_going_and_the_ego_gets_out_of_its_way():
+    demos = collect.conflict_demonstrations(4, seed=5)      # give_way: arm 0 the ego
+    for task, states, n_lead in demos:
+        moves = np.abs(np.diff(states[n_lead:], axis=0)).max(-1)           # (T, 2)
+        arrived = np.abs(states[n_lead:-1, 1] - task.goal_config[1]).max(-1) < 1e-9
+        assert (moves[~arrived, 1] > 0).all()          # the other never waits before its goal
+        # the ego's own plan would have kept it heading on; it backs off, waits or steps aside
+        heading = states[n_lead, 0] - states[n_lead - 1, 0] if n_lead else None
+        first = states[n_lead + 1, 0] - states[n_lead, 0]
+        if heading is not None and np.abs(heading).max() > 0:
+            assert not np.allclose(first, heading)
+
+
+def test_give_way_data_labels_only_the_ego(tmp_path):
+    cfg = CollectConfig(kind="dual", seed=5, dual_free_keep=0.0,
+                        dual_variants=(0.0, 0.0, 0.0, 1.0), **SMALL)
+    data = dataset.load_dataset(collect.collect(cfg, 4, tmp_path / "dual", progress=False))
+    assert (data.meta["variant"] == dataset.VARIANTS.index("give_way")).all()
+    labelled = [bool(data.stream(e)["expert"].any()) for e in range(data.n_streams)]
+    assert data.n_streams == 8 and sum(labelled) == 4  # one stream of each pair
+    for e in range(0, 8, 2):
+        assert labelled[e] != labelled[e + 1]
 
 
 def test_dual_data_mixes_plain_and_conflict_episodes(tmp_path):
-    cfg = CollectConfig(kind="dual", seed=5, **SMALL)
+    cfg = CollectConfig(kind="dual", seed=5, dual_variants=(0.1, 0.9, 0.0, 0.0), **SMALL)
     data = dataset.load_dataset(collect.collect(cfg, 8, tmp_path / "dual", progress=False))
     variants = data.meta["variant"].tolist()
     given = dataset.VARIANTS.index("conflict")
@@ -114,7 +142,7 @@ def test_dual_data_mixes_plain_and_conflict_episodes(tmp_path):
     lead = ~data.data["expert"]
     assert lead.any()  # conflict lead-ins are context, not labels
     with pytest.raises(CollectError, match="dual_variants"):
-        CollectConfig(kind="dual", dual_variants=(0.5, 0.6, 0.0))
+        CollectConfig(kind="dual", dual_variants=(0.5, 0.6, 0.0, 0.0))
     with pytest.raises(CollectError, match="dual_variants"):
         CollectConfig(kind="dual", dual_variants=(0.5, 0.5))
     with pytest.raises(CollectError, match="conflict_gap"):

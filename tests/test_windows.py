@@ -24,8 +24,12 @@ def test_window_observations_equal_what_the_world_shows_the_planner(dual, model,
     windows = Windows(dual, cfg)
     task, states = next(dual.demonstrations())
     streams = np.nonzero(dual.meta["source"] == dual.meta["source"][0])[0]
+    checked = 0
     for ego in (0, 1):
         offset = dual.stream_slices()[streams[ego]].start
+        if not (windows.first == offset).any():
+            continue          # a give_way episode's other arm: context, no windows
+        checked += 1
         lead = int(windows.t[windows.first == offset].min()) - offset  # a conflict episode's lead-in
         for t in (lead, lead + 1, lead + 7):
             with World(task) as world:
@@ -35,6 +39,7 @@ def test_window_observations_equal_what_the_world_shows_the_planner(dual, model,
                     world.observe_pair(ego, 1 - ego, layout)
             idx = np.nonzero(windows.t == offset + t)[0]
             np.testing.assert_allclose(windows.obs(idx)[0], seen, atol=2e-5)
+    assert checked
 
 
 def test_actions_past_the_end_are_zero_deltas(dual):

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgmap.world import collision, observation, tasks
+from dgmap.world import collision, observation, tasks, ur5
 from dgmap.data import dataset
 from dgmap.world.env import World, WorldConfig
 from dgmap.errors import DgmapError, TaskError
@@ -71,11 +71,19 @@ class CollectConfig:
     dual_min_difficulty: float = 0.35
     dual_free_keep: float = 0.1
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
-    dual_variants: tuple[float, float, float] = (0.1, 0.9, 0.0)
-    """Dual-arm mix of plain, conflict and yield episodes (a task whose plans do not collide is
-    plain)."""
+    dual_variants: tuple[float, float, float, float] = (0.1, 0.0, 0.0, 0.9)
+    """Dual-arm mix of plain, conflict, yield and give_way episodes (a task whose plans do not
+    collide is plain)."""
     max_wait: int = 60
-    """Steps a yield episode's yielding arm may wait for the other to pass."""
+    """Steps a yield or give_way episode's yielding arm may wait for the other to pass."""
+    give_way_backoff: tuple[int, ...] = (0, 3, 6, 10, 15, 20, 30)
+    """Steps a give_way episode's ego may back off along its own lead-in to a spot where it
+    waits, tried in this order."""
+    give_way_radii: tuple[float, ...] = (0.15, 0.3, 0.6, 1.0)
+    """Radians: boxes around the ego in which a give_way episode samples spots to wait at
+    where backing off does not clear the other arm, tried in this order."""
+    give_way_samples: int = 24
+    """Spots sampled per radius."""
     conflict_gap: tuple[int, int] = (2, 12)
     """Range of steps before the independent plans' first collision at which a conflict
     episode's lead-in ends and the joint expert takes over."""
@@ -88,7 +96,7 @@ class CollectConfig:
             raise CollectError(f"unknown kind {self.kind!r}: expected one of {', '.join(KINDS)}")
         if self.shard_size < 1 or self.max_attempts < 1:
             raise CollectError("shard_size and max_attempts must be at least 1")
-        for name, size in (("variants", 4), ("dual_variants", 3)):
+        for name, size in (("variants", 4), ("dual_variants", 4)):
             mix = getattr(self, name)
             if len(mix) != size or abs(sum(mix) - 1.0) > 1e-9 or min(mix) < 0:
                 raise CollectError(f"{name} must be a probability mix of {size}, got {mix}")
@@ -111,7 +119,8 @@ class CollectConfig:
         s = dict(s)
         s["planner"] = BiRRTConfig(**s["planner"])
         s["world"] = WorldConfig(**s["world"])
-        for key in ("variants", "dual_variants", "conflict_gap", "lead_in", "multi_arms"):
+        for key in ("variants", "dual_variants", "conflict_gap", "lead_in", "multi_arms",
+                    "give_way_backoff", "give_way_radii"):
             s[key] = tuple(s[key])
         return cls(**s)
 
@@ -220,10 +229,88 @@ def yield_actions(q: np.ndarray, start: int, base_poses: np.ndarray, max_wait: i
     return None
 
 
+class _BesideParked(JointSpace):
+    """The joint space of one arm (``moving``, index in ``base_poses``) beside another arm held
+    at ``parked`` ``(6,)``: the planner moves only the first, every check sees both."""
+
+    def __init__(self, base_poses: np.ndarray, moving: int, parked: np.ndarray, config: BiRRTConfig):
+        super().__init__(base_poses, config)
+        self.moving, self.parked = moving, np.asarray(parked, np.float64)
+
+    def _both(self, states: np.ndarray) -> np.ndarray:
+        out = np.empty((len(states), 2, 6))
+        out[:, self.moving], out[:, 1 - self.moving] = states[:, 0], self.parked
+        return out
+
+    def first_hit(self, states: np.ndarray, start: np.ndarray | None = None) -> int:
+        return super().first_hit(self._both(states), None if start is None else self._both(start[None])[0])
+
+
+def give_way_actions(q: np.ndarray, start: int, base_poses: np.ndarray, ego: int,
+                     cfg: CollectConfig, rng, stats) -> np.ndarray | None:
+    """A give_way episode's expert from state ``start`` of the arms' own plans ``q``
+    ``(2, T + 1, 6)``: the other arm does not yield (it carries on along its own plan and stays
+    at its goal), and the ``ego`` gets out of its way. The ego moves to a spot that the other
+    arm's whole remaining motion passes clear of: back along the way it came
+    (``give_way_backoff`` steps, the fewest that work) or, failing that, straight to a random
+    configuration near where it is (``give_way_radii``, the smallest first); it waits there the
+    fewest steps after which its path to the goal clears the other arm's motion, then goes. The
+    path is a BiRRT to its goal with the other arm parked at its own goal, so the two stay clear
+    once both have arrived. Every state and motion of both arms is checked, at the expert's
+    margin. ``(T', 2, 6)`` actions, or None if no escape works."""
+    other, res, margin = 1 - ego, cfg.planner.resolution, cfg.planner.margin
+    going = q[other, start:]                        # the other's own plan from here, then its goal
+    here = q[ego, start]
+    escapes = [q[ego, start - b:start + 1][::-1] for b in cfg.give_way_backoff if b <= start]
+    for radius in cfg.give_way_radii:
+        spots = np.clip(here + rng.uniform(-radius, radius, (cfg.give_way_samples, 6)),
+                        -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
+        for spot in spots:
+            n = max(1, int(np.ceil(np.abs(spot - here).max() / res - 1e-9)))
+            escapes.append(here + (np.arange(n + 1) / n)[:, None] * (spot - here))
+    # which escapes (the move, then holding still) the other arm's motion passes clear of
+    horizon = max(len(going), max(len(e) for e in escapes))
+    hold = np.stack([np.concatenate([e, np.repeat(e[-1:], horizon - len(e), 0)]) for e in escapes])
+    passing = np.concatenate([going, np.repeat(going[-1:], horizon - len(going), 0)])
+    clear = collision.pair_table(hold, base_poses[ego], passing[None], base_poses[other],
+                                 margin)[:, 0] == collision.NO_HIT
+    # a short budget: a spot the BiRRT cannot leave quickly is rarely the only one
+    space = _BesideParked(base_poses, ego, q[other, -1],
+                          replace(cfg.planner, max_iters=min(cfg.planner.max_iters, 500)))
+    alone = JointSpace(base_poses[ego:ego + 1], cfg.planner)      # self and floor contacts
+    tries = 0
+    for k in np.flatnonzero(clear):
+        escape = escapes[k]
+        if alone.first_hit(escape[:, None]) >= 0 or (
+                len(escape) > 1 and alone.first_hit(escape[1:, None], start=escape[:1]) >= 0):
+            continue
+        tries += 1
+        if tries > 2:
+            return None
+        t0 = time.perf_counter()
+        plan = birrt(escape[-1:], q[ego, -1][None], space, rng)
+        stats["plan_seconds"] += time.perf_counter() - t0
+        stats["plan_iterations"] += plan.stats.iterations
+        if not plan.ok:
+            continue
+        onward = escape[-1] + np.cumsum(path_to_actions(plan.path, res)[:, 0], 0)
+        for wait in range(len(going) + 1):
+            mine = np.concatenate([escape, np.repeat(escape[-1:], wait, 0), onward])
+            length = max(len(mine), len(going))
+            both = np.empty((2, length, 6))
+            both[ego] = np.concatenate([mine, np.repeat(mine[-1:], length - len(mine), 0)])
+            both[other] = np.concatenate([going, np.repeat(going[-1:], length - len(going), 0)])
+            if collision.first_motion_collision(both, base_poses, margin) is None:
+                return np.diff(both, axis=1).transpose(1, 0, 2)
+    return None
+
+
 def _attempt(cfg: CollectConfig, slot: int, rng, stats):
-    """(task, variant, world rollout, lead-in steps) of one attempt, or _Reject."""
+    """(task, variant, world rollout, lead-in steps, labelled arms) of one attempt, or _Reject.
+    The labelled arms are those whose streams are demonstrations (None: every arm); in a
+    give_way episode only the ego's: the other arm's own plan is context."""
     task_id = f"{cfg.kind}-s{cfg.seed}-{slot:07d}"
-    expert = None
+    expert, labelled = None, None
     if cfg.kind == "single":
         task = tasks.generate_task(1, "easy", rng, task_id)
         variant, start, lead = _single_start(task, cfg, rng, stats)
@@ -233,16 +320,21 @@ def _attempt(cfg: CollectConfig, slot: int, rng, stats):
         if hit is None and rng.uniform() >= cfg.dual_free_keep:
             raise _Reject("no_conflict")
         variant, start, lead = 0, task.start_config, np.zeros((0, 2, 6))
-        expert = None
         if hit is not None:
-            kind = int(rng.choice(3, p=cfg.dual_variants))
+            kind = int(rng.choice(4, p=cfg.dual_variants))
             if kind:
                 lead = conflict_lead(q, hit, cfg, rng)
-                variant = dataset.VARIANTS.index("conflict" if kind == 1 else "yield")
+                variant = dataset.VARIANTS.index(("conflict", "yield", "give_way")[kind - 1])
             if kind == 2:
                 expert = yield_actions(q, len(lead), task.base_poses, cfg.max_wait)
                 if expert is None:
                     raise _Reject("yield")
+            elif kind == 3:
+                ego = int(rng.integers(2))
+                expert = give_way_actions(q, len(lead), task.base_poses, ego, cfg, rng, stats)
+                if expert is None:
+                    raise _Reject("give_way")
+                labelled = (ego,)
     else:
         n = int(rng.choice(cfg.multi_arms))
         bucket = str(rng.choice(list(tasks.BUCKETS)))
@@ -259,11 +351,13 @@ def _attempt(cfg: CollectConfig, slot: int, rng, stats):
         roll = world.rollout(actions)
     if roll.collision is not None or not roll.success or len(roll.executed) <= len(lead):
         raise _Reject("replay")
-    return task, variant, roll, len(lead)
+    return task, variant, roll, len(lead), labelled
 
 
-def _record(task, variant, roll, n_lead, cfg) -> dict:
-    """One stream per arm: observations, labels and the task, padded to the kind's max arms."""
+def _record(task, variant, roll, n_lead, labelled, cfg) -> dict:
+    """One stream per arm: observations, labels and the task, padded to the kind's max arms.
+    Steps before ``n_lead``, and every step of an arm not in ``labelled`` (None: all), are
+    recorded with ``expert = False``."""
     states = roll.states[:-1]  # the state before each action
     n, steps = task.n_arms, len(roll.executed)
     others = cfg.max_arms - 1
@@ -273,7 +367,8 @@ def _record(task, variant, roll, n_lead, cfg) -> dict:
         s = {
             "obs": obs, "goal_delta": task.goal_config[i] - states[:, i],
             "action": roll.executed[:, i], "reward": roll.reward[:, i],
-            "terminal": np.arange(steps) == steps - 1, "expert": np.arange(steps) >= n_lead,
+            "terminal": np.arange(steps) == steps - 1,
+            "expert": (np.arange(steps) >= n_lead) & (labelled is None or i in labelled),
         }
         if others:
             o_obs = np.full((steps, others, observation.LAYOUTS["paper"]), np.nan)
@@ -328,14 +423,23 @@ HELDOUT_SEED = 10_000
 """Collection seeds from here on are held out: training data uses the profile's seed (0)."""
 
 
+HELDOUT_VARIANTS = ("conflict", "yield", "give_way")
+
+
 def conflict_demonstrations(count: int, seed: int = 0, progress: bool = False,
-                            cfg: CollectConfig | None = None, variant: str = "conflict") -> list[tuple]:
+                            cfg: CollectConfig | None = None, variant: str = "give_way") -> list[tuple]:
     """``count`` held-out dual-arm conflict episodes, ``[(task, states (T + 1, 2, 6), n_lead)]``:
-    the same generator as the dual-arm data (every episode a conflict one) under the collection
+    the same generator as the dual-arm data (every episode of ``variant``) under the collection
     seed ``HELDOUT_SEED + seed``, so no task is one the models were trained on. ``states[n_lead]``
-    is where the joint expert takes over, a few steps before the arms' own plans would collide."""
+    is where the expert takes over, a few steps before the arms' own plans would collide. In a
+    give_way episode the arms are ordered so that arm 0 is the ego that gives way and arm 1 the
+    other, which follows its own single-arm plan throughout."""
+    if variant not in HELDOUT_VARIANTS:
+        raise CollectError(f"unknown conflict variant {variant!r}: expected one of "
+                           f"{', '.join(HELDOUT_VARIANTS)}")
+    mix = tuple(float(v == variant) for v in ("plain",) + HELDOUT_VARIANTS)
     cfg = cfg or CollectConfig(kind="dual", seed=HELDOUT_SEED + seed, dual_free_keep=0.0,
-                               dual_variants=(0.0, 0.0, 1.0) if variant == "yield" else (0.0, 1.0, 0.0))
+                               dual_variants=mix)
     if cfg.kind != "dual" or cfg.seed < HELDOUT_SEED:
         raise CollectError(f"held-out conflict episodes need kind 'dual' and a seed of at least "
                            f"{HELDOUT_SEED}, got {cfg.kind!r} and {cfg.seed}")
@@ -344,14 +448,21 @@ def conflict_demonstrations(count: int, seed: int = 0, progress: bool = False,
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=count, desc="held-out conflict states", unit="state")
+        bar = tqdm(total=count, desc=f"held-out {variant} states", unit="state")
     while len(out) < count:
         kept = _first_kept(cfg, slot, _new_stats(slot))
         slot += 1
         if kept is None or kept[1] != dataset.VARIANTS.index(variant):
             continue
-        task, _, roll, n_lead = kept
-        out.append((task, roll.states, n_lead))
+        task, _, roll, n_lead, labelled = kept
+        states = roll.states
+        if labelled is not None and labelled[0] != 0:     # the ego first
+            order = [labelled[0], 1 - labelled[0]]
+            task = replace(task, base_poses=task.base_poses[order], start_config=task.start_config[order],
+                           goal_config=task.goal_config[order],
+                           target_eff_poses=task.target_eff_poses[order])
+            states = states[:, order]
+        out.append((task, states, n_lead))
         if bar is not None:
             bar.update()
     if bar is not None:

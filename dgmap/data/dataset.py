@@ -33,10 +33,11 @@ import zarr
 
 from dgmap.errors import DgmapError
 
-VARIANTS = ("plain", "perturbed", "near_goal", "moving_away", "conflict", "yield")
+VARIANTS = ("plain", "perturbed", "near_goal", "moving_away", "conflict", "yield", "give_way")
 """Episode variants: expert from the task's start, single-arm recovery episodes starting off the
 path, or dual-arm episodes whose expert starts just before the arms' own plans collide: the
-joint expert (conflict) or one arm waiting for the other to pass (yield)."""
+joint expert (conflict), one arm waiting for the other to pass (yield), or one arm (the only
+labelled stream) planning around the other, which keeps to its own plan (give_way)."""
 STEP_KEYS = ("obs", "goal_delta", "action", "reward", "terminal", "expert")
 OTHER_KEYS = ("others_obs", "others_goal_delta")
 META_KEYS = ("source", "ego", "n_arms", "variant", "difficulty", "base_poses", "start_config",

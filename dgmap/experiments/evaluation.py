@@ -59,10 +59,11 @@ def single_arm_episode(policy, task: Task, samples: int = 10, sampler: str = "dd
 
 def conflict_states(count: int, seed: int = 0, progress: bool = False):
     """``count`` held-out dual-arm conflict states, ``[(task, t, states)]``: from held-out
-    conflict episodes (:func:`dgmap.data.collect.conflict_demonstrations`), ``t`` is the step
-    where the joint expert takes over, a few steps before the arms' own single-arm plans would
+    give_way episodes (:func:`dgmap.data.collect.conflict_demonstrations`), ``t`` is the step
+    where the expert takes over, a few steps before the arms' own single-arm plans would
     collide (at least 1, so that the two-frame history is a real one), and ``states``
-    ``(T + 1, 2, 6)`` the episode's states."""
+    ``(T + 1, 2, 6)`` the episode's states: arm 0 the ego, arm 1 the other, which keeps to its
+    own single-arm plan throughout (as a fixed plan does in Repair)."""
     from dgmap.data.collect import conflict_demonstrations
 
     return [(task, max(n_lead, 1), states)
@@ -73,7 +74,7 @@ def collision_rates(single, dual, picks, samples: int = 10, denoise_steps: int =
                     world_config: WorldConfig = WorldConfig()) -> dict:
     """How often the ego arm's sampled segments hit the other arm, from the single-arm model
     (own frames) and from the dual-arm model (paired frames), on the same conflict states. The
-    other arm follows its demonstration meanwhile."""
+    other arm follows its demonstration meanwhile (on :func:`conflict_states`, its own plan)."""
     g = torch.Generator().manual_seed(seed)
     hits = {"single": 0, "dual": 0}
     total = 0
