@@ -101,17 +101,23 @@ def test_checkpoint_round_trip_is_exact(tmp_path, toy_policy):
     assert torch.equal(policy.net(x, k, obs[:3]), back.net(x, k, obs[:3]))
 
 
-SHIPPED = Path(__file__).resolve().parents[1] / "checkpoints"
 
 
-@pytest.mark.parametrize("model", ["single", "dual"])
-def test_a_shipped_checkpoint_of_the_bound_under_its_old_name_loads_it_as_max_joint_step(model):
+def test_a_checkpoint_of_the_bound_under_its_old_name_loads_it_as_max_joint_step(tmp_path, toy_policy):
+    # Checkpoints written before the rename carry the bound as ``delta_max``, in the metadata and
+    # as a tensor: rewrite a new one that way and load it.
     from safetensors import safe_open
+    from safetensors.torch import save_file
 
-    path = SHIPPED / f"{model}_cpu.safetensors"
+    path = tr.save_checkpoint(tmp_path / "m.safetensors", toy_policy[0])
     with safe_open(str(path), framework="pt") as f:
-        assert "delta_max" in f.metadata() and "delta_max" in f.keys()  # the old name, twice
-    policy = tr.load_checkpoint(path, model)
+        meta = dict(f.metadata())
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    meta["delta_max"] = meta.pop("max_joint_step")
+    tensors["delta_max"] = tensors.pop("max_joint_step")
+    old = tmp_path / "old.safetensors"
+    save_file(tensors, str(old), metadata=meta)
+    policy = tr.load_checkpoint(old, toy_policy[0].config.model)
     assert float(policy.max_joint_step) == pytest.approx(0.02)
     assert "delta_max" not in policy.state_dict()
 
@@ -236,14 +242,25 @@ def test_a_checkpoint_records_its_quaternion_convention(tmp_path):
         ModelConfig(quat_convention="w-negative")
 
 
-def test_a_shipped_checkpoint_sees_the_observations_it_was_trained_on():
-    """The shipped single-arm model (no convention recorded: w >= 0) gets the same condition and
-    samples from the kit's new-convention observations as from the legacy ones."""
+def test_a_legacy_checkpoint_sees_the_observations_it_was_trained_on(tmp_path):
+    """A single-arm model written before conventions were recorded (none in its config: w >= 0)
+    gets the same condition and samples from the kit's new-convention observations as from the
+    legacy ones. The shipped model, rewritten without its convention, stands in for one."""
+    import json
+    from safetensors import safe_open
+    from safetensors.torch import save_file
     from dgmap.world import observation, tasks
     from dgmap.experiments import profiles
     from dgmap.world.env import World
 
-    policy = tr.load_checkpoint(profiles.shipped_checkpoints() / "single_cpu.safetensors")
+    with safe_open(str(profiles.shipped_checkpoints() / "single_cpu.safetensors"), framework="pt") as f:
+        meta = dict(f.metadata())
+        tensors = {k: f.get_tensor(k) for k in f.keys()}
+    cfg = json.loads(meta["config"])
+    cfg.pop("quat_convention", None)
+    meta["config"] = json.dumps(cfg)
+    save_file(tensors, str(tmp_path / "legacy.safetensors"), metadata=meta)
+    policy = tr.load_checkpoint(tmp_path / "legacy.safetensors")
     assert policy.config.quat_convention == observation.LEGACY_CONVENTION
     task = next(tasks.generate_tasks(3, "medium", 1, seed=5))
     with World(task) as world:

@@ -69,16 +69,18 @@ class CollectConfig:
     lead_in: tuple[int, int] = (3, 10)
     """Range of lead-in steps moving away from the goal (moving_away episodes)."""
     dual_min_difficulty: float = 0.35
-    dual_free_keep: float = 0.1
+    dual_free_keep: float = 0.03
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
     dual_variants: tuple[float, float, float, float] = (0.1, 0.0, 0.0, 0.9)
     """Dual-arm mix of plain, conflict, yield and give_way episodes (a task whose plans do not
     collide is plain)."""
     max_wait: int = 60
     """Steps a yield or give_way episode's yielding arm may wait for the other to pass."""
-    give_way_backoff: tuple[int, ...] = (0, 3, 6, 10, 15, 20, 30)
-    """Steps a give_way episode's ego may back off along its own lead-in to a spot where it
-    waits, tried in this order."""
+    give_way_backoff: tuple[int, ...] = (10, 15, 20, 30, 6, 3, 0)
+    """Steps a give_way episode's ego backs off along its own lead-in to a spot where it waits,
+    tried in this order (each at most the lead-in's length): backing off first, a convention
+    the dual-arm model can learn, where the first spot that works mixes waiting, backing off
+    and going on."""
     give_way_radii: tuple[float, ...] = (0.15, 0.3, 0.6, 1.0)
     """Radians: boxes around the ego in which a give_way episode samples spots to wait at
     where backing off does not clear the other arm, tried in this order."""
@@ -252,7 +254,7 @@ def give_way_actions(q: np.ndarray, start: int, base_poses: np.ndarray, ego: int
     ``(2, T + 1, 6)``: the other arm does not yield (it carries on along its own plan and stays
     at its goal), and the ``ego`` gets out of its way. The ego moves to a spot that the other
     arm's whole remaining motion passes clear of: back along the way it came
-    (``give_way_backoff`` steps, the fewest that work) or, failing that, straight to a random
+    (``give_way_backoff`` steps, in that order) or, failing that, straight to a random
     configuration near where it is (``give_way_radii``, the smallest first); it waits there the
     fewest steps after which its path to the goal clears the other arm's motion, then goes. The
     path is a BiRRT to its goal with the other arm parked at its own goal, so the two stay clear
@@ -261,7 +263,8 @@ def give_way_actions(q: np.ndarray, start: int, base_poses: np.ndarray, ego: int
     other, res, margin = 1 - ego, cfg.planner.resolution, cfg.planner.margin
     going = q[other, start:]                        # the other's own plan from here, then its goal
     here = q[ego, start]
-    escapes = [q[ego, start - b:start + 1][::-1] for b in cfg.give_way_backoff if b <= start]
+    backs = list(dict.fromkeys(min(b, start) for b in cfg.give_way_backoff))
+    escapes = [q[ego, start - b:start + 1][::-1] for b in backs]
     for radius in cfg.give_way_radii:
         spots = np.clip(here + rng.uniform(-radius, radius, (cfg.give_way_samples, 6)),
                         -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
