@@ -223,8 +223,7 @@ def yield_actions(q: np.ndarray, start: int, base_poses: np.ndarray, max_wait: i
         y = np.concatenate([np.repeat(own[yielder][:1], wait, 0), own[yielder]])
         g = own[goer]
         length = max(len(y), len(g))
-        y = np.concatenate([y, np.repeat(y[-1:], length - len(y), 0)])
-        g = np.concatenate([g, np.repeat(g[-1:], length - len(g), 0)])
+        y, g = _held(y, length), _held(g, length)
         states = np.stack([y, g] if yielder == 0 else [g, y])
         if collision.first_motion_collision(states, base_poses) is None:
             return np.diff(states, axis=1).transpose(1, 0, 2)
@@ -263,29 +262,27 @@ def give_way_actions(q: np.ndarray, start: int, base_poses: np.ndarray, ego: int
     other, res, margin = 1 - ego, cfg.planner.resolution, cfg.planner.margin
     going = q[other, start:]                        # the other's own plan from here, then its goal
     here = q[ego, start]
+    alone = JointSpace(base_poses[ego:ego + 1], cfg.planner)      # self and floor contacts
     backs = list(dict.fromkeys(min(b, start) for b in cfg.give_way_backoff))
     escapes = [q[ego, start - b:start + 1][::-1] for b in backs]
     for radius in cfg.give_way_radii:
         spots = np.clip(here + rng.uniform(-radius, radius, (cfg.give_way_samples, 6)),
                         -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
-        for spot in spots:
-            n = max(1, int(np.ceil(np.abs(spot - here).max() / res - 1e-9)))
-            escapes.append(here + (np.arange(n + 1) / n)[:, None] * (spot - here))
+        escapes += [alone.interpolate(here[None], spot[None], include_start=True)[:, 0] for spot in spots]
     # which escapes (the move, then holding still) the other arm's motion passes clear of
     horizon = max(len(going), max(len(e) for e in escapes))
-    hold = np.stack([np.concatenate([e, np.repeat(e[-1:], horizon - len(e), 0)]) for e in escapes])
-    passing = np.concatenate([going, np.repeat(going[-1:], horizon - len(going), 0)])
-    clear = collision.pair_table(hold, base_poses[ego], passing[None], base_poses[other],
+    hold = np.stack([_held(e, horizon) for e in escapes])
+    clear = collision.pair_table(hold, base_poses[ego], _held(going, horizon)[None], base_poses[other],
                                  margin)[:, 0] == collision.NO_HIT
     # a short budget: a spot the BiRRT cannot leave quickly is rarely the only one
     space = _BesideParked(base_poses, ego, q[other, -1],
                           replace(cfg.planner, max_iters=min(cfg.planner.max_iters, 500)))
-    alone = JointSpace(base_poses[ego:ego + 1], cfg.planner)      # self and floor contacts
     tries = 0
     for k in np.flatnonzero(clear):
         escape = escapes[k]
-        if alone.first_hit(escape[:, None]) >= 0 or (
-                len(escape) > 1 and alone.first_hit(escape[1:, None], start=escape[:1]) >= 0):
+        hit = (alone.first_hit(escape[1:, None], start=escape[:1]) if len(escape) > 1
+               else alone.first_hit(escape[:, None]))
+        if hit >= 0:
             continue
         tries += 1
         if tries > 2:
@@ -301,11 +298,15 @@ def give_way_actions(q: np.ndarray, start: int, base_poses: np.ndarray, ego: int
             mine = np.concatenate([escape, np.repeat(escape[-1:], wait, 0), onward])
             length = max(len(mine), len(going))
             both = np.empty((2, length, 6))
-            both[ego] = np.concatenate([mine, np.repeat(mine[-1:], length - len(mine), 0)])
-            both[other] = np.concatenate([going, np.repeat(going[-1:], length - len(going), 0)])
+            both[ego], both[other] = _held(mine, length), _held(going, length)
             if collision.first_motion_collision(both, base_poses, margin) is None:
                 return np.diff(both, axis=1).transpose(1, 0, 2)
     return None
+
+
+def _held(states: np.ndarray, length: int) -> np.ndarray:
+    """``states`` ``(T, 6)`` then the last one held until ``length`` states."""
+    return np.concatenate([states, np.repeat(states[-1:], length - len(states), 0)])
 
 
 def _attempt(cfg: CollectConfig, slot: int, rng, stats):
