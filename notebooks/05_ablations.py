@@ -37,7 +37,7 @@ checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
 workers = None
-settings = None            # None: the profile's (cpu: all); or a list of names from the table below
+settings = None            # None: the profile's (cpu: 11 of them); or a list of names from the table below
 
 # %%
 import json

@@ -159,10 +159,12 @@ def _train(model: str, name: str) -> TrainConfig:
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
         # (docs/models.md, network sizes: [64, 128, 256] forward at batch 80 in ~29 ms).
-        # 4500 steps at batch 256 take about 24 minutes here; lr 5e-4 instead of the paper's
-        # 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
+        # 3000 steps at batch 256: 25 min per model at 2.0 steps/s (the 2-core machine of the
+        # run in README, "time per stage"; 4500 steps made stage 02 alone 87 min of #12's
+        # 150-minute budget). lr 5e-4 instead of the paper's 1e-4 because this budget is ~100x
+        # fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=4500, lr=5e-4, warmup_steps=300, **focus)
+                           steps=3000, lr=5e-4, warmup_steps=300, **focus)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
                        batch_size=4096, epochs=100, warmup_steps=500, **focus)
@@ -200,10 +202,16 @@ CPU = Profile(
     # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
     benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
                                workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
-    # DDPM-100 costs about 25x a DDIM-4 call: the two rows that use it run on the first 10 of
-    # the 20 tasks per arm count (README: time per stage).
-    ablations=AblationProfile(arms=(6, 8), tasks=20, costly=("DDPM-100", "the paper as written"),
-                              costly_tasks=10),
+    # The rows of the B / sampler / search / dynamics ablations and the kit's additions (hold
+    # plans, deadlock breaker, t*, the paper as written), on 10 hard tasks per arm count. DDPM-100
+    # costs about 25x a DDIM-4 call: the two rows that use it run on the first 5 (README: time
+    # per stage). The other settings of ablations.SETTINGS: notebook 05's `settings` parameter.
+    ablations=AblationProfile(arms=(6, 8), tasks=10,
+                              settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10", "DDPM-100",
+                                        "Rebranch only", "Repair only", "position control",
+                                        "hold plans off", "deadlock breaker off",
+                                        "t* as Algorithm 1", "the paper as written"),
+                              costly=("DDPM-100", "the paper as written"), costly_tasks=5),
     # The paper's 100 trials per planner (README: time per stage).
     pickplace=PickPlaceProfile(trials=100, workers=2),
     ships=True,
