@@ -16,7 +16,7 @@
 # %% [markdown]
 # # 05 · Ablations
 #
-# On hard tasks at the profile's arm counts (cpu: 20 hard tasks each at 6 and 8 arms), one
+# On hard tasks at the profile's arm counts (cpu: 10 hard tasks each at 6 and 8 arms), one
 # setting changed at a time from the default DG-MAP (B = 5, DDIM-4, Rebranch and Repair,
 # kinematic world):
 #
@@ -30,7 +30,7 @@
 # * the dynamics: position control (12 PyBullet sub-steps per action, collisions checked at each).
 
 # %% tags=["parameters"]
-profile = "smoke"          # smoke (minutes) | cpu (about an hour on 2 cores) | paper (Ray, GPU)
+profile = "smoke"          # smoke (minutes) | cpu (about 16 min on 2 cores) | paper (Ray, GPU)
 data_dir = "data/smoke"    # task files go to data_dir/tasks
 out_dir = "runs/smoke/05_ablations"
 checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
