@@ -247,8 +247,13 @@ def test_a_baseline_checkpoint_records_its_quaternion_convention(task_dir, tmp_p
 @pytest.mark.parametrize("name", ["ld", "ed"])
 def test_a_shipped_baseline_of_the_bound_under_its_old_name_loads_it_as_max_joint_step(
         name, tmp_path):
-    path = Path(__file__).resolve().parents[1] / "checkpoints" / f"baseline_{name}_cpu.pt"
-    assert "delta_max" in torch.load(path, map_location="cpu", weights_only=True)
+    shipped = Path(__file__).resolve().parents[1] / "checkpoints" / f"baseline_{name}_cpu.pt"
+    old = torch.load(shipped, map_location="cpu", weights_only=True)
+    # the shipped baselines now carry max_joint_step: write one the old way
+    if "max_joint_step" in old:
+        old["delta_max"] = old.pop("max_joint_step")
+    path = tmp_path / "old.pt"
+    torch.save(old, path)
     policy = baselines.load_bc(path)
     assert policy.max_joint_step == pytest.approx(0.02)
     saved = torch.load(baselines.save_bc(tmp_path / "new.pt", policy), weights_only=True)
