@@ -159,8 +159,8 @@ def _train(model: str, name: str) -> TrainConfig:
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
         # (docs/models.md, network sizes: [64, 128, 256] forward at batch 80 in ~29 ms).
-        # 3000 steps at batch 256: 25 min per model at 2.0 steps/s (the 2-core machine of the
-        # run in README, "time per stage"; 4500 steps made stage 02 alone 87 min of #12's
+        # 3000 steps at batch 256: 27.9 and 28.2 min at 1.8 steps/s in the run at 6a316de
+        # (README, "time per stage"; 4500 steps made stage 02 alone 87 min of #12's
         # 150-minute budget). lr 5e-4 instead of the paper's 1e-4 because this budget is ~100x
         # fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
@@ -199,12 +199,12 @@ CPU = Profile(
     baselines=BaselineProfile(BCConfig("baseline-ld"), BCConfig("baseline-ed")),
     # 200 held-out reaching tasks: a success rate near 0.99 is told from 0.95.
     evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
-    # 612 tasks x 4 planners plus BiRRT on 3-5 arms: about an hour on 2 cores (README).
+    # 612 tasks x 4 planners plus BiRRT on 72 tasks: 44.6 min with the baselines' cloning (README).
     benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
                                workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
     # The rows of the B / sampler / search / dynamics ablations and the kit's additions (hold
     # plans, deadlock breaker, t*, the paper as written), on 10 hard tasks per arm count. DDPM-100
-    # costs about 25x a DDIM-4 call: the two rows that use it run on the first 5 (README: time
+    # costs about 20x a DDIM-4 call (README, ablations): the two rows that use it run on the first 5 (README: time
     # per stage). The other settings of ablations.SETTINGS: notebook 05's `settings` parameter.
     ablations=AblationProfile(arms=(6, 8), tasks=10,
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10", "DDPM-100",
