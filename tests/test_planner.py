@@ -198,3 +198,21 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     planner.plan(world)
     hold_index = 1  # the one sample, then the hold plan
     assert (hold_index in seen[0][held[0]]) == breaker
+
+
+@pytest.mark.parametrize("escape", [True, False])
+def test_an_arm_whose_every_sample_hits_itself_escapes_along_a_solo_birrt(escape):
+    from dgmap.world import collision
+
+    world = _world((0.0,), ())
+    world.goal_config[:] = LEAN                       # short of its target, which is LEAN's pose
+    world.targets[:] = kinematics.ee_pose(world.goal_config, world.base_poses)
+    planner = DGMAP(Scripted([[SELF, SELF]]), None, PlannerConfig(samples=2, escape=escape))
+    actions, steps, record = planner.plan(world)
+    if not escape:
+        assert record.escapes == 0 and np.all(actions == 0)   # it holds, as it would forever
+        return
+    assert record.escapes == 1 and steps == T
+    states = np.concatenate([world.q[None, 0], world.q[0] + np.cumsum(actions[0], 0)])
+    assert collision.first_motion_collision(states[None], world.base_poses) is None
+    assert np.abs(states[-1] - LEAN).max() < np.abs(world.q[0] - LEAN).max()  # on its way

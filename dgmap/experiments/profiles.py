@@ -203,14 +203,15 @@ CPU = Profile(
     benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=34, planners=MAIN_PLANNERS,
                                workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
     # The rows of the B / sampler / search / dynamics ablations and the kit's additions (hold
-    # plans, deadlock breaker, t*, the paper as written), on 10 hard tasks per arm count. DDPM-100
+    # plans, deadlock breaker, solo escape, t*, the paper as written), on 10 hard tasks per arm count. DDPM-100
     # costs about 20x a DDIM-4 call (README, ablations): the two rows that use it run on the first 5 (README: time
     # per stage). The other settings of ablations.SETTINGS: notebook 05's `settings` parameter.
     ablations=AblationProfile(arms=(6, 8), tasks=10,
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10", "DDPM-100",
                                         "Rebranch only", "Repair only", "position control",
                                         "hold plans off", "deadlock breaker off",
-                                        "t* as Algorithm 1", "the paper as written"),
+                                        "solo escape off", "t* as Algorithm 1",
+                                        "the paper as written"),
                               costly=("DDPM-100", "the paper as written"), costly_tasks=5),
     # The paper's 100 trials per planner (README: time per stage).
     pickplace=PickPlaceProfile(trials=100, workers=2),

@@ -47,6 +47,13 @@ class PlannerConfig:
     deadlock_breaker: bool = True
     """An arm short of its target that held in the previous call may not hold again unless
     nothing collision-free exists without it (docs/planner.md, "The deadlock breaker")."""
+    escape: bool = True
+    """An arm short of its target whose every sample hits itself or the floor gets one more
+    candidate: the first T_p steps of a single-arm BiRRT to its goal configuration (self and
+    floor checked continuously). Without it such an arm holds, call after call: the model keeps
+    proposing the same contact (docs/planner.md, "The solo escape")."""
+    escape_iters: int = 1000
+    """BiRRT extensions of one escape before it gives up (the arm then holds)."""
     execute: str = "plan"
     """'plan': a collision-free plan is executed whole, a colliding one up to its first contact;
     't_star': Algorithm 1 as written, t* = the earliest conflict step met anywhere in the search,
@@ -144,6 +151,8 @@ class CallRecord:
     """The arms (e.g. '0,2') made to hold for this call's one step because the search's plan
     collided at its first action; '' when none. A string, so that the per-call arrays of a
     benchmark's trajectory files stay flat."""
+    escapes: int = 0
+    """Arms that got a solo escape in this call (``PlannerConfig.escape``)."""
     in_collision: bool = False
     """Arms holding at the current state are in contact (within the search's margin): every
     plan collides at once, so the search's plan went ahead for one step."""
@@ -202,7 +211,7 @@ class DGMAP:
         candidate, so the search plans the other arms around it and never Repairs it (when it
         collides at its first action, such an arm still holds, like any other)."""
         t0 = time.perf_counter()
-        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0}
+        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0, "escapes": 0}
         fixed = {} if fixed is None else fixed
         acts = self._sample_candidates(world, [i for i in range(world.n_arms) if i not in fixed])
         sample_seconds = time.perf_counter() - t0 - self._times["observe"]
@@ -210,7 +219,7 @@ class DGMAP:
                            world.config.max_joint_step, self.config.search.margin,
                            self.config.checker)
         try:
-            root = self._root(cands, acts, fixed)
+            root = self._root(cands, acts, fixed, lambda i: self._escape(world, i))
             root_hit = cands.first_collision(root.plans)
             result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
@@ -246,10 +255,11 @@ class DGMAP:
         return dict(zip(arms, acts))
 
     def _root(self, cands: Candidates, acts: dict[int, np.ndarray],
-              fixed: dict[int, np.ndarray]) -> _Root:
+              fixed: dict[int, np.ndarray], escape=None) -> _Root:
         """Add every arm's samples ``(B, T_p, 6)`` (and its hold plan) to ``cands``, or its fixed
         segment alone; prune the samples that hit the arm itself or the floor; choose the
-        root's plans."""
+        root's plans. ``escape(i)``: a segment ``(T_p, 6)`` for an arm none of whose samples
+        is kept, or None (:meth:`_escape`)."""
         cfg = self.config
         plans, hold, pruned = [], {}, {}
         for i in range(cands.n_arms):
@@ -268,6 +278,13 @@ class DGMAP:
             solo = {b: cands.checker.solo(i, b) for b in samples}
             self._times["solo"] += time.perf_counter() - t
             kept = [b for b in samples if solo[b] is None]
+            if not kept and cfg.escape and escape is not None:
+                seg = escape(i)
+                if seg is not None:
+                    b = cands.add(i, seg[None])[0]
+                    if cands.checker.solo(i, b) is None:
+                        kept = [b]
+                        self._times["escapes"] += 1
             if not kept and not cfg.hold_plan:  # an arm needs a plan: the least bad sample
                 kept = [min(samples, key=lambda b: (-solo[b].step, cands.unary[i][b]))]
             pruned[i] = set(samples) - set(kept)
@@ -277,6 +294,28 @@ class DGMAP:
             # give way. No sample kept: hold.
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
         return _Root(tuple(plans), pruned, hold)
+
+    def _escape(self, world: World, i: int) -> np.ndarray | None:
+        """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
+        from its state to its goal configuration with only itself and the floor as obstacles
+        (at the search's margin), zero-padded; None when the arm is at its target or no path is
+        found within ``escape_iters``. Its random draws come from this planner's generator."""
+        if world.at_target()[i]:
+            return None
+        from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
+
+        step = world.config.max_joint_step
+        space = JointSpace(world.base_poses[i:i + 1],
+                           BiRRTConfig(max_iters=self.config.escape_iters, resolution=step,
+                                       margin=self.config.search.margin))
+        seed = int(torch.randint(2**31 - 1, (1,), generator=self.generator))
+        found = birrt(world.q[i:i + 1], world.goal_config[i:i + 1], space,
+                      np.random.default_rng(seed))
+        if not found.ok:
+            return None
+        horizon = self.single.config.horizon
+        acts = path_to_actions(found.path, step)[:horizon, 0]
+        return np.concatenate([acts, np.zeros((horizon - len(acts), 6))])
 
     def _repair_fn(self, world: World, fixed: set[int] = frozenset()) -> RepairFn | None:
         """Repair's sampler: B plans of the ego arm per request from the dual-arm model,
@@ -345,7 +384,8 @@ def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
         search_seconds=max(0.0, seconds - sample_seconds - observe_total - repair - check),
         repair_seconds=repair, check_seconds=check, observe_seconds=observe_total,
         expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
-        cache_hits=s["cache_hits"], held=",".join(map(str, held)), in_collision=in_collision)
+        cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=times["escapes"],
+        in_collision=in_collision)
 
 
 def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
