@@ -28,7 +28,7 @@
 # 240 Hz physics steps), so compare success, and steps only between the rows of our table.
 
 # %% tags=["parameters"]
-profile = "smoke"          # smoke (a trial per planner) | cpu (100 trials each, < 45 min on 2 cores) | paper
+profile = "smoke"          # smoke (a trial per planner) | cpu (50 trials each, < 45 min on 2 cores) | paper
 data_dir = "data/smoke"
 out_dir = "runs/smoke/07_pick_and_place"
 checkpoints_dir = ""       # "": the shipped checkpoints/ folder

@@ -213,8 +213,9 @@ CPU = Profile(
                                         "solo escape off", "t* as Algorithm 1",
                                         "the paper as written"),
                               costly=("DDPM-100", "the paper as written"), costly_tasks=5),
-    # The paper's 100 trials per planner (README: time per stage).
-    pickplace=PickPlaceProfile(trials=100, workers=2),
+    # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
+    # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
+    pickplace=PickPlaceProfile(trials=50, workers=2),
     ships=True,
     models="cpu",
 )
