@@ -159,12 +159,12 @@ def _train(model: str, name: str) -> TrainConfig:
     if name == "cpu":
         # The largest network and schedule that trains in under 30 minutes on 2 cores
         # (docs/models.md, network sizes: [64, 128, 256] forward at batch 80 in ~29 ms).
-        # 3000 steps at batch 256: 27.9 and 28.2 min at 1.8 steps/s in the run at 6a316de
-        # (README, "time per stage"; 4500 steps made stage 02 alone 87 min of #12's
-        # 150-minute budget). lr 5e-4 instead of the paper's 1e-4 because this budget is ~100x
-        # fewer samples than the paper's 100 epochs.
+        # 2000 steps at batch 256: the run at 6a316de trained 3000 in 27.9 and 28.2 min at
+        # 1.8 steps/s, and its chain came to about 157 min with stage 07 at 50 trials, over
+        # #12's 150 (README, "time per stage"); 2000 saves about 19 min. lr 5e-4 instead of
+        # the paper's 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=3000, lr=5e-4, warmup_steps=300, **focus)
+                           steps=2000, lr=5e-4, warmup_steps=300, **focus)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
                        batch_size=4096, epochs=100, warmup_steps=500, **focus)
@@ -196,7 +196,8 @@ CPU = Profile(
     # About 3000 + 3000 for the training issue, in minutes on 2 cores (README: figures).
     collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2),
     train=_models("cpu"),
-    baselines=BaselineProfile(BCConfig("baseline-ld"), BCConfig("baseline-ed")),
+    # 8000 behaviour-cloning steps each (12,000 took 5.2 and 5.9 min in the run at 6a316de).
+    baselines=BaselineProfile(BCConfig("baseline-ld", steps=8000), BCConfig("baseline-ed", steps=8000)),
     # 200 held-out reaching tasks: a success rate near 0.99 is told from 0.95.
     evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
     # 612 tasks x 4 planners plus BiRRT on 72 tasks: 44.6 min with the baselines' cloning (README).
