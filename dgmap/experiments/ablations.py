@@ -44,10 +44,11 @@ SETTINGS = {
     "deadlock breaker off": Setting("dgmap", {"deadlock_breaker": False}),
     "t* as Algorithm 1": Setting("dgmap", {"execute": "t_star"}),
     "DDIM-5": Setting("dgmap", {"denoise_steps": 5}),
-    "solo escape off": Setting("dgmap", {"escape": False}),
     "the paper as written": Setting("dgmap", {"hold_plan": False, "deadlock_breaker": False,
                                               "escape": False, "samples": 10, "sampler": "ddpm",
                                               "denoise_steps": 100, "execute": "t_star"}),
+    # New settings go last: a setting's run folder is named by its index here.
+    "solo escape off": Setting("dgmap", {"escape": False}),
 }
 
 
