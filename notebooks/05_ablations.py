@@ -23,9 +23,9 @@
 # * B, the candidates per arm and per Repair: 5, 10, 20; and B = 10 with DDIM-10 together (the
 #   kit's default before the speed work);
 # * the sampler: DDIM with 5, 10 or 20 steps, DDPM with 100;
-# * what the kit adds to the paper's loop: hold plans off, the deadlock breaker off, t* as
-#   Algorithm 1 returns it, and all of the paper as written (no hold, no breaker, B = 10,
-#   DDPM-100, that t*);
+# * what the kit adds to the paper's loop: hold plans off, the deadlock breaker off, the solo
+#   escape off, t* as Algorithm 1 returns it, and all of the paper as written (no hold, no
+#   breaker, no escape, B = 10, DDPM-100, that t*);
 # * the search: Rebranch only, Repair only;
 # * the dynamics: position control (12 PyBullet sub-steps per action, collisions checked at each).
 
@@ -37,7 +37,7 @@ checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
 workers = None
-settings = None            # None: the profile's (cpu: 11 of them); or a list of names from the table below
+settings = None            # None: the profile's (cpu: 12 of them); or a list of names from the table below
 
 # %%
 import json
