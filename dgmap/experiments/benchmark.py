@@ -197,7 +197,7 @@ def _record(spec, task, ep, wall, error, recheck=None) -> dict:
         "observe_seconds": total("observe_seconds"),
         "expanded": int(total("expanded")), "repairs": int(total("repairs")),
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
-        "escapes": int(sum(getattr(c, "escapes", 0) for c in calls)),
+        "escapes": int(total("escapes")),
         "collision_free_calls": int(sum(c.collision_free for c in calls)),
         "recheck_first_collision": recheck,
         "wall_seconds": round(wall, 3), "error": error,

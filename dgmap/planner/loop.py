@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
 from dgmap.models.diffusion import ENGINES, SAMPLERS
 from dgmap.world import collision
 from dgmap.world.env import World, WorldConfig
@@ -179,6 +180,8 @@ class _Root:
     """Per arm, the samples dropped for hitting the arm itself or the floor (in the root's K)."""
     hold: dict[int, int]
     """Per arm, the index of its zero plan (arms without one are absent until one is made)."""
+    escaped: tuple[int, ...]
+    """The arms whose one kept candidate is their solo escape."""
 
 
 class DGMAP:
@@ -211,7 +214,7 @@ class DGMAP:
         candidate, so the search plans the other arms around it and never Repairs it (when it
         collides at its first action, such an arm still holds, like any other)."""
         t0 = time.perf_counter()
-        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0, "escapes": 0}
+        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0}
         fixed = {} if fixed is None else fixed
         acts = self._sample_candidates(world, [i for i in range(world.n_arms) if i not in fixed])
         sample_seconds = time.perf_counter() - t0 - self._times["observe"]
@@ -219,7 +222,7 @@ class DGMAP:
                            world.config.max_joint_step, self.config.search.margin,
                            self.config.checker)
         try:
-            root = self._root(cands, acts, fixed, lambda i: self._escape(world, i))
+            root = self._root(world, cands, acts, fixed)
             root_hit = cands.first_collision(root.plans)
             result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
@@ -235,7 +238,7 @@ class DGMAP:
         self._last_step = world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
-                              result, held, in_collision, self._times)
+                              result, held, in_collision, self._times, len(root.escaped))
         return chosen, steps, record
 
     def _sample_candidates(self, world: World, arms: list[int]) -> dict[int, np.ndarray]:
@@ -254,14 +257,13 @@ class DGMAP:
         acts = acts.reshape(len(arms), cfg.samples, self.single.config.horizon, 6)
         return dict(zip(arms, acts))
 
-    def _root(self, cands: Candidates, acts: dict[int, np.ndarray],
-              fixed: dict[int, np.ndarray], escape=None) -> _Root:
+    def _root(self, world: World, cands: Candidates, acts: dict[int, np.ndarray],
+              fixed: dict[int, np.ndarray]) -> _Root:
         """Add every arm's samples ``(B, T_p, 6)`` (and its hold plan) to ``cands``, or its fixed
-        segment alone; prune the samples that hit the arm itself or the floor; choose the
-        root's plans. ``escape(i)``: a segment ``(T_p, 6)`` for an arm none of whose samples
-        is kept, or None (:meth:`_escape`)."""
+        segment alone; prune the samples that hit the arm itself or the floor; give an arm none
+        of whose samples is kept its solo escape (:meth:`_escape`); choose the root's plans."""
         cfg = self.config
-        plans, hold, pruned = [], {}, {}
+        plans, hold, pruned, escaped = [], {}, {}, []
         for i in range(cands.n_arms):
             if i in fixed:
                 plans.append(cands.add(i, np.asarray(fixed[i], dtype=np.float64)[None])[0])
@@ -278,13 +280,15 @@ class DGMAP:
             solo = {b: cands.checker.solo(i, b) for b in samples}
             self._times["solo"] += time.perf_counter() - t
             kept = [b for b in samples if solo[b] is None]
-            if not kept and cfg.escape and escape is not None:
-                seg = escape(i)
+            if not kept and cfg.escape:
+                seg = self._escape(world, i)
                 if seg is not None:
+                    # the BiRRT checked its path; this checks the states the candidate reaches
+                    # (the world's clip and joint limits) with the search's own checker
                     b = cands.add(i, seg[None])[0]
                     if cands.checker.solo(i, b) is None:
                         kept = [b]
-                        self._times["escapes"] += 1
+                        escaped.append(i)
             if not kept and not cfg.hold_plan:  # an arm needs a plan: the least bad sample
                 kept = [min(samples, key=lambda b: (-solo[b].step, cands.unary[i][b]))]
             pruned[i] = set(samples) - set(kept)
@@ -293,7 +297,7 @@ class DGMAP:
             # leads away from it); the search reaches it through Rebranch when an arm has to
             # give way. No sample kept: hold.
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
-        return _Root(tuple(plans), pruned, hold)
+        return _Root(tuple(plans), pruned, hold, tuple(escaped))
 
     def _escape(self, world: World, i: int) -> np.ndarray | None:
         """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
@@ -302,8 +306,6 @@ class DGMAP:
         found within ``escape_iters``. Its random draws come from this planner's generator."""
         if world.at_target()[i]:
             return None
-        from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
-
         step = world.config.max_joint_step
         space = JointSpace(world.base_poses[i:i + 1],
                            BiRRTConfig(max_iters=self.config.escape_iters, resolution=step,
@@ -371,7 +373,7 @@ class DGMAP:
 
 def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
                  result: SearchResult, held: tuple[int, ...], in_collision: bool,
-                 times: dict[str, float]) -> CallRecord:
+                 times: dict[str, float], escapes: int) -> CallRecord:
     """The statistics of one call: ``seconds`` in all, ``steps`` to execute, the search's;
     ``times``: the call's seconds observing (initial and Repair's) and self/floor checking."""
     s = result.stats
@@ -384,7 +386,7 @@ def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
         search_seconds=max(0.0, seconds - sample_seconds - observe_total - repair - check),
         repair_seconds=repair, check_seconds=check, observe_seconds=observe_total,
         expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
-        cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=times["escapes"],
+        cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=escapes,
         in_collision=in_collision)
 
 
