@@ -192,7 +192,8 @@ def tiny_single(tmp_path_factory):
 def _trained(tiny_single, tmp_path, decay, name):
     from dataclasses import replace
 
-    cfg = replace(profiles.train("smoke", "single"), steps=8, ema_decay=decay, val_every=4)
+    cfg = replace(profiles.train("smoke", "single"), steps=8, ema_decay=decay, ema_power=None,
+                  val_every=4)
     path = tmp_path / name
     tr.train(tiny_single, path, cfg, progress=False)
     return cfg, tr.load_checkpoint(path)
@@ -207,6 +208,28 @@ def test_the_checkpoint_holds_the_ema_weights(tiny_single, tmp_path):
     _, moving = _trained(tiny_single, tmp_path, 0.0, "raw.safetensors")  # EMA = the raw weights
     assert any(not torch.equal(a, b) for a, b in zip(init.net.state_dict().values(),
                                                      moving.net.state_dict().values()))
+
+
+def test_the_ema_warm_up_forgets_the_first_weights():
+    # decay at the k-th update: min(cap, 1 - (1 + k) ** -0.75); the first update copies
+    net = torch.nn.Linear(1, 1, bias=False)
+    ema = tr.ema_of(net, 0.999, 0.75)
+    seen = []
+    for k, w in enumerate([1.0, 2.0, 3.0]):
+        with torch.no_grad():
+            net.weight.fill_(w)
+        ema.update_parameters(net)
+        seen.append(float(ema.module.weight))
+    d1, d2 = 1 - 2 ** -0.75, 1 - 3 ** -0.75
+    assert seen[0] == 1.0
+    assert seen[1] == pytest.approx(d1 * 1.0 + (1 - d1) * 2.0)
+    assert seen[2] == pytest.approx(d2 * seen[1] + (1 - d2) * 3.0)
+    fixed = tr.ema_of(net, 0.999)                    # no power: 0.999 from the first update
+    fixed.update_parameters(net)
+    with torch.no_grad():
+        net.weight.fill_(5.0)
+    fixed.update_parameters(net)
+    assert float(fixed.module.weight) == pytest.approx(0.999 * 3.0 + 0.001 * 5.0)
 
 
 def test_training_on_data_of_the_wrong_kind_or_an_empty_dataset_is_a_named_error(tiny_single, tmp_path):

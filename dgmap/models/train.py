@@ -1,7 +1,8 @@
 """Training the diffusion models, and their checkpoints.
 
 AdamW (lr 1e-4, weight decay 1e-6), cosine schedule with warm-up, an EMA of the weights (decay
-0.999; the EMA weights are the ones saved and sampled from), observation normalisers fitted on
+0.999 after a warm-up, ``TrainConfig.ema_power``; the EMA weights are the ones saved and sampled
+from), observation normalisers fitted on
 the training split, a held-out validation split by demonstration. Runs on CUDA when present,
 else on the CPU with all its cores.
 
@@ -55,6 +56,12 @@ class TrainConfig:
     weight_decay: float = 1e-6
     warmup_steps: int = 500
     ema_decay: float = 0.999
+    ema_power: float | None = 0.75
+    """The EMA's decay at update k is ``min(ema_decay, 1 - (1 + k) ** -ema_power)`` (Diffusion
+    Policy's warm-up), so the average forgets the first, untrained weights; None: ``ema_decay``
+    from the first update. With 0.999 from the start, a 2000-step run keeps 0.999^2000 = 13.5%
+    of its first update's weights and about 22% from its first 500 steps (docs/models.md,
+    "EMA weights")."""
     val_fraction: float = 0.05
     val_every: int = 250
     seed: int = 0
@@ -68,6 +75,22 @@ class TrainConfig:
         d = asdict(self)
         d["model"] = self.model.to_dict()
         return d
+
+
+def ema_of(policy: torch.nn.Module, decay: float, power: float | None = None):
+    """An exponential moving average of ``policy``'s weights (and buffers), updated by its
+    ``update_parameters(policy)``: decay ``decay``, or with ``power`` the warm-up
+    ``min(decay, 1 - (1 + k) ** -power)`` at the k-th update (k = 0 copies the weights)."""
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    if power is None:
+        return AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
+
+    def avg(averaged, current, num_averaged):
+        d = min(decay, 1.0 - (1.0 + float(num_averaged)) ** -power)
+        return averaged * d + current * (1.0 - d)
+
+    return AveragedModel(policy, avg_fn=avg, use_buffers=True)
 
 
 def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
@@ -99,7 +122,6 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
     and ``out``.history.json; returns the history (losses per step, validation losses).
     ``max_joint_step``: the action normaliser (radians; default: the dataset's world's)."""
     from diffusers.optimization import get_cosine_schedule_with_warmup
-    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
     torch.manual_seed(config.seed)
     data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
@@ -116,7 +138,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
     policy = DiffusionPolicy(config.model, max_joint_step).to(dev)
     sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
     policy.fit_normaliser(torch.from_numpy(window_observations(windows, sample_idx)).to(dev))
-    ema = AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
+    ema = ema_of(policy, config.ema_decay, config.ema_power)
     # fused: one kernel for the whole update (26 -> 7 ms per step at the cpu profile, 2 cores;
     # python bench/training.py)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay,
