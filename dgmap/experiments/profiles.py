@@ -149,10 +149,12 @@ MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
 
 
 def _train(model: str, name: str) -> TrainConfig:
-    # The dual-arm model draws the windows where its conflict episodes hand over to the expert
-    # 6x as often as the others (about a third of its batches): what Repair is called on
-    # (docs/models.md, "Training").
-    focus = {"focus": 6.0} if model == "dual" else {}
+    # The dual-arm model is called only where two arms' plans collide (Repair), so it trains
+    # mostly on that moment: the first 2 windows after a give-way episode's lead-in (where the
+    # expert reverses or steps aside) are drawn 1000x as often as the others, 90% of its draws.
+    # With 6x on 16 windows it hit the other arm at 0.644 of held-out give-way states (ratio 0.66
+    # to the single-arm model); with this, 0.319 (0.32): docs/models.md, "Training".
+    focus = {"focus": 1000.0, "focus_span": 2} if model == "dual" else {}
     if name == "smoke":
         return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,
                            steps=40, warmup_steps=5, val_every=20, **focus)
