@@ -153,7 +153,8 @@ def _train(model: str, name: str) -> TrainConfig:
     # mostly on that moment: the first 2 windows after a give-way episode's lead-in (where the
     # expert reverses or steps aside) are drawn 1000x as often as the others, 90% of its draws.
     # With 6x on 16 windows it hit the other arm at 0.644 of held-out give-way states (ratio 0.66
-    # to the single-arm model); with this, 0.319 (0.32): docs/models.md, "Training".
+    # to the single-arm model); with this, 0.319 (0.32): docs/models.md, "Training: the
+    # dual-arm model learns the hand-over".
     focus = {"focus": 1000.0, "focus_span": 2} if model == "dual" else {}
     if name == "smoke":
         return TrainConfig(ModelConfig(model=model, down_dims=(32, 64, 128)), batch_size=64,

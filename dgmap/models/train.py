@@ -67,8 +67,9 @@ class TrainConfig:
     seed: int = 0
     focus: float = 1.0
     """Sampling weight of the windows that start within ``focus_span`` steps after a lead-in
-    (1: uniform). The dual-arm model's conflict episodes hand over to the expert there, and those
-    few windows (2% of them) are what Repair is called on (docs/models.md, "Training")."""
+    (1: uniform). The dual-arm model's give-way episodes hand over to the expert there, and that
+    moment is what Repair calls it on: its profiles draw the first 2 windows 1000x (docs/models.md,
+    "Training: the dual-arm model learns the hand-over")."""
     focus_span: int = 16
 
     def to_dict(self) -> dict:
