@@ -87,11 +87,14 @@ def ema_of(policy: torch.nn.Module, decay: float, power: float | None = None):
     if power is None:
         return AveragedModel(policy, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
-    def avg(averaged, current, num_averaged):
+    def update(averaged: list, current: list, num_averaged) -> None:
+        # once per update (and device group), in place: one host read of the count, not one
+        # per parameter
         d = min(decay, 1.0 - (1.0 + float(num_averaged)) ** -power)
-        return averaged * d + current * (1.0 - d)
+        for a, c in zip(averaged, current):
+            a.mul_(d).add_(c, alpha=1.0 - d)
 
-    return AveragedModel(policy, avg_fn=avg, use_buffers=True)
+    return AveragedModel(policy, multi_avg_fn=update, use_buffers=True)
 
 
 def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
