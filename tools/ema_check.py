@@ -25,7 +25,6 @@ import torch
 from dgmap.data import dataset as ds
 from dgmap.experiments import evaluation, profiles
 from dgmap.models import train as tr
-from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.windows import Windows, split_streams
 
 
@@ -47,26 +46,19 @@ def main() -> None:
     train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
     windows = Windows(data, config.model, train_streams)
     val = Windows(data, config.model, val_streams)
-    policy = DiffusionPolicy(config.model, max_joint_step)
-    pick = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
-    policy.fit_normaliser(torch.from_numpy(tr.window_observations(windows, pick)))
+    policy = tr.new_policy(config, windows, max_joint_step)
     averages = {"fixed 0.999": tr.ema_of(policy, 0.999), "warm-up": tr.ema_of(policy, 0.999, 0.75)}
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay,
                             fused=True)
     from diffusers.optimization import get_cosine_schedule_with_warmup
 
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
-    rng = np.random.default_rng(config.seed)
-    cum = np.cumsum(windows.weights(config.focus, config.focus_span)) if config.focus != 1.0 else None
+    draws = tr.WindowDraws(windows, config)
     print("| step | minutes | train loss (last 250) | val: fixed 0.999 | val: warm-up | val: raw |")
     print("|---|---|---|---|---|---|")
     t0, losses = time.perf_counter(), []
     for step in range(config.steps):
-        if cum is None:
-            idx = rng.integers(0, len(windows), config.batch_size)
-        else:
-            idx = np.minimum(np.searchsorted(cum, rng.uniform(0, cum[-1], config.batch_size), "right"),
-                             len(windows) - 1)
+        idx = draws.next()
         loss = policy.compute_loss(torch.from_numpy(tr.window_observations(windows, idx)),
                                    torch.from_numpy(windows.actions(idx)))
         opt.zero_grad(set_to_none=True)

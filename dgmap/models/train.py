@@ -97,6 +97,35 @@ def ema_of(policy: torch.nn.Module, decay: float, power: float | None = None):
     return AveragedModel(policy, multi_avg_fn=update, use_buffers=True)
 
 
+class WindowDraws:
+    """The training batches' window indices: uniform, or with ``config.focus`` on the windows
+    just after a lead-in (:meth:`Windows.weights`), from ``config.seed``'s generator."""
+
+    def __init__(self, windows: Windows, config: TrainConfig):
+        self.n, self.batch_size = len(windows), config.batch_size
+        self.rng = np.random.default_rng(config.seed)
+        self.cum, self.focused_share = None, None
+        if config.focus != 1.0:
+            w = windows.weights(config.focus, config.focus_span)
+            self.cum = np.cumsum(w)
+            self.focused_share = float(w[w != 1.0].sum() / self.cum[-1])  # of the windows drawn
+
+    def next(self) -> np.ndarray:
+        if self.cum is None:
+            return self.rng.integers(0, self.n, self.batch_size)
+        u = self.rng.uniform(0, self.cum[-1], self.batch_size)
+        return np.minimum(np.searchsorted(self.cum, u, "right"), self.n - 1)
+
+
+def new_policy(config: TrainConfig, windows: Windows, max_joint_step: float, dev=None) -> DiffusionPolicy:
+    """An untrained policy of ``config.model`` with its observation normaliser fitted on (up to
+    200,000 of) the training windows."""
+    policy = DiffusionPolicy(config.model, max_joint_step).to(dev or "cpu")
+    pick = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
+    policy.fit_normaliser(torch.from_numpy(window_observations(windows, pick)).to(dev or "cpu"))
+    return policy
+
+
 def steps_for_epochs(epochs: float, windows: int, batch_size: int) -> int:
     return max(1, int(math.ceil(epochs * windows / batch_size)))
 
@@ -139,22 +168,17 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
         config = replace(config, epochs=epochs,
                          steps=steps_for_epochs(epochs, len(windows), config.batch_size))
     dev = device()
-    policy = DiffusionPolicy(config.model, max_joint_step).to(dev)
-    sample_idx = np.random.default_rng(config.seed).choice(len(windows), min(len(windows), 200_000), replace=False)
-    policy.fit_normaliser(torch.from_numpy(window_observations(windows, sample_idx)).to(dev))
+    policy = new_policy(config, windows, max_joint_step, dev)
     ema = ema_of(policy, config.ema_decay, config.ema_power)
     # fused: one kernel for the whole update (26 -> 7 ms per step at the cpu profile, 2 cores;
     # python bench/training.py)
     opt = torch.optim.AdamW(policy.net.parameters(), lr=config.lr, weight_decay=config.weight_decay,
                             fused=True)
     sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
-    rng = np.random.default_rng(config.seed)
+    draws = WindowDraws(windows, config)
     history = {"loss": [], "val": [], "config": config.to_dict(), "windows": len(windows)}
-    cum = None
-    if config.focus != 1.0:
-        w = windows.weights(config.focus, config.focus_span)
-        cum = np.cumsum(w)
-        history["focused_share"] = float(w[w != 1.0].sum() / cum[-1])  # of the windows drawn
+    if draws.focused_share is not None:
+        history["focused_share"] = draws.focused_share
     bar = None
     if progress:
         from tqdm import tqdm
@@ -162,11 +186,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
         bar = tqdm(total=config.steps, desc=f"train {config.model.model}", unit="step")
     t0 = time.perf_counter()
     for step in range(config.steps):
-        if cum is None:
-            idx = rng.integers(0, len(windows), config.batch_size)
-        else:
-            idx = np.minimum(np.searchsorted(cum, rng.uniform(0, cum[-1], config.batch_size), "right"),
-                             len(windows) - 1)
+        idx = draws.next()
         obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
         act = torch.from_numpy(windows.actions(idx)).to(dev)
         loss = policy.compute_loss(obs, act)
