@@ -70,7 +70,9 @@ def toy_policy():
     obs, act, mode = _toy()  # the observation varies but says nothing: one mode
     policy = DiffusionPolicy(ModelConfig(down_dims=(32, 64, 128)), max_joint_step=0.02)
     policy.fit_normaliser(obs)
-    _fit(policy, obs, act, 800)
+    # 500 steps: the DDIM-10 samples' mean error 0.0024 rad and bias 0.0009 at 500 and 800 alike
+    # (1 thread; the bars below are 0.004 and 0.002), for 3/8 less of the suite's slowest fixture
+    _fit(policy, obs, act, 500)
     return policy.eval(), obs, mode
 
 

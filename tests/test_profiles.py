@@ -48,6 +48,8 @@ def test_stage_numbers_are_those_of_the_stage_profiles_before():
     assert (profiles.CPU.collect.single, profiles.CPU.collect.dual, profiles.CPU.collect.multi) == (3000, 3000, 600)
     assert (profiles.PAPER.collect.workers, profiles.PAPER.collect.backend) == (32, "ray")
     assert (profiles.CPU.train.single.steps, profiles.CPU.train.single.lr) == (2000, 5e-4)
+    assert (profiles.CPU.train.dual.steps, profiles.CPU.train.dual.focus) == (1500, 1000.0)
+    assert (profiles.CPU.ablations.costly_tasks, profiles.CPU.ablations.tasks) == (3, 10)
     assert (profiles.CPU.baselines.ld.steps, profiles.CPU.pickplace.trials) == (8000, 50)
     assert profiles.PAPER.train.dual.model.layout == "paper" and profiles.PAPER.train.dual.epochs == 100
     assert (profiles.CPU.benchmark.tasks_per_cell, profiles.SMOKE.benchmark.max_steps) == (34, 120)

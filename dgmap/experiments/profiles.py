@@ -166,8 +166,12 @@ def _train(model: str, name: str) -> TrainConfig:
         # 1.8 steps/s, and its chain came to about 157 min with stage 07 at 50 trials, over
         # #12's 150 (README, "time per stage"); 2000 saves about 19 min. lr 5e-4 instead of
         # the paper's 1e-4 because this budget is ~100x fewer samples than the paper's 100 epochs.
+        # The dual-arm model 1500: on the run at 6a316de's dual data it hit the other arm on the
+        # 100 held-out give-way states at 0.330 after 1500 steps against 0.319 after 2000 (the
+        # single-arm model: 0.983), validation loss 0.070 against 0.069, and 1500 saves about 5
+        # minutes of #12's budget (docs/models.md, "Training: the dual-arm model learns the hand-over").
         return TrainConfig(ModelConfig(model=model, down_dims=(64, 128, 256)), batch_size=256,
-                           steps=2000, lr=5e-4, warmup_steps=300, **focus)
+                           steps=1500 if model == "dual" else 2000, lr=5e-4, warmup_steps=300, **focus)
     # Table 3 of the paper: [256, 512, 1024], batch 4096, 100 epochs, the paper's layout.
     return TrainConfig(ModelConfig(model=model, layout="paper", down_dims=(256, 512, 1024)),
                        batch_size=4096, epochs=100, warmup_steps=500, **focus)
@@ -208,15 +212,17 @@ CPU = Profile(
                                workers=2, birrt_arms=(3, 4, 5, 6, 7, 8), birrt_tasks_per_cell=4),
     # The rows of the B / sampler / search / dynamics ablations and the kit's additions (hold
     # plans, deadlock breaker, solo escape, t*, the paper as written), on 10 hard tasks per arm count. DDPM-100
-    # costs about 20x a DDIM-4 call (README, ablations): the two rows that use it run on the first 5 (README: time
-    # per stage). The other settings of ablations.SETTINGS: notebook 05's `settings` parameter.
+    # costs about 20x a DDIM-4 call (README, ablations): the two rows that use it run on the first 3. On 5 they
+    # took 15.2 of the stage's 26.4 summed episode-minutes in the run at 6a316de (7.6 of its 16.1 minutes on 2
+    # workers); on 3 the stage comes to about 13.5 (tools/pace.py). The other settings of ablations.SETTINGS:
+    # notebook 05's `settings` parameter.
     ablations=AblationProfile(arms=(6, 8), tasks=10,
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10", "DDPM-100",
                                         "Rebranch only", "Repair only", "position control",
                                         "hold plans off", "deadlock breaker off",
                                         "solo escape off", "t* as Algorithm 1",
                                         "the paper as written"),
-                              costly=("DDPM-100", "the paper as written"), costly_tasks=5),
+                              costly=("DDPM-100", "the paper as written"), costly_tasks=3),
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
     pickplace=PickPlaceProfile(trials=50, workers=2),

@@ -1,0 +1,70 @@
+"""Will `make reproduce PROFILE=cpu` fit in 150 minutes on this machine? A one-minute answer.
+
+    python tools/pace.py [--steps 20]
+
+Machines of the same kind differ a lot: the cpu profile's single-arm model has trained at 3.7,
+2.9, 1.8, 1.45 and 1.3 optimiser steps per second on this kit's 2-core machines, and the other
+stages slow with it (on 2026-12-17 the expert collection ran 1.46x slower and training 1.24x
+slower than the day before). This times the cpu profile's training step on random batches of
+its shapes (``bench/training.py``'s loop, the kit's way: fused AdamW, EMA) and scales the
+chain's stage minutes, estimated at the pace of the end-to-end run at 6a316de (1.8 steps/s),
+by the ratio. The estimate is a guide for whether to start, not a measurement: the stage table
+of the README is the measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+from pathlib import Path
+
+KIT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(KIT))
+
+from bench.training import WAYS, time_steps  # noqa: E402
+from dgmap.experiments import profiles  # noqa: E402
+
+REFERENCE_PACE = 1.8
+"""Steps per second of the cpu profile's training in the end-to-end run at 6a316de."""
+
+STAGES = {
+    # stage: (minutes at REFERENCE_PACE, where the figure comes from)
+    "01 expert data": (11.1, "measured in the run at 6a316de"),
+    "02 two diffusion models": (38.6, "2000 + 1500 steps at 1.8 steps/s, plus that run's 6.2 min of evaluations"),
+    "03 walkthrough": (0.4, "measured"),
+    "04 benchmark": (40.9, "that run's 44.6 min, less 3.7 for cloning the baselines 8000 steps, not 12,000"),
+    "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
+    "06 tables": (0.1, "measured"),
+    "07 pick-and-place": (11.0, "50 trials per planner: DG-MAP's 50 took 3.2 min in that run, the baselines' trials are shorter"),
+}
+BUDGET = 150.0
+
+
+def main(argv=None) -> float:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20, help="timed training steps")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0]
+    if load > 0.5:
+        print(f"warning: the machine is busy (load {load:.1f} over the last minute): torch's two threads "
+              "share the cores with it, and the pace below is understated", file=sys.stderr)
+    config = profiles.train("cpu", "single")
+    parts = time_steps(config, WAYS["kit"], args.steps)
+    pace = 1.0 / sum(parts.values())
+    scale = REFERENCE_PACE / pace
+    print(f"{platform.machine()}, {os.cpu_count()} cores: the cpu profile trains at {pace:.2f} steps/s "
+          f"here ({REFERENCE_PACE} in the run at 6a316de): stages x {scale:.2f}")
+    total = 0.0
+    for stage, (minutes, source) in STAGES.items():
+        total += minutes * scale
+        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({minutes} at 1.8 steps/s: {source})")
+    verdict = "fits" if total <= BUDGET else f"does not fit (over by {total - BUDGET:.0f} min)"
+    print(f"  {'estimate, 01-07':<24} {total:6.1f} min: {verdict} the {BUDGET:.0f}-minute budget")
+    print(f"  break-even pace: {REFERENCE_PACE * sum(m for m, _ in STAGES.values()) / BUDGET:.2f} steps/s")
+    return total
+
+
+if __name__ == "__main__":
+    main()
