@@ -1,6 +1,6 @@
 """Will `make reproduce PROFILE=cpu` fit in 150 minutes on this machine? A one-minute answer.
 
-    python tools/pace.py [--steps 20]
+    python tools/pace.py [--steps 60]
 
 Machines of the same kind differ a lot: the cpu profile's single-arm model has trained at 3.7,
 2.9, 1.8, 1.45 and 1.3 optimiser steps per second on this kit's 2-core machines, and the other
@@ -9,7 +9,9 @@ slower than the day before). This times the cpu profile's training step on rando
 its shapes (``bench/training.py``'s loop, the kit's way: fused AdamW, EMA) and scales the
 chain's stage minutes, estimated at the pace of the end-to-end run at 6a316de (1.8 steps/s),
 by the ratio. The estimate is a guide for whether to start, not a measurement: the stage table
-of the README is the measurement.
+of the README is the measurement. The pace also drifts within minutes (on 2026-12-17: 1.67,
+then a real `dgmap train` at 1.42, then 1.32, in four minutes; a run started after readings of
+1.50-1.77 trained at 1.24), so only an estimate well under the budget says "start".
 """
 
 from __future__ import annotations
@@ -40,11 +42,13 @@ STAGES = {
     "07 pick-and-place": (11.0, "50 trials per planner: DG-MAP's 50 took 3.2 min in that run, the baselines' trials are shorter"),
 }
 BUDGET = 150.0
+MARGIN = 0.8
+"""Start only below this share of the budget: the pace drifts by a quarter within minutes."""
 
 
 def main(argv=None) -> float:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=20, help="timed training steps")
+    ap.add_argument("--steps", type=int, default=60, help="timed training steps")
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
     if load > 0.5:
@@ -60,7 +64,12 @@ def main(argv=None) -> float:
     for stage, (minutes, source) in STAGES.items():
         total += minutes * scale
         print(f"  {stage:<24} {minutes * scale:6.1f} min   ({minutes} at 1.8 steps/s: {source})")
-    verdict = "fits" if total <= BUDGET else f"does not fit (over by {total - BUDGET:.0f} min)"
+    if total <= MARGIN * BUDGET:
+        verdict = "fits"
+    elif total <= BUDGET:
+        verdict = f"is within {(1 - MARGIN) * 100:.0f}% of"
+    else:
+        verdict = f"does not fit (over by {total - BUDGET:.0f} min)"
     print(f"  {'estimate, 01-07':<24} {total:6.1f} min: {verdict} the {BUDGET:.0f}-minute budget")
     print(f"  break-even pace: {REFERENCE_PACE * sum(m for m, _ in STAGES.values()) / BUDGET:.2f} steps/s")
     return total
