@@ -174,7 +174,7 @@ def _cmd_pickplace(args) -> int:
     config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps)
     results = run.run_pickplace(args.planner, args.trials, args.out, args.workers, args.backend,
                                 args.checkpoints, args.profile, config=config,
-                                progress=not args.quiet)
+                                progress=not args.quiet, trials_dir=args.trial_draws)
     from dgmap.experiments.benchmark import read_results
 
     s = run.summarise([r for r in read_results(results) if r["k"] < args.trials])
@@ -299,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which models: <model>_<profile>.*")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=_positive_int, default=3000, help="control steps per trial")
+    p.add_argument("--trial-draws", default=None,
+                   help="a folder where each trial's draw (objects, grasps, IK) is kept for the other "
+                        "planners' runs of the same seed (notebook 07's trial_draws/)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_pickplace)
 

@@ -67,14 +67,15 @@ display(Markdown("| object | stand-in | YCB extents (m) | note |\n|---|---|---|-
 # ## The trials
 #
 # Each planner runs the same trials (objects, yaws and start configurations drawn from the seed
-# and the trial's number); a run resumes where it stopped.
+# and the trial's number; the first planner's run draws them into `trial_draws/`, the others read
+# them); a run resumes where it stopped.
 
 # %%
 config = run.PickPlaceConfig(seed=seed)
 results = {}
 for name in planners:
     results[name] = run.run_pickplace(name, trials, out / name, workers, checkpoints=ckpt,
-                                      profile=models, config=config)
+                                      profile=models, config=config, trials_dir=out / "trial_draws")
 
 # %% [markdown]
 # ## Table 4

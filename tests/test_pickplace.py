@@ -92,10 +92,33 @@ def test_a_scripted_cycle_bins_all_four_objects(tmp_path):
 
 
 def test_trials_are_reproducible_and_start_clear_and_high():
-    a, b = run.make_trial(3, 2), run.make_trial(3, 2)
+    # seed 0's trials 11 and 8 draw in under 2 s each (trials take 2-20 s: grasps and IK)
+    a, b = run.make_trial(0, 11), run.make_trial(0, 11)
     assert np.array_equal(a.start, b.start) and a.placements == b.placements
     assert (kinematics.ee_pose(a.start, run.base_poses())[:, 2] > 0.2).all()
-    assert not np.array_equal(a.start, run.make_trial(3, 3).start)
+    assert not np.array_equal(a.start, run.make_trial(0, 8).start)
+
+
+def _same(a, b) -> bool:
+    """Equal values, arrays and dataclasses compared field by field."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(a, b)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if hasattr(a, "__dataclass_fields__"):
+        return type(a) is type(b) and all(_same(getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__)
+    return a == b
+
+
+def test_the_planners_share_each_trials_draw(tmp_path, monkeypatch):
+    fresh = run.make_trial(0, 11)
+    first = run.shared_trial(0, 11, tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == [f"{fresh.id}.pkl"]
+    monkeypatch.setattr(run, "make_trial", lambda *a: pytest.fail("a kept trial was drawn again"))
+    again = run.shared_trial(0, 11, tmp_path)
+    for trial in (first, again):
+        assert trial.id == fresh.id and _same(trial, fresh)
+    assert again is not first  # its own copy: a trial's cycles change as it runs
 
 
 def test_dgmap_plans_around_fixed_arms_and_never_repairs_them():

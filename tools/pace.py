@@ -39,7 +39,9 @@ STAGES = {
     "04 benchmark": (40.9, "that run's 44.6 min, less 3.7 for cloning the baselines 8000 steps, not 12,000"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
-    "07 pick-and-place": (11.0, "50 trials per planner: DG-MAP's 50 took 3.2 min in that run, the baselines' trials are shorter"),
+    "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
+                          "trial planning, the rest drawing the trial), the baselines' about as long; "
+                          "-5.5 now that the three planners share each trial's draw"),
 }
 BUDGET = 150.0
 MARGIN = 0.8

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import time
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -106,6 +107,27 @@ def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
         if (ee[:, 2] > 0.2).all() and collision.first_collision(segs[:, None]) is None:
             break
     return Trial(f"pickplace-s{seed}-{k:05d}", start, placements, cycles)
+
+
+def shared_trial(seed: int, k: int, folder: str | Path | None) -> Trial:
+    """:func:`make_trial`, made once per ``folder`` for every planner that runs trial ``k``
+    (``folder``/``<id>.pkl``, written atomically before the trial runs: a trial mutates its
+    cycles). Drawing a trial's grasps and IK costs 2-20 s (mean 6.6 over trials 3-12 of seed 0),
+    as much as a DG-MAP trial itself; the three planners of notebook 07 share the draws.
+    ``folder`` None: made here, not kept."""
+    if folder is None:
+        return make_trial(seed, k)
+    path = Path(folder) / f"pickplace-s{seed}-{k:05d}.pkl"
+    if path.exists():
+        with open(path, "rb") as f:
+            return pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
+    trial = make_trial(seed, k)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        pickle.dump(trial, f)
+    os.replace(tmp, path)
+    return trial
 
 
 def trial_task(trial: Trial) -> Task:
@@ -250,7 +272,7 @@ def _planner(spec: dict):
 def run_one(spec: dict, k: int) -> dict:
     """Trial ``k`` of a run: its arrays into ``out/trials/<id>.npz``, its record returned."""
     config = PickPlaceConfig(**spec["config"])
-    trial = make_trial(config.seed, k)
+    trial = shared_trial(config.seed, k, spec.get("trials_dir"))
     out = Path(spec["out"])
     rec = run_trial(_planner(spec), trial, config, out / "assets")
     arrays = rec.pop("arrays")
@@ -266,9 +288,11 @@ def run_one(spec: dict, k: int) -> dict:
 def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
                   backend: str = "process", checkpoints: str | Path = "checkpoints",
                   profile: str = "cpu", options: dict | None = None,
-                  config: PickPlaceConfig = PickPlaceConfig(), progress: bool = True) -> Path:
+                  config: PickPlaceConfig = PickPlaceConfig(), progress: bool = True,
+                  trials_dir: str | Path | None = None) -> Path:
     """Run ``trials`` trials with ``planner``; returns ``out/results.jsonl``. Resumes a run
-    already in ``out`` (the same settings), without redoing finished trials."""
+    already in ``out`` (the same settings), without redoing finished trials. ``trials_dir``: a
+    folder where the trials' draws are kept for the other planners' runs (:func:`shared_trial`)."""
     from tqdm import tqdm
 
     from dgmap.experiments.benchmark import append_records, drop_torn_tail, read_results
@@ -283,7 +307,9 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
             "options": dict(options or {}), "config": asdict(config), "out": str(out.resolve())}
     if planner != "scripted":
         _planner(spec)  # bad names and missing checkpoints fail here, before any trial
-    claim_folder(out, "run.json", {k: v for k, v in spec.items() if k != "out"},
+    if trials_dir is not None:
+        spec["trials_dir"] = str(Path(trials_dir).resolve())   # where, not what: not a setting
+    claim_folder(out, "run.json", {k: v for k, v in spec.items() if k not in ("out", "trials_dir")},
                  "pick-and-place run", PickPlaceError)
     results = out / "results.jsonl"
     drop_torn_tail(results)
