@@ -4,8 +4,8 @@
 
 Machines of the same kind differ a lot: the cpu profile's single-arm model has trained at 3.7,
 2.9, 1.8, 1.45 and 1.3 optimiser steps per second on this kit's 2-core machines, and the other
-stages slow with it (on 2026-12-17 the expert collection ran 1.46x slower and training 1.24x
-slower than the day before). This times the cpu profile's training step on random batches of
+stages slow with it (at 11:16 UTC on 2026-12-17 the expert collection ran 1.46x slower and
+training 1.24x slower than in the run at 6a316de that morning; at 15:00, 1.23x and 1.45x). This times the cpu profile's training step on random batches of
 its shapes (``bench/training.py``'s loop, the kit's way: fused AdamW, EMA) and scales the
 chain's stage minutes, estimated at the pace of the end-to-end run at 6a316de (1.8 steps/s),
 by the ratio. The estimate is a guide for whether to start, not a measurement: the stage table
