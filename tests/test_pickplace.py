@@ -140,9 +140,10 @@ def test_dgmap_plans_around_fixed_arms_and_never_repairs_them():
 
 def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
     out = tmp_path / "run"
-    res = run.run_pickplace("scripted", 1, out, progress=False)
+    cheap = run.PickPlaceConfig(seed=5)  # its trials 0 and 1 draw in 8 s (seed 0's: 16)
+    res = run.run_pickplace("scripted", 1, out, progress=False, config=cheap)
     first = res.read_text()
-    res = run.run_pickplace("scripted", 2, out, progress=False)
+    res = run.run_pickplace("scripted", 2, out, progress=False, config=cheap)
     recs = [json.loads(line) for line in res.read_text().splitlines()]
     assert res.read_text().startswith(first) and sorted(r["k"] for r in recs) == [0, 1]
     assert (out / "trials" / f"{recs[1]['trial']}.npz").exists()
@@ -151,6 +152,6 @@ def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
     with pytest.raises(run.PickPlaceError, match="unknown planner"):
         run.run_pickplace("telepathy", 1, tmp_path / "x", progress=False)
     with pytest.raises(run.PickPlaceError, match="other settings"):
-        run.run_pickplace("scripted", 1, out, config=run.PickPlaceConfig(seed=5), progress=False)
+        run.run_pickplace("scripted", 1, out, config=run.PickPlaceConfig(seed=0), progress=False)
     rrd = run.save_recording(out / "trials" / f"{recs[0]['trial']}.npz", tmp_path / "t.rrd")
     assert rrd.stat().st_size > 10_000
