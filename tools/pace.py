@@ -31,17 +31,22 @@ from dgmap.experiments import profiles  # noqa: E402
 REFERENCE_PACE = 1.8
 """Steps per second of the cpu profile's training in the end-to-end run at 6a316de."""
 
+_TRAIN_STEPS = profiles.CPU.train.single.steps + profiles.CPU.train.dual.steps
+
 STAGES = {
     # stage: (minutes at REFERENCE_PACE, where the figure comes from)
     "01 expert data": (11.1, "measured in the run at 6a316de"),
-    "02 two diffusion models": (38.6, "2000 + 1500 steps at 1.8 steps/s, plus that run's 6.2 min of evaluations"),
+    "02 two diffusion models": (_TRAIN_STEPS / REFERENCE_PACE / 60 + 6.2,
+                                f"{_TRAIN_STEPS} steps (the cpu profile's two models) at {REFERENCE_PACE} "
+                                "steps/s, plus that run's 6.2 min of evaluations"),
     "03 walkthrough": (0.4, "measured"),
     "04 benchmark": (40.9, "that run's 44.6 min, less 3.7 for cloning the baselines 8000 steps, not 12,000"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
     "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
                           "trial planning, the rest drawing the trial), the baselines' about as long; "
-                          "-5.5 now that the three planners share each trial's draw"),
+                          "-5.5 now that the three planners share each trial's draw "
+                          "(python bench/pickplace_draws.py)"),
 }
 BUDGET = 150.0
 MARGIN = 0.8
@@ -65,7 +70,7 @@ def main(argv=None) -> float:
     total = 0.0
     for stage, (minutes, source) in STAGES.items():
         total += minutes * scale
-        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({minutes} at 1.8 steps/s: {source})")
+        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({minutes:.1f} at {REFERENCE_PACE} steps/s: {source})")
     if total <= MARGIN * BUDGET:
         verdict = "fits"
     elif total <= BUDGET:

@@ -82,6 +82,11 @@ class Trial:
     cycles: list[Cycle] = field(default_factory=list)
 
 
+def trial_id(seed: int, k: int) -> str:
+    """The name of trial ``k`` of ``seed`` (its files' stem)."""
+    return f"pickplace-s{seed}-{k:05d}"
+
+
 def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
     """Trial ``k`` of ``seed``: objects, yaws and start configurations drawn from
     ``SeedSequence([seed, 4, k])``, redrawn (same stream) until every arm has a grasp and a dump
@@ -106,18 +111,18 @@ def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
         segs = collision.arm_segments(start, bases)
         if (ee[:, 2] > 0.2).all() and collision.first_collision(segs[:, None]) is None:
             break
-    return Trial(f"pickplace-s{seed}-{k:05d}", start, placements, cycles)
+    return Trial(trial_id(seed, k), start, placements, cycles)
 
 
 def shared_trial(seed: int, k: int, folder: str | Path | None) -> Trial:
     """:func:`make_trial`, made once per ``folder`` for every planner that runs trial ``k``
     (``folder``/``<id>.pkl``, written atomically before the trial runs: a trial mutates its
-    cycles). Drawing a trial's grasps and IK costs 2-20 s (mean 6.6 over trials 3-12 of seed 0),
-    as much as a DG-MAP trial itself; the three planners of notebook 07 share the draws.
+    cycles). Drawing a trial's grasps and IK costs 2-20 s (mean 6.6 over trials 3-12 of seed 0:
+    ``python bench/pickplace_draws.py``), as much as a DG-MAP trial itself; the three planners of notebook 07 share the draws.
     ``folder`` None: made here, not kept."""
     if folder is None:
         return make_trial(seed, k)
-    path = Path(folder) / f"pickplace-s{seed}-{k:05d}.pkl"
+    path = Path(folder) / f"{trial_id(seed, k)}.pkl"
     if path.exists():
         with open(path, "rb") as f:
             return pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
@@ -269,10 +274,10 @@ def _planner(spec: dict):
     return _WORKER["planner"]
 
 
-def run_one(spec: dict, k: int) -> dict:
+def run_one(spec: dict, k: int, trials_dir: str | None = None) -> dict:
     """Trial ``k`` of a run: its arrays into ``out/trials/<id>.npz``, its record returned."""
     config = PickPlaceConfig(**spec["config"])
-    trial = shared_trial(config.seed, k, spec.get("trials_dir"))
+    trial = shared_trial(config.seed, k, trials_dir)
     out = Path(spec["out"])
     rec = run_trial(_planner(spec), trial, config, out / "assets")
     arrays = rec.pop("arrays")
@@ -307,9 +312,7 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
             "options": dict(options or {}), "config": asdict(config), "out": str(out.resolve())}
     if planner != "scripted":
         _planner(spec)  # bad names and missing checkpoints fail here, before any trial
-    if trials_dir is not None:
-        spec["trials_dir"] = str(Path(trials_dir).resolve())   # where, not what: not a setting
-    claim_folder(out, "run.json", {k: v for k, v in spec.items() if k not in ("out", "trials_dir")},
+    claim_folder(out, "run.json", {k: v for k, v in spec.items() if k != "out"},
                  "pick-and-place run", PickPlaceError)
     results = out / "results.jsonl"
     drop_torn_tail(results)
@@ -317,7 +320,8 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
     todo = [k for k in range(trials) if k not in done]
     bar = tqdm(total=trials, initial=trials - len(todo), desc=f"pick-and-place {planner}",
                unit="trial", disable=not progress)
-    with Runner(partial(run_one, spec), backend, workers) as runner:
+    shared = None if trials_dir is None else str(Path(trials_dir).resolve())
+    with Runner(partial(run_one, spec, trials_dir=shared), backend, workers) as runner:
         append_records(results, (rec for _, rec in runner.map(todo)), bar)
     bar.close()
     return results
