@@ -45,6 +45,9 @@ bench: venv
 # reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
 RUNS ?= runs/$(PROFILE)
 DATA ?= data/$(PROFILE)
+# More papermill parameters for every notebook, e.g. NB_ARGS='-p manifest /tmp/run/manifest.json'
+# (the suite's smoke chain records its artifacts into a manifest of its own so).
+NB_ARGS ?=
 # Notebook 03 still names its models by parameter: those of a full-size profile are its own.
 WALKTHROUGH := $(if $(filter-out smoke,$(PROFILE)),-p checkpoints_profile $(PROFILE))
 
@@ -53,7 +56,7 @@ define notebook
 	$(PY) -m jupytext --quiet --to ipynb --update notebooks/$(1).py
 	start=$$(date +%s); \
 	$(PY) -m papermill notebooks/$(1).ipynb $(RUNS)/$(1).ipynb -k dgmap --cwd $(CURDIR) \
-	  -p profile $(PROFILE) -p data_dir $(DATA) -p out_dir $(RUNS)/$(1) $(2) && \
+	  -p profile $(PROFILE) -p data_dir $(DATA) -p out_dir $(RUNS)/$(1) $(2) $(NB_ARGS) && \
 	printf '%s\t%s\n' $(1) $$(( $$(date +%s) - start )) >> $(RUNS)/stages.tsv
 endef
 

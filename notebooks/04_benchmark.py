@@ -39,6 +39,7 @@ planners = None            # None: the profile's (dgmap, no-search, baseline-ld,
 workers = None             # None: the profile's
 backend = None             # process | ray (None: the profile's)
 train_baselines = None     # behaviour-clone the baselines on data_dir first (None: the profile's)
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 from pathlib import Path
@@ -46,6 +47,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
+from dgmap import manifest as mf
 from dgmap.experiments import baselines, benchmark, profiles, tables
 from dgmap.viz import recording
 
@@ -53,6 +55,7 @@ out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
 prof = profiles.get(profile)
+record_in = prof.manifest() if manifest is None else manifest or None
 bp = prof.benchmark
 checkpoints_profile = checkpoints_profile or prof.models
 train_baselines = prof.ships if train_baselines is None else train_baselines
@@ -72,6 +75,8 @@ for name in ("baseline-ld", "baseline-ed"):
     if train_baselines or not path.exists():
         log = baselines.train_bc(data_dir, path, prof.baselines.config(name))
         print(name, baselines.describe(log))
+        if record_in:  # only a baseline cloned here: the shipped ones are already listed
+            mf.record(record_in, f"checkpoint-{name}-{profile}", "checkpoint", path)
     print(name, path)
 
 # %% [markdown]
@@ -91,6 +96,10 @@ runs["birrt-centralized"] = benchmark.run_benchmark(rrt_tasks, "birrt-centralize
 records = tables.load(list(runs.values()))
 bad = [r for r in records if r["collision"] is None and r["recheck_first_collision"] is not None]
 print(len(records), "episodes;", len(bad), "whose PyBullet re-check disagrees with the record")
+if record_in:
+    mf.record(record_in, f"tasks-test-{profile}", "tasks", task_dir)
+    for name, path in runs.items():
+        mf.record(record_in, f"run-benchmark-{name}-{profile}", "run", path)
 
 # %% [markdown]
 # ## 3. Results

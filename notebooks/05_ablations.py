@@ -38,6 +38,7 @@ checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (Non
 seed = 0
 workers = None
 settings = None            # None: the profile's (cpu: 12 of them); or a list of names from the table below
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 import json
@@ -46,6 +47,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
+from dgmap import manifest as mf
 from dgmap.experiments import ablations, benchmark, profiles, tables
 
 out = Path(out_dir)
@@ -75,6 +77,9 @@ runs = ablations.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile o
 rows = ablations.summarise({name: benchmark.read_results(path) for name, path in runs.items()},
                            ap.arms)
 (out / "ablations.json").write_text(json.dumps(rows, indent=1))
+record_in = prof.manifest() if manifest is None else manifest or None
+if record_in:
+    mf.record(record_in, f"run-ablations-{profile}", "run", out / "ablations.json")
 display(Markdown(tables.ablation_table(rows)))
 
 # %%

@@ -26,6 +26,7 @@ profile = "smoke"
 data_dir = "data/smoke"
 out_dir = "runs/smoke/06_tables"
 runs_dir = ""              # "" = the folder above out_dir (runs/<profile>)
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 import json
@@ -33,7 +34,8 @@ from pathlib import Path
 
 from IPython.display import Image, Markdown, display
 
-from dgmap.experiments import tables
+from dgmap import manifest as mf
+from dgmap.experiments import profiles, tables
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -41,6 +43,9 @@ runs = Path(runs_dir) if runs_dir else out.parent
 results = sorted((runs / "04_benchmark").glob("*/results.jsonl"))
 print("results:", [str(p) for p in results])
 written = tables.render(results, out) if results else []
+record_in = profiles.get(profile).manifest() if manifest is None else manifest or None
+if record_in and results:
+    mf.record(record_in, f"run-tables-{profile}", "run", out / "tables.md")
 if results:
     display(Markdown((out / "tables.md").read_text()))
     display(Image(str(out / "success_vs_arms.png")))

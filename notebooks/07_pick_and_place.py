@@ -38,6 +38,7 @@ planners = None            # None: the profile's (DG-MAP, Baseline-ED, Baseline-
 workers = None
 seed = 0
 recordings = 2             # Rerun recordings of the first trials of each planner
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 import json
@@ -45,6 +46,7 @@ from pathlib import Path
 
 from IPython.display import Markdown, display
 
+from dgmap import manifest as mf
 from dgmap.experiments import benchmark, profiles
 from dgmap.pickplace import assets, run
 
@@ -100,6 +102,11 @@ for name, path in results.items():
 table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
 (out / "table4.md").write_text(table)
 (out / "table4.json").write_text(json.dumps(rows, indent=1))
+record_in = prof.manifest() if manifest is None else manifest or None
+if record_in:
+    for name, path in results.items():
+        mf.record(record_in, f"run-pickplace-{name}-{profile}", "run", path)
+    mf.record(record_in, f"run-table4-{profile}", "run", out / "table4.md")
 display(Markdown(table))
 
 # %% [markdown]

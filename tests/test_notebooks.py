@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from dgmap import manifest as mf
 from dgmap.experiments import profiles
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb"))
@@ -40,8 +41,10 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     notebook), into a temporary runs/ and data/ folder."""
     root = Path(__file__).resolve().parents[1]
     runs, data = tmp_path / "runs", tmp_path / "data"
+    manifest = tmp_path / "data_manifest.json"  # every notebook records what it made into it
     done = subprocess.run(["make", "-C", str(root), "reproduce", "PROFILE=smoke", f"RUNS={runs}",
-                           f"DATA={data}", f"PY={sys.executable}"], capture_output=True, text=True)
+                           f"DATA={data}", f"PY={sys.executable}", f"NB_ARGS=-p manifest {manifest}"],
+                          capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     for path in NOTEBOOKS:
         assert (runs / path.name).exists() and any((runs / path.stem).iterdir()), path.stem
@@ -60,6 +63,11 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     table4 = (runs / "07_pick_and_place" / "table4.md").read_text()
     assert "DG-MAP" in table4 and "Baseline-ED" in table4 and "0.890" in table4
     assert list((runs / "07_pick_and_place").glob("*.rrd"))
+    names = {e["name"] for e in mf.entries(manifest)}
+    assert {"dataset-single-s0", "checkpoint-dual-smoke", "tasks-test-smoke", "run-benchmark-dgmap-smoke",
+            "run-benchmark-birrt-centralized-smoke", "run-ablations-smoke", "run-tables-smoke",
+            "run-pickplace-dgmap-smoke", "run-table4-smoke"} <= names, names
+    assert mf.verify(manifest) == []
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 
