@@ -45,8 +45,8 @@ bench: venv
 # reads the shipped cpu models there). Each stage's time is appended to $(RUNS)/stages.tsv.
 RUNS ?= runs/$(PROFILE)
 DATA ?= data/$(PROFILE)
-# More papermill parameters for every notebook, e.g. NB_ARGS='-p manifest /tmp/run/manifest.json'
-# (the suite's smoke chain records its artifacts into a manifest of its own so).
+# More papermill parameters for every notebook, as papermill's -p, name, value (the suite's smoke
+# chain names a manifest of its own so: its notebooks record into that file).
 NB_ARGS ?=
 # Notebook 03 still names its models by parameter: those of a full-size profile are its own.
 WALKTHROUGH := $(if $(filter-out smoke,$(PROFILE)),-p checkpoints_profile $(PROFILE))
