@@ -50,7 +50,7 @@ from dgmap.world import tasks
 from dgmap.world.env import World
 
 prof = profiles.get(profile)
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 print(profile, prof.collect, "| manifest:", record_in)

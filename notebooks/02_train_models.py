@@ -58,7 +58,7 @@ from dgmap.models import train
 from dgmap.models.windows import Windows
 
 prof = profiles.get(profile)
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 eval_tasks = eval_tasks or prof.evaluation.eval_tasks
 conflict_states = conflict_states or prof.evaluation.conflict_states
 samples = samples or prof.evaluation.samples

@@ -55,7 +55,7 @@ out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
 prof = profiles.get(profile)
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 bp = prof.benchmark
 checkpoints_profile = checkpoints_profile or prof.models
 train_baselines = prof.ships if train_baselines is None else train_baselines

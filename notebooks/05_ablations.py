@@ -77,7 +77,7 @@ runs = ablations.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile o
 rows = ablations.summarise({name: benchmark.read_results(path) for name, path in runs.items()},
                            ap.arms)
 (out / "ablations.json").write_text(json.dumps(rows, indent=1))
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 if record_in:
     mf.record(record_in, f"run-ablations-{profile}", "run", out / "ablations.json")
 display(Markdown(tables.ablation_table(rows)))

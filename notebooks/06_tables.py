@@ -43,7 +43,7 @@ runs = Path(runs_dir) if runs_dir else out.parent
 results = sorted((runs / "04_benchmark").glob("*/results.jsonl"))
 print("results:", [str(p) for p in results])
 written = tables.render(results, out) if results else []
-record_in = profiles.get(profile).manifest() if manifest is None else manifest or None
+record_in = profiles.get(profile).manifest(manifest)
 if record_in and results:
     mf.record(record_in, f"run-tables-{profile}", "run", out / "tables.md")
 if results:

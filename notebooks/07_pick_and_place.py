@@ -102,7 +102,7 @@ for name, path in results.items():
 table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
 (out / "table4.md").write_text(table)
 (out / "table4.json").write_text(json.dumps(rows, indent=1))
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 if record_in:
     for name, path in results.items():
         mf.record(record_in, f"run-pickplace-{name}-{profile}", "run", path)

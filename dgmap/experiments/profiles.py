@@ -125,15 +125,18 @@ class Profile:
     ablations: AblationProfile
     pickplace: PickPlaceProfile
     ships: bool
-    """The run makes the kit's own artifacts: notebooks 01-02 record them in data_manifest.json,
+    """The run makes the kit's own artifacts: notebooks 01-07 record them in data_manifest.json,
     02 trains into checkpoints/ and 04 behaviour-clones the baselines there before the benchmark.
     False (smoke): nothing is recorded, 02 trains into its out_dir, 04 reads the shipped baselines."""
     models: str
     """Which checkpoints notebooks 03-05 read: ``<model>_<models>.*`` (smoke: the shipped cpu ones)."""
 
-    def manifest(self) -> Path | None:
-        """The manifest notebooks 01-02 record into: the kit's, or None for a run that ships nothing."""
-        return KIT / "data_manifest.json" if self.ships else None
+    def manifest(self, choice: str | Path | None = None) -> Path | None:
+        """The manifest the notebooks record into, from their ``manifest`` parameter: None, the
+        profile's (the kit's, or None for a run that ships nothing); "", none; else that file."""
+        if choice is None:
+            return KIT / "data_manifest.json" if self.ships else None
+        return Path(choice) if choice else None
 
     def trained_models(self, out_dir: str | Path) -> Path:
         """Where notebook 02 writes the models it trains: the shipped folder, or its ``out_dir``."""
