@@ -26,8 +26,10 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
+# One worker per core, each test file on one worker (its module fixtures built once); the
+# smoke chain's file goes first (tests/conftest.py), the longest test beside all the others.
 test: venv
-	OMP_NUM_THREADS=1 $(PY) -m pytest -q
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist loadfile
 
 bench: venv
 	$(PY) bench/collision.py

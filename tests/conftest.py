@@ -26,3 +26,10 @@ def random_poses(rng, n):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def pytest_collection_modifyitems(items):
+    """The notebooks' file first: its smoke chain (`make reproduce PROFILE=smoke`, about 5 of the
+    suite's 12 serial minutes) then runs beside the rest under `make test`'s workers instead of
+    starting last and running alone."""
+    items.sort(key=lambda item: item.path.name != "test_notebooks.py")
