@@ -102,6 +102,24 @@ def _cmd_train(args) -> int:
             print(f"checkpoint: {args.out} ({log['seconds']:.0f} s, final loss {log['loss'][-1][1]:.4f})")
         return 0
 
+    if args.model.endswith("-ql"):
+        from dgmap.experiments.benchmark import checkpoint_paths
+        from dgmap.models import ql
+
+        base = args.model[:-3]
+        cfg = profiles.ql(args.profile, base)
+        overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
+                                       ("seed", args.seed)) if v is not None}
+        init = args.init or checkpoint_paths(profiles.shipped_checkpoints(), args.profile)[base]
+        history = ql.train_ql(args.data, init, args.out, replace(cfg, **overrides),
+                              progress=not args.quiet)
+        if not args.quiet:
+            r = history["ranking_after"]
+            print(f"checkpoint: {args.out} and its critic {ql.critic_path(args.out)} "
+                  f"({history['seconds']:.0f} s); held-out colliding segments ranked below free "
+                  f"ones: {r.get('auc', float('nan')):.3f}")
+        return 0
+
     cfg = profiles.train(args.profile, args.model)
     overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                    ("seed", args.seed)) if v is not None}
@@ -232,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_collect)
 
     p = sub.add_parser("train", help="train a diffusion model (or a baseline) on expert data")
-    p.add_argument("--model", choices=["single", "dual", "baseline-ld", "baseline-ed"], required=True)
+    p.add_argument("--model", choices=["single", "dual", "single-ql", "dual-ql", "baseline-ld",
+                                       "baseline-ed"], required=True)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu")
     p.add_argument("--data", required=True,
                    help="single|dual: dataset.zarr; baselines: the data folder holding "
@@ -245,7 +264,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quat-convention", choices=QUAT_CONVENTIONS, default=None,
                    help=f"sign of the observation's quaternions (default {CONVENTION}; "
                         "w-positive: the kit's first, that of the shipped checkpoints)")
-    p.add_argument("--steps", type=_positive_int, default=None)
+    p.add_argument("--init", default=None,
+                   help="single-ql|dual-ql: the behaviour-cloned checkpoint to start from "
+                        "(default: the shipped <model>_<profile>.safetensors)")
+    p.add_argument("--steps", type=_positive_int, default=None,
+                   help="optimiser steps (single-ql|dual-ql: the joint actor-critic steps)")
     p.add_argument("--epochs", type=float, default=None, help="instead of --steps")
     p.add_argument("--batch-size", type=_positive_int, default=None)
     p.add_argument("--seed", type=int, default=None)

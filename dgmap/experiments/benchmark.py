@@ -36,6 +36,8 @@ class BenchmarkError(DgmapError):
 def checkpoint_paths(checkpoints: str | Path, profile: str) -> dict[str, Path]:
     d = Path(checkpoints)
     return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
+            "single-ql": d / f"single-ql_{profile}.safetensors",
+            "dual-ql": d / f"dual-ql_{profile}.safetensors",
             "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt"}
 
 
@@ -68,6 +70,8 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
 
     search_names = {f.name for f in fields(search.SearchConfig)}
     plan_names = {f.name for f in fields(planner.PlannerConfig)} - {"search"}
+    if kind == "ql":
+        return _diffusion_ql(paths, options)
     single = load_checkpoint(paths["single"], "single").eval()
     unknown = set(options) - search_names - plan_names - {"max_iters"}
     if unknown:
@@ -87,8 +91,42 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     return planner.DGMAP(single, dual, cfg)
 
 
+QL_POOL = 5
+"""DG-MAP with the QL models draws this many times B samples per arm (and per Repair request)
+and keeps the critic's best B: the paper's 50 of which the best 10."""
+
+
+def _diffusion_ql(paths: dict[str, Path], options: dict):
+    """DG-MAP on the DiffusionQL models (:mod:`dgmap.models.ql`): their actors sample
+    ``ql_pool`` (default :data:`QL_POOL` x B) segments, their critics keep the best B."""
+    from dataclasses import replace
+
+    from dgmap import planner
+    from dgmap.models import ql
+    from dgmap.models.train import load_checkpoint
+    from dgmap.planner import search
+
+    search_names = {f.name for f in fields(search.SearchConfig)}
+    plan_names = {f.name for f in fields(planner.PlannerConfig)} - {"search"}
+    unknown = set(options) - search_names - plan_names
+    if unknown:
+        raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
+    p_opts = {k: v for k, v in options.items() if k in plan_names}
+    s_opts = {k: v for k, v in options.items() if k in search_names}
+    base = planner.PlannerConfig()
+    samples = int(p_opts.get("samples", base.samples))
+    p_opts.setdefault("ql_pool", QL_POOL * samples)
+    cfg = replace(base, search=replace(base.search, **s_opts), **p_opts)
+    single = load_checkpoint(paths["single-ql"], "single").eval()
+    dual = load_checkpoint(paths["dual-ql"], "dual", layout=single.config.layout).eval()
+    critics = {"single": ql.load_critic(ql.critic_path(paths["single-ql"]), single),
+               "dual": ql.load_critic(ql.critic_path(paths["dual-ql"]), dual)}
+    return planner.DGMAP(single, dual, cfg, critics)
+
+
 PLANNERS: dict[str, Callable[[dict[str, Path], dict], object]] = {
     "dgmap": partial(_diffusion, "dgmap"),
+    "dgmap-ql": partial(_diffusion, "ql"),
     "dgmap-rebranch": partial(_diffusion, "rebranch"),
     "dgmap-repair": partial(_diffusion, "repair"),
     "no-search": partial(_diffusion, "no-search"),

@@ -17,6 +17,7 @@ from pathlib import Path
 from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
 from dgmap.experiments.baselines import BCConfig
+from dgmap.models.ql import QLConfig
 from dgmap.models.train import ModelConfig, TrainConfig
 
 PROFILES = ("smoke", "cpu", "paper")
@@ -40,6 +41,19 @@ class TrainProfile:
 
     def config(self, model: str) -> TrainConfig:
         """The training run of ``model`` single|dual."""
+        if model not in ("single", "dual"):
+            raise DgmapError(f"unknown model {model!r}: expected single or dual")
+        return getattr(self, model)
+
+
+@dataclass(frozen=True)
+class QLProfile:
+    """The DiffusionQL versions of the two models (notebook 08, ``dgmap train --model *-ql``)."""
+
+    single: QLConfig
+    dual: QLConfig
+
+    def config(self, model: str) -> QLConfig:
         if model not in ("single", "dual"):
             raise DgmapError(f"unknown model {model!r}: expected single or dual")
         return getattr(self, model)
@@ -124,6 +138,7 @@ class Profile:
     benchmark: BenchmarkProfile
     ablations: AblationProfile
     pickplace: PickPlaceProfile
+    ql: QLProfile
     ships: bool
     """The run makes the kit's own artifacts: notebooks 01-07 record them in data_manifest.json,
     02 trains into checkpoints/ and 04 behaviour-clones the baselines there before the benchmark.
@@ -197,6 +212,8 @@ SMOKE = Profile(
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
     pickplace=PickPlaceProfile(trials=1),
+    ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
+                   for _ in range(2))),
     ships=False,
     models="cpu",
 )
@@ -229,6 +246,9 @@ CPU = Profile(
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
     pickplace=PickPlaceProfile(trials=50, workers=2),
+    # A fine-tune of the cpu models: the critic alone, then a few hundred joint steps (each
+    # samples 64 segments with gradient through DDIM-4; README, DiffusionQL).
+    ql=QLProfile(QLConfig(), QLConfig()),
     ships=True,
     models="cpu",
 )
@@ -247,6 +267,8 @@ PAPER = Profile(
                                birrt_tasks_per_cell=50),
     ablations=AblationProfile(arms=(4, 6, 8), tasks=200),
     pickplace=PickPlaceProfile(trials=100, workers=32),
+    ql=QLProfile(*(QLConfig(windows=200_000, critic_steps=20_000, steps=5000, batch_size=1024,
+                            q_batch=256) for _ in range(2))),
     ships=True,
     models="paper",
 )
@@ -267,6 +289,11 @@ def collect(name: str) -> CollectProfile:
 def train(name: str, model: str) -> TrainConfig:
     """The training profile ``smoke``, ``cpu`` or ``paper`` for ``model`` single|dual."""
     return get(name).train.config(model)
+
+
+def ql(name: str, model: str) -> QLConfig:
+    """The DiffusionQL fine-tune of profile ``name`` for ``model`` single|dual."""
+    return get(name).ql.config(model)
 
 
 def baseline(name: str, model: str) -> BCConfig:

@@ -39,7 +39,11 @@ PAPER_AVERAGE = {
     "baseline-ld": (0.412, 0.039, 0.075, 0.055, 0.038, 0.022),
     "baseline-ed": (0.965, 0.961, 0.934, 0.906, 0.917, 0.907),
 }
-LABELS = {"dgmap": "DG-MAP", "dgmap-rebranch": "DG-MAP (Rebranch only)",
+# Table 5 of the paper: average success of DG-MAP with the DiffusionQL models; and its
+# pick-and-place variant (success, steps), beside DG-MAP's (0.890, 5390).
+PAPER_QL_AVERAGE = (0.973, 0.970, 0.955, 0.923, 0.924, 0.919)
+PAPER_QL_PICKPLACE = (0.908, 5254)
+LABELS = {"dgmap": "DG-MAP", "dgmap-ql": "DG-MAP (DiffusionQL models)", "dgmap-rebranch": "DG-MAP (Rebranch only)",
           "dgmap-repair": "DG-MAP (Repair only)", "no-search": "No search",
           "baseline-ld": "Baseline-LD (BC)", "baseline-ed": "Baseline-ED (BC)",
           "birrt-centralized": "BiRRT (centralized)", "reference": "DG-MAP (reference config)"}
@@ -109,6 +113,30 @@ def methods_table(summary: dict, fmt: str = "md") -> str:
             row.append(f"{_fmt(average(cell))} [{lo:.2f}, {hi:.2f}] n={m}")
         rows.append(row)
     return _render(cols, rows, fmt, "Average success per arm count [Wilson 95%] (episodes)")
+
+
+def ql_table(summary: dict, fmt: str = "md") -> str:
+    """Table 5: average success per arm count of DG-MAP with the behaviour-cloned models and
+    with the DiffusionQL ones, ours (paper), with our episodes' Wilson intervals."""
+    cols = ["Arms", "DG-MAP (BC models)", "DG-MAP (QL models)", "difference"]
+    rows = []
+    for j, n in enumerate(ARMS):
+        row, avg = [str(n)], []
+        for planner, paper in (("dgmap", PAPER_AVERAGE["dgmap"][j]), ("dgmap-ql", PAPER_QL_AVERAGE[j])):
+            cell = summary.get(planner, {}).get(n)
+            if not cell:
+                row.append(f"n/a ({_fmt(paper)})")
+                avg.append(None)
+                continue
+            lo, hi = wilson(*cell["all"])
+            avg.append(average(cell))
+            row.append(f"{_fmt(avg[-1])} ({_fmt(paper)}) [{lo:.2f}, {hi:.2f}] n={cell['all'][1]}")
+        diff = None if None in avg else avg[1] - avg[0]
+        row.append(f"{'n/a' if diff is None else f'{diff:+.3f}'} "
+                   f"({PAPER_QL_AVERAGE[j] - PAPER_AVERAGE['dgmap'][j]:+.3f})")
+        rows.append(row)
+    return _render(cols, rows, fmt, "Table 5: average success, ours (paper) [Wilson 95% of all "
+                                    "our episodes]")
 
 
 def timing_table(records: list[dict], fmt: str = "md") -> str:

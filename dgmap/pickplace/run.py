@@ -37,7 +37,7 @@ from dgmap.world.tasks import Task
 ARM_XY = ((0.6, 0.6), (0.6, -0.6), (-0.6, 0.6), (-0.6, -0.6))
 OBJECT_XY = ((1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (-1.0, 0.0))
 DUMP_XY = ((0.2, 0.2), (0.2, -0.2), (-0.2, 0.2), (-0.2, -0.2))
-PLANNERS = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
+PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "no-search", "scripted")
 """``scripted``: no learned planner, the planner phases are straight joint moves too (the
 stand-in for tests; it knows nothing of the other arms)."""
 FAILURES = ("collision", "outside", "timeout", "error")

@@ -72,9 +72,15 @@ class PlannerConfig:
     ``OMP_NUM_THREADS`` when set (the benchmark's workers run with 1), else every core this
     process may use. Two threads on an idle 2-core machine sample 1.4x faster than one; beside
     another busy process they are slower than one (``python bench/engines.py --busy 1``)."""
+    ql_pool: int = 0
+    """With critics (the DiffusionQL models, :mod:`dgmap.models.ql`): samples drawn per arm and
+    per Repair request, of which the critic's best ``samples`` (by min(Q1, Q2)) become the
+    candidates; 0: no critic, the samples are the candidates (the paper draws 50 and keeps 10)."""
     seed: int = 0
 
     def __post_init__(self):
+        if self.ql_pool and self.ql_pool < self.samples:
+            raise ValueError(f"ql_pool must be 0 or at least samples ({self.samples}), got {self.ql_pool}")
         if self.samples < 1 or self.denoise_steps < 1:
             raise ValueError(f"samples and denoise_steps must be at least 1, got "
                              f"{self.samples} and {self.denoise_steps}")
@@ -187,10 +193,17 @@ class _Root:
 class DGMAP:
     """The planner: ``plan(world)`` -> (actions ``(N, T_p, 6)``, steps to execute, record)."""
 
-    def __init__(self, single, dual, config: PlannerConfig = PlannerConfig()):
+    def __init__(self, single, dual, config: PlannerConfig = PlannerConfig(), critics: dict | None = None):
+        """``critics``: ``{"single": critic, "dual": critic}`` (:class:`dgmap.models.ql.SegmentCritic`)
+        of QL models, which rank ``config.ql_pool`` samples and keep the best ``config.samples``."""
         if single.config.model != "single" or (dual is not None and dual.config.model != "dual"):
             raise ValueError("DGMAP needs a single-arm model and a dual-arm model (or None)")
-        self.single, self.dual, self.config = single, dual, config
+        critics = critics or {}
+        if critics and not config.ql_pool:
+            raise ValueError("critics rank a pool of samples: set PlannerConfig.ql_pool")
+        if config.ql_pool and "single" not in critics:
+            raise ValueError("PlannerConfig.ql_pool needs the critics of the QL models")
+        self.single, self.dual, self.config, self.critics = single, dual, config, critics
         self.generator = torch.Generator().manual_seed(config.seed)
         self.last: LastCall | None = None
         self._held: set[int] = set()
@@ -250,12 +263,27 @@ class DGMAP:
         t = time.perf_counter()
         obs = world.observe(self.single.config.layout)[arms]                 # (M, cond)
         self._times["observe"] += time.perf_counter() - t
+        n = cfg.ql_pool or cfg.samples
         if cfg.per_arm:
-            return {i: self.sample(self.single, np.repeat(obs[k:k + 1], cfg.samples, axis=0))
-                    for k, i in enumerate(arms)}
-        acts = self.sample(self.single, np.repeat(obs, cfg.samples, axis=0))
-        acts = acts.reshape(len(arms), cfg.samples, self.single.config.horizon, 6)
-        return dict(zip(arms, acts))
+            acts = np.stack([self.sample(self.single, np.repeat(obs[k:k + 1], n, axis=0))
+                             for k in range(len(arms))])
+        else:
+            acts = self.sample(self.single, np.repeat(obs, n, axis=0))
+            acts = acts.reshape(len(arms), n, self.single.config.horizon, 6)
+        return dict(zip(arms, self._best("single", obs, acts)))
+
+    def _best(self, model: str, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """Of each row's samples ``acts`` ``(R, n, T_p, 6)`` at observations ``(R, W)``, the
+        critic's best ``samples`` by min(Q1, Q2), best first; all of them without a critic.
+        (Its time counts with the sampling: the single-arm model's, or Repair's.)"""
+        critic = self.critics.get(model)
+        if critic is None or acts.shape[1] <= self.config.samples:
+            return acts
+        r, n = acts.shape[:2]
+        with torch_threads(self.config.threads or default_threads()):
+            q = critic.score(np.repeat(obs, n, axis=0), acts.reshape(r * n, *acts.shape[2:]))
+        keep = np.argsort(-q.reshape(r, n), axis=1, kind="stable")[:, :self.config.samples]
+        return np.take_along_axis(acts, keep[:, :, None, None], axis=1)
 
     def _root(self, world: World, cands: Candidates, acts: dict[int, np.ndarray],
               fixed: dict[int, np.ndarray]) -> _Root:
@@ -339,11 +367,13 @@ class DGMAP:
             t = time.perf_counter()
             pairs = world.observe_pairs(requests, layout)
             self._times["observe_repair"] += time.perf_counter() - t
+            n = cfg.ql_pool or cfg.samples
             if cfg.per_arm:
-                return [self.sample(self.dual, np.repeat(p[None], cfg.samples, axis=0))
-                        for p in pairs]
-            plans = self.sample(self.dual, np.repeat(pairs, cfg.samples, axis=0))
-            return list(plans.reshape(len(requests), cfg.samples, horizon, 6))
+                plans = np.stack([self.sample(self.dual, np.repeat(p[None], n, axis=0)) for p in pairs])
+            else:
+                plans = self.sample(self.dual, np.repeat(pairs, n, axis=0))
+                plans = plans.reshape(len(requests), n, horizon, 6)
+            return list(self._best("dual", pairs, plans))
 
         return repair
 

@@ -1,0 +1,166 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: dgmap (.venv)
+#     language: python
+#     name: dgmap
+# ---
+
+# %% [markdown]
+# # 08 · DG-MAP with DiffusionQL models (the paper's Table 5)
+#
+# The paper retrains both models with Diffusion Q-learning (Wang et al. 2023): a critic scores
+# whole action segments, the actor's loss adds "score well" to "imitate the expert", and the
+# planner draws 50 samples per arm and keeps the critic's best 10. The released code never
+# trains its critic. Here (`dgmap.models.ql`):
+#
+# 1. the critic's data: the expert's segments with their returns (Ha et al.'s reward), and
+#    perturbed segments from the same states with their *true* returns, collisions included;
+# 2. training: the critic alone, then actor and critic together, from the behaviour-cloned
+#    models of notebook 02;
+# 3. what the critic learned: held-out colliding segments against free ones;
+# 4. Table 5 on notebook 04's tasks, and the pick-and-place variant on notebook 07's trials.
+
+# %% tags=["parameters"]
+profile = "smoke"          # smoke (seconds) | cpu (< 45 min on 2 cores) | paper
+data_dir = "data/smoke"    # datasets from notebook 01 (made here if missing)
+out_dir = "runs/smoke/08_diffusion_ql"
+checkpoints_dir = ""       # "": the profile's (cpu, paper: checkpoints/; smoke: out_dir)
+init_dir = ""              # the behaviour-cloned models to start from ("": the shipped checkpoints/)
+train_models = True        # False: read the QL models already in checkpoints_dir
+benchmark_dir = ""         # notebook 04's run, for DG-MAP's rows ("": out_dir/../04_benchmark)
+pickplace_dir = ""         # notebook 07's run, for DG-MAP's pick-and-place row ("": ../07_pick_and_place)
+workers = None
+seed = 0
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
+
+# %%
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Markdown, display
+
+from dgmap import manifest as mf
+from dgmap.data import collect
+from dgmap.experiments import benchmark, profiles, tables
+from dgmap.models import ql
+from dgmap.pickplace import run as pickplace
+
+prof = profiles.get(profile)
+bp = prof.benchmark
+workers = workers or bp.workers
+out = Path(out_dir)
+out.mkdir(parents=True, exist_ok=True)
+ckpt = Path(checkpoints_dir) if checkpoints_dir else prof.trained_models(out_dir)
+init = benchmark.checkpoint_paths(Path(init_dir) if init_dir else profiles.shipped_checkpoints(),
+                                  prof.models)
+paths = benchmark.checkpoint_paths(ckpt, prof.models)
+record_in = prof.manifest() if manifest is None else manifest or None
+data_paths = {kind: Path(data_dir) / kind / "dataset.zarr" for kind in ("single", "dual")}
+if not all(p.exists() for p in data_paths.values()):
+    collect.collect_all(prof.collect, data_dir, seed=seed, name=profile)
+for m in ("single", "dual"):
+    print(m, prof.ql.config(m), "from", init[m])
+
+# %% [markdown]
+# ## 1-2. The critics' data and training
+
+# %%
+histories = {}
+for m in ("single", "dual"):
+    target = paths[f"{m}-ql"]
+    if train_models or not target.exists():
+        histories[m] = ql.train_ql(data_paths[m], init[m], target, prof.ql.config(m))
+    else:
+        histories[m] = json.loads(Path(f"{target}.history.json").read_text())
+    if record_in:
+        for name, p in ((f"checkpoint-{m}-ql-{profile}", target),
+                        (f"checkpoint-{m}-ql-critic-{profile}", ql.critic_path(target))):
+            mf.record(record_in, name, "checkpoint", p, model=f"{m}-ql", profile=profile,
+                      command=f"make reproduce PROFILE={profile} (notebook 08)")
+fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
+for m, h in histories.items():
+    c = np.convolve(h["critic_loss"], np.ones(25) / 25, mode="valid")
+    axes[0].semilogy(c, label=m)
+    if h["bc_loss"]:
+        axes[1].plot(np.convolve(h["bc_loss"], np.ones(10) / 10, mode="valid"), label=f"{m}: BC")
+        axes[1].plot(np.convolve(h["q_loss"], np.ones(10) / 10, mode="valid"), "--", label=f"{m}: Q term")
+axes[0].set(title="critic TD loss (25-step mean)", xlabel="update")
+axes[1].set(title="actor losses in the joint phase", xlabel="update")
+for ax in axes:
+    ax.legend()
+fig.tight_layout()
+fig.savefig(out / "training.png", dpi=110)
+plt.show()
+
+# %% [markdown]
+# ## 3. What the critic learned
+#
+# On perturbed segments of held-out demonstrations: the chance that a colliding segment scores
+# below a free one (AUC; 0.5 is chance), before and after training, and the mean scores.
+
+# %%
+lines = ["| model | critic rows (colliding) | AUC before | AUC after | mean Q: expert | free perturbed | colliding | minutes |",
+         "|---|---|---|---|---|---|---|---|"]
+for m, h in histories.items():
+    b, a = h["ranking_before"], h["ranking_after"]
+    lines.append(f"| {m} | {h['critic_rows']} ({h['colliding_share']:.1%}) | {b.get('auc', float('nan')):.3f} | "
+                 f"{a.get('auc', float('nan')):.3f} | {a['mean_expert']:.3f} | "
+                 f"{a['mean_free_perturbed']:.3f} | {a['mean_colliding']:.3f} | {h['seconds'] / 60:.1f} |")
+critic_table = "\n".join(lines) + "\n"
+(out / "critics.md").write_text(critic_table)
+display(Markdown(critic_table))
+
+# %% [markdown]
+# ## 4. Table 5 and the pick-and-place variant
+#
+# DG-MAP with the QL models on the tasks of notebook 04 (same folder, same seeds); DG-MAP's
+# own rows are read from notebook 04's run (run here when it is missing).
+
+# %%
+task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "test", bp.arms, bp.tasks_per_cell, seed)
+bench_dir = Path(benchmark_dir) if benchmark_dir else out.parent / "04_benchmark"
+runs = {"dgmap-ql": benchmark.run_benchmark(task_dir, "dgmap-ql", out / "dgmap-ql", workers,
+                                            bp.backend, ckpt, prof.models,
+                                            world={"max_steps": bp.max_steps})}
+bc = bench_dir / "dgmap" / "results.jsonl"
+runs["dgmap"] = bc if bc.exists() else benchmark.run_benchmark(
+    task_dir, "dgmap", out / "dgmap", workers, bp.backend, profiles.shipped_checkpoints(),
+    prof.models, world={"max_steps": bp.max_steps})
+ids = {p.stem for p in task_dir.glob("*.json")}
+records = [r for r in tables.load(list(runs.values())) if r["task_id"] in ids]
+table5 = tables.ql_table(tables.summarise(records))
+(out / "table5.md").write_text(table5)
+display(Markdown(table5))
+
+# %%
+pp = prof.pickplace
+pp_dir = Path(pickplace_dir) if pickplace_dir else out.parent / "07_pick_and_place"
+pp_runs = {"dgmap-ql": pickplace.run_pickplace("dgmap-ql", pp.trials, out / "pickplace-ql", pp.workers,
+                                               checkpoints=ckpt, profile=prof.models,
+                                               config=pickplace.PickPlaceConfig(seed=seed))}
+own = pp_dir / "dgmap" / "results.jsonl"
+pp_runs["dgmap"] = own if own.exists() else pickplace.run_pickplace(
+    "dgmap", pp.trials, out / "pickplace", pp.workers, checkpoints=profiles.shipped_checkpoints(),
+    profile=prof.models, config=pickplace.PickPlaceConfig(seed=seed))
+paper = {"dgmap": (0.890, 5390), "dgmap-ql": tables.PAPER_QL_PICKPLACE}
+lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | Paper: success | Paper: steps |",
+         "|---|---|---|---|---|---|"]
+for name in ("dgmap", "dgmap-ql"):
+    s = pickplace.summarise([r for r in benchmark.read_results(pp_runs[name]) if r["k"] < pp.trials])
+    steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
+    lines.append(f"| {tables.LABELS[name]} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
+                 f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | {paper[name][0]:.3f} | "
+                 f"{paper[name][1]} |")
+table5pp = "**Pick-and-place with the QL models**\n\n" + "\n".join(lines) + "\n"
+(out / "table5_pickplace.md").write_text(table5pp)
+display(Markdown(table5pp))

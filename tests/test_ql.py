@@ -1,0 +1,112 @@
+"""DiffusionQL: the reward of a segment, the critic's data, a critic that learns what a collision
+costs, and a planner that keeps the critic's best samples."""
+
+import numpy as np
+import pytest
+import torch
+
+from dgmap.data import collect, dataset
+from dgmap.data.collect import CollectConfig
+from dgmap.models import ql
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
+from dgmap.models.train import window_observations
+from dgmap.models.windows import Windows, split_streams
+from dgmap.planner.cost import segment_states
+from dgmap.world import kinematics, ur5
+
+
+@pytest.fixture(scope="module")
+def give_way(tmp_path_factory):
+    """16 give-way demonstrations: the Repair situation, where carrying on collides."""
+    cfg = CollectConfig(kind="dual", seed=3, dual_free_keep=0.0, dual_variants=(0.0, 0.0, 0.0, 1.0),
+                        shard_size=4)
+    path = collect.collect(cfg, 16, tmp_path_factory.mktemp("ql") / "dual", progress=False)
+    return dataset.load_dataset(path)
+
+
+BASE = np.array([0.0, 0, 0, 0, 0, 0, 1])
+
+
+def test_a_segment_into_the_floor_ends_with_the_contact_penalty():
+    q0 = ur5.HOME.copy()
+    actions = np.zeros((16, 6))
+    actions[:, 1] = 0.2  # the shoulder drives the arm down
+    path = np.concatenate([q0[None], segment_states(q0, actions, 0.2)])[None]
+    far = np.array([5.0, 5, 5, 0, 0, 0, 1])
+    r, done, hit = ql.segment_reward(path, BASE[None], far[None])
+    assert done and hit
+    k = int(np.argmin(r))
+    assert r[k] == pytest.approx(-0.05) and (r[k + 1:] == 0).all() and (r[:k] == 0).all()
+
+
+def test_a_segment_that_reaches_the_target_ends_with_the_success_bonus():
+    q0 = ur5.HOME.copy()
+    actions = np.full((16, 6), 0.002)
+    states = segment_states(q0, actions, 0.02)
+    target = kinematics.ee_pose(states[9])        # reached after the 10th action
+    path = np.concatenate([q0[None], states])[None]
+    r, done, hit = ql.segment_reward(path, BASE[None], target[None])
+    assert done and not hit
+    assert r.argmax() <= 9 and r.max() == pytest.approx(1.01)
+    assert (r[r.argmax() + 1:] == 0).all()
+
+
+def _critic_sets(data, model_config):
+    train_s, val_s = split_streams(data, 0.25, 0)
+    w_train, w_val = Windows(data, model_config, train_s), Windows(data, model_config, val_s)
+    cfg = ql.QLConfig(perturbed=3)
+    return (ql.critic_data(data, w_train, 10_000, cfg), ql.critic_data(data, w_val, 10_000, cfg),
+            w_train)
+
+
+def test_the_critics_data_replay_the_expert_and_score_perturbed_segments_truly(give_way):
+    mc = ModelConfig(model="dual", down_dims=(32, 64, 128))
+    train, _, windows = _critic_sets(give_way, mc)
+    assert (train.kind == 0).sum() == len(windows)
+    assert (train.kind == 2).sum() >= 0.05 * len(train)   # carrying on collides on give-way states
+    expert = train.kind == 0
+    assert (train.ret[expert] >= 0).all()                  # the expert never collides
+    assert (train.ret[train.kind == 2] < 0).all()          # a contact costs
+    assert train.done[train.kind == 2].all()
+    free = (train.kind == 1) & ~train.done
+    assert np.isfinite(train.next_obs[free]).all() and (np.abs(train.next_obs[free]).sum(1) > 0).all()
+
+
+def test_the_critics_loss_falls_and_it_ranks_held_out_colliding_segments_below_free_ones(give_way):
+    torch.manual_seed(0)
+    mc = ModelConfig(model="dual", down_dims=(32, 64, 128))
+    train, val, windows = _critic_sets(give_way, mc)
+    policy = DiffusionPolicy(mc, 0.02)
+    policy.fit_normaliser(torch.from_numpy(window_observations(windows, np.arange(len(windows)))))
+    critic = ql.SegmentCritic(policy, ql.CriticConfig(hidden=(128, 128)))
+    before = ql.ranking(critic, val)
+    fit = ql.CriticFit(critic, train, lr=1e-3, batch_size=128)
+    losses = [fit.step() for _ in range(600)]
+    assert np.mean(losses[-50:]) < 0.5 * np.mean(losses[:50])
+    after = ql.ranking(critic, val)
+    assert after["colliding"] >= 20
+    assert after["auc"] > 0.85 and after["auc"] > before["auc"] + 0.2
+    assert after["mean_colliding"] < after["mean_expert"]
+
+
+class _Scores:
+    """A stand-in critic: a segment's score is the sum of its first action."""
+
+    def score(self, obs, segments):
+        return segments[:, 0].sum(-1)
+
+
+def test_the_planner_keeps_the_critics_best_samples():
+    from dgmap.planner import DGMAP, PlannerConfig
+
+    single = DiffusionPolicy(ModelConfig(model="single", down_dims=(32, 64, 128)), 0.02)
+    planner = DGMAP(single, None, PlannerConfig(samples=2, ql_pool=5), critics={"single": _Scores()})
+    acts = np.zeros((3, 5, 16, 6))
+    acts[:, :, 0, 0] = np.array([[0.1, 0.5, 0.3, 0.2, 0.4]] * 3) * np.arange(1, 4)[:, None]
+    best = planner._best("single", np.zeros((3, 10)), acts)
+    assert best.shape == (3, 2, 16, 6)
+    np.testing.assert_allclose(best[:, :, 0, 0] / np.arange(1, 4)[:, None], [[0.5, 0.4]] * 3)
+    with pytest.raises(ValueError, match="ql_pool"):
+        DGMAP(single, None, PlannerConfig(samples=2), critics={"single": _Scores()})
+    with pytest.raises(ValueError, match="critics"):
+        DGMAP(single, None, PlannerConfig(samples=2, ql_pool=5))
