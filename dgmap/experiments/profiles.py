@@ -248,7 +248,7 @@ CPU = Profile(
     pickplace=PickPlaceProfile(trials=50, workers=2),
     # A fine-tune of the cpu models: the critic alone, then a few hundred joint steps (each
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL).
-    ql=QLProfile(QLConfig(), QLConfig()),
+    ql=QLProfile(QLConfig(), QLConfig(focus=6.0)),
     ships=True,
     models="cpu",
 )

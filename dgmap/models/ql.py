@@ -87,7 +87,12 @@ class QLConfig:
     actor_lr: float = 1e-4
     critic_lr: float = 3e-4
     tau: float = 0.005
-    ema_decay: float = 0.999
+    ema_decay: float = 0.99
+    """Of the saved actor (0.999 would keep about 60% of the behaviour-cloned weights after 500
+    steps)."""
+    focus: float = 1.0
+    """The BC term's weight on windows just after a lead-in (:class:`dgmap.models.train.TrainConfig`)."""
+    focus_span: int = 16
     val_fraction: float = 0.05
     seed: int = 0
 
@@ -435,6 +440,7 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
                "ranking_before": ranking(critic, val_set), "critic_loss": [], "bc_loss": [],
                "q_loss": []}
     total = config.critic_steps + config.steps
+    cum = np.cumsum(windows.weights(config.focus, config.focus_span)) if config.focus != 1.0 else None
     bar = None
     report = progress if callable(progress) else None
     if progress is True:
@@ -445,7 +451,11 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     for step in range(total):
         history["critic_loss"].append(fit.step())
         if step >= config.critic_steps:
-            idx = rng.integers(0, len(windows), config.batch_size)
+            if cum is None:
+                idx = rng.integers(0, len(windows), config.batch_size)
+            else:
+                idx = np.minimum(np.searchsorted(cum, rng.uniform(0, cum[-1], config.batch_size), "right"),
+                                 len(windows) - 1)
             obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
             act = torch.from_numpy(windows.actions(idx)).to(dev)
             bc = actor.compute_loss(obs, act)
