@@ -270,9 +270,9 @@ class DGMAP:
         else:
             acts = self.sample(self.single, np.repeat(obs, n, axis=0))
             acts = acts.reshape(len(arms), n, self.single.config.horizon, 6)
-        return dict(zip(arms, self._best("single", obs, acts)))
+        return dict(zip(arms, self.best_by_critic("single", obs, acts)))
 
-    def _best(self, model: str, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+    def best_by_critic(self, model: str, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
         """Of each row's samples ``acts`` ``(R, n, T_p, 6)`` at observations ``(R, W)``, the
         critic's best ``samples`` by min(Q1, Q2), best first; all of them without a critic.
         (Its time counts with the sampling: the single-arm model's, or Repair's.)"""
@@ -373,7 +373,7 @@ class DGMAP:
             else:
                 plans = self.sample(self.dual, np.repeat(pairs, n, axis=0))
                 plans = plans.reshape(len(requests), n, horizon, 6)
-            return list(self._best("dual", pairs, plans))
+            return list(self.best_by_critic("dual", pairs, plans))
 
         return repair
 
