@@ -45,7 +45,7 @@ from dgmap.errors import DgmapError
 from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.windows import Windows, frames, split_streams
 from dgmap.planner.cost import segment_states
-from dgmap.world import collision, kinematics, observation
+from dgmap.world import collision, kinematics, observation, ur5
 from dgmap.world.env import WorldConfig
 
 PERTURBATIONS = ("noise", "sweep", "carry_on")
@@ -59,6 +59,10 @@ class CriticConfig:
     hidden: tuple[int, ...] = (256, 256, 256)
     gamma: float = 0.99
     """Discount per 20 Hz step (a segment is discounted by gamma^H)."""
+    geometry: bool = True
+    """Give the critic the segment's clearances (:func:`clearances`) beside the observation and
+    the segment. Without them an MLP has to learn the arms' geometry from the data, which a few
+    thousand demonstrations do not teach (docs/ql.md)."""
 
 
 @dataclass(frozen=True)
@@ -102,6 +106,65 @@ class QLConfig:
         return d
 
 
+CLEARANCE_CLIP = (-0.05, 0.25)
+"""Clearances (metres) are clipped to this range before the critic sees them (/ 0.1 m): beyond
+a quarter metre the distance says nothing about a contact within the segment."""
+_AXIS_POINTS = 5
+
+
+def _capsule_points(q: torch.Tensor, base_pose: torch.Tensor | None = None) -> torch.Tensor:
+    """``_AXIS_POINTS`` points evenly along every capsule's axis ``(..., C, P, 3)`` of
+    configurations ``q`` ``(..., 6)``."""
+    seg = kinematics.capsule_segments(kinematics.link_frames(q, base_pose))   # (..., C, 2, 3)
+    w = torch.linspace(0.0, 1.0, _AXIS_POINTS, dtype=q.dtype, device=q.device)[:, None]
+    return seg[..., 0:1, :] * (1 - w) + seg[..., 1:2, :] * w
+
+
+def _distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Pairwise distances ``(..., M, K)`` of points ``(..., M, 3)`` and ``(..., K, 3)``, with a
+    gradient everywhere (torch.cdist's is undefined at zero)."""
+    return ((a[..., :, None, :] - b[..., None, :, :]) ** 2).sum(-1).clamp_min(1e-12).sqrt()
+
+
+def clearances(obs: torch.Tensor, segments: torch.Tensor, model_config, max_joint_step) -> torch.Tensor:
+    """The ego arm's clearance at each state of its segments, differentiable in the segment:
+    ``(B, H, 3)`` metres to the floor (z = 0 in its base frame: the kit's arms stand on it), to
+    itself (:data:`dgmap.world.ur5.SELF_PAIRS`) and to the other arm (dual-arm observations; for
+    the single-arm model that column is the clip's upper end).
+
+    obs ``(B, cond_dim)`` in the kit's convention (its joint values and the other arm's base pose
+    are read from it), segments ``(B, H, 6)`` radians. The ego's states are its joint values plus
+    the clipped actions' running sum; the other arm goes on at its last step's joint velocity
+    (its two frames). A capsule is reduced to points along its axis (5 on each), so a clearance
+    can be up to a few centimetres more than the checker's exact one: these are the critic's
+    features, never a collision check."""
+    w = observation.frame_width(model_config.layout)
+    frames = obs.reshape(obs.shape[0], model_config.obs_frames, -1, w)      # (B, F, arms, W)
+    ego = frames[:, -1, -1]
+    step = torch.as_tensor(max_joint_step, dtype=segments.dtype, device=segments.device)
+    q = ego[:, None, :6] + torch.cumsum(torch.maximum(torch.minimum(segments, step), -step), 1)
+    pts = _capsule_points(q)                                                 # (B, H, C, P, 3)
+    radii = torch.as_tensor(ur5.CAPSULE_RADII, dtype=obs.dtype, device=obs.device)
+    ground = torch.as_tensor(ur5.GROUND_CAPSULES, device=obs.device)
+    floor = (pts[..., ground, :, 2] - radii[ground, None]).flatten(-2).amin(-1)
+    pairs = torch.as_tensor(ur5.SELF_PAIRS, device=obs.device)
+    d = _distance(pts[..., pairs[:, 0], :, :], pts[..., pairs[:, 1], :, :]).flatten(-2).amin(-1)
+    own = (d - radii[pairs[:, 0]] - radii[pairs[:, 1]]).amin(-1)
+    hi = CLEARANCE_CLIP[1]
+    if frames.shape[2] == 1:
+        other = torch.full_like(floor, hi)
+    else:
+        now, before = frames[:, -1, 0], frames[:, -2, 0]
+        k = torch.arange(1, segments.shape[1] + 1, dtype=obs.dtype, device=obs.device)[None, :, None]
+        q_other = now[:, None, :6] + k * (now[:, None, :6] - before[:, None, :6])
+        base = now[:, None, 50:57].expand(-1, segments.shape[1], -1)
+        theirs = _capsule_points(q_other, base)
+        r = radii[:, None].expand(-1, _AXIS_POINTS).reshape(-1)
+        d = _distance(pts.flatten(-3, -2), theirs.flatten(-3, -2)) - r[:, None] - r[None, :]
+        other = d.flatten(-2).amin(-1)
+    return torch.stack([floor, own, other], -1).clamp(*CLEARANCE_CLIP)
+
+
 class SegmentCritic(nn.Module):
     """Twin Q networks on (observation, action segment) with the actor's normalisers built in.
 
@@ -116,6 +179,8 @@ class SegmentCritic(nn.Module):
         self.register_buffer("obs_min", policy.obs_min.detach().clone())
         self.register_buffer("obs_max", policy.obs_max.detach().clone())
         width = mc.cond_dim + mc.horizon * mc.action_dim
+        if config.geometry:
+            width += 3 * mc.horizon + 3        # every state's clearances and the segment's least
 
         def mlp():
             layers, d = [], width
@@ -127,6 +192,10 @@ class SegmentCritic(nn.Module):
         self.q1, self.q2 = mlp(), mlp()
 
     def _inputs(self, obs: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
+        extra = []
+        if self.config.geometry:
+            c = clearances(obs, segments, self.model_config, self.max_joint_step) / 0.1
+            extra = [c.flatten(1), c.amin(1)]
         if self.model_config.quat_convention != observation.CONVENTION:
             obs = observation.to_convention(obs, self.model_config.layout, self.model_config.quat_convention)
         span = self.obs_max - self.obs_min
@@ -134,7 +203,7 @@ class SegmentCritic(nn.Module):
         o = torch.where(ok, 2 * (obs - self.obs_min) / torch.where(ok, span, torch.ones_like(span)) - 1,
                         torch.zeros_like(obs)).clamp(-1.5, 1.5)
         a = (segments / self.max_joint_step).clamp(-1, 1).flatten(1)
-        return torch.cat([o, a], -1)
+        return torch.cat([o, a, *extra], -1)
 
     def forward(self, obs: torch.Tensor, segments: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = self._inputs(obs, segments)
@@ -509,7 +578,8 @@ def save_critic(path: str | Path, critic: SegmentCritic) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in critic.state_dict().items()}
     meta = {"dgmap_critic": "1", "critic": json.dumps({"hidden": list(critic.config.hidden),
-                                                       "gamma": critic.config.gamma}),
+                                                       "gamma": critic.config.gamma,
+                                                       "geometry": critic.config.geometry}),
             "model": json.dumps(critic.model_config.to_dict())}
     tmp = path.with_name(f".{path.name}.tmp")
     save_file(state, str(tmp), metadata=meta)
@@ -540,6 +610,7 @@ def load_critic(path: str | Path, actor: DiffusionPolicy) -> SegmentCritic:
     if model["model"] != actor.config.model or model["layout"] != actor.config.layout:
         raise CheckpointError(f"{path}: a critic of a {model['model']!r} model ({model['layout']} "
                               f"layout), not of this {actor.config.model!r} one")
-    critic = SegmentCritic(actor, CriticConfig(tuple(cfg["hidden"]), cfg["gamma"]))
+    critic = SegmentCritic(actor, CriticConfig(tuple(cfg["hidden"]), cfg["gamma"],
+                                               cfg.get("geometry", False)))
     critic.load_state_dict(state)
     return critic.eval()
