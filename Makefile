@@ -4,14 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables pickplace lab quick clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables pickplace ql lab quick clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce PROFILE=cpu notebooks 01-07 headless: data, models, benchmark, ablations, tables, pick-and-place"
+	@echo "make reproduce PROFILE=cpu notebooks 01-08 headless: data, models, benchmark, ablations, tables, pick-and-place, DiffusionQL"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
 	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
-	@echo "make walkthrough|benchmark|ablations|tables|pickplace   notebooks 03|04|05|06|07 alone"
+	@echo "make walkthrough|benchmark|ablations|tables|pickplace|ql   notebooks 03|04|05|06|07|08 alone"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
@@ -84,7 +84,10 @@ tables: venv
 pickplace: venv
 	$(call notebook,07_pick_and_place)
 
-# The whole paper on this machine, 01-06 in order; ends with the tables and the time per stage.
+ql: venv
+	$(call notebook,08_diffusion_ql)
+
+# The whole paper on this machine, 01-08 in order; ends with the tables and the time per stage.
 # Each stage leaves a stamp, $(RUNS)/.done/NN_name, when its notebook has finished: an
 # interrupted `make reproduce` starts again at the first stage without one (and the benchmark
 # and the ablations resume inside their stage). Delete a stamp to redo that stage and the ones
@@ -120,9 +123,14 @@ $(DONE)/07_pick_and_place: $(DONE)/06_tables
 	$(call notebook,07_pick_and_place)
 	touch $@
 
-reproduce: venv $(DONE)/07_pick_and_place
+$(DONE)/08_diffusion_ql: $(DONE)/07_pick_and_place
+	$(call notebook,08_diffusion_ql)
+	touch $@
+
+reproduce: venv $(DONE)/08_diffusion_ql
 	@cat $(RUNS)/06_tables/tables.md
 	@cat $(RUNS)/07_pick_and_place/table4.md
+	@cat $(RUNS)/08_diffusion_ql/table5.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 
 lab: venv

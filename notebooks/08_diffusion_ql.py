@@ -127,10 +127,13 @@ display(Markdown(critic_table))
 # own rows are read from notebook 04's run (run here when it is missing).
 
 # %%
-task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / "test", bp.arms, bp.tasks_per_cell, seed)
+per_cell = prof.ql.tasks_per_cell or bp.tasks_per_cell
+task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / ("test" if per_cell == bp.tasks_per_cell else "ql"),
+                                   bp.arms, per_cell, seed)
 bench_dir = Path(benchmark_dir) if benchmark_dir else out.parent / "04_benchmark"
 runs = {"dgmap-ql": benchmark.run_benchmark(task_dir, "dgmap-ql", out / "dgmap-ql", workers,
                                             bp.backend, ckpt, prof.models,
+                                            options={"ql_pool": prof.ql.pool},
                                             world={"max_steps": bp.max_steps})}
 bc = bench_dir / "dgmap" / "results.jsonl"
 runs["dgmap"] = bc if bc.exists() else benchmark.run_benchmark(
@@ -144,19 +147,20 @@ display(Markdown(table5))
 
 # %%
 pp = prof.pickplace
+trials = prof.ql.pickplace_trials or pp.trials
 pp_dir = Path(pickplace_dir) if pickplace_dir else out.parent / "07_pick_and_place"
-pp_runs = {"dgmap-ql": pickplace.run_pickplace("dgmap-ql", pp.trials, out / "pickplace-ql", pp.workers,
+pp_runs = {"dgmap-ql": pickplace.run_pickplace("dgmap-ql", trials, out / "pickplace-ql", pp.workers,
                                                checkpoints=ckpt, profile=prof.models,
                                                config=pickplace.PickPlaceConfig(seed=seed))}
 own = pp_dir / "dgmap" / "results.jsonl"
 pp_runs["dgmap"] = own if own.exists() else pickplace.run_pickplace(
-    "dgmap", pp.trials, out / "pickplace", pp.workers, checkpoints=profiles.shipped_checkpoints(),
+    "dgmap", trials, out / "pickplace", pp.workers, checkpoints=profiles.shipped_checkpoints(),
     profile=prof.models, config=pickplace.PickPlaceConfig(seed=seed))
 paper = {"dgmap": (0.890, 5390), "dgmap-ql": tables.PAPER_QL_PICKPLACE}
 lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | Paper: success | Paper: steps |",
          "|---|---|---|---|---|---|"]
 for name in ("dgmap", "dgmap-ql"):
-    s = pickplace.summarise([r for r in benchmark.read_results(pp_runs[name]) if r["k"] < pp.trials])
+    s = pickplace.summarise([r for r in benchmark.read_results(pp_runs[name]) if r["k"] < trials])
     steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
     lines.append(f"| {tables.LABELS[name]} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
                  f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | {paper[name][0]:.3f} | "

@@ -52,6 +52,14 @@ class QLProfile:
 
     single: QLConfig
     dual: QLConfig
+    tasks_per_cell: int = 0
+    """Table 5's tasks: the first this many of each (arms, difficulty) cell of notebook 04's
+    task set (the same files; 0: all of them)."""
+    pool: int = 25
+    """Samples the QL actor draws per arm and per Repair request, of which the critic keeps the
+    best B (the paper: 50 of which 10; here 5 x the default B = 5)."""
+    pickplace_trials: int = 0
+    """Trials of the pick-and-place variant (0: notebook 07's)."""
 
     def config(self, model: str) -> QLConfig:
         if model not in ("single", "dual"):
@@ -247,8 +255,10 @@ CPU = Profile(
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
     pickplace=PickPlaceProfile(trials=50, workers=2),
     # A fine-tune of the cpu models: the critic alone, then a few hundred joint steps (each
-    # samples 64 segments with gradient through DDIM-4; README, DiffusionQL).
-    ql=QLProfile(QLConfig(), QLConfig(focus=6.0)),
+    # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
+    # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs
+    # on the first 8 tasks of each of notebook 04's cells (144) and 20 pick-and-place trials.
+    ql=QLProfile(QLConfig(), QLConfig(focus=6.0), tasks_per_cell=8, pickplace_trials=20),
     ships=True,
     models="cpu",
 )
