@@ -37,7 +37,7 @@ def test_notebook_is_committed_clean_with_a_parameters_cell(path):
 
 
 def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
-    """The chain 01-06 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
+    """The chain 01-08 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
     notebook), into a temporary runs/ and data/ folder."""
     root = Path(__file__).resolve().parents[1]
     runs, data = tmp_path / "runs", tmp_path / "data"
@@ -68,12 +68,14 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
             "run-benchmark-birrt-centralized-smoke", "run-ablations-smoke", "run-tables-smoke",
             "run-pickplace-dgmap-smoke", "run-table4-smoke"} <= names, names
     assert mf.verify(manifest) == []
+    table5 = (runs / "08_diffusion_ql" / "table5.md").read_text()
+    assert "DiffusionQL" in table5 and "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 
 def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
-    """After a run killed in stage 04 (no stamp for 04-07: a stage's stamp is written only when
-    its notebook has finished), `make reproduce` runs 04-07 again and not 01-03; after a whole
+    """After a run killed in stage 04 (no stamp for 04-08: a stage's stamp is written only when
+    its notebook has finished), `make reproduce` runs 04-08 again and not 01-03; after a whole
     run it runs no notebook. Make's dry run says what it would do."""
     def planned():
         out = subprocess.run(["make", "-n", "-C", str(root), "reproduce", "PROFILE=smoke",
@@ -82,7 +84,7 @@ def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
         return [p.stem for p in NOTEBOOKS if f"papermill notebooks/{p.name}" in out]
 
     assert planned() == []
-    later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place"]
+    later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place", "08_diffusion_ql"]
     for stage in later:
         (runs / ".done" / stage).unlink()
     assert planned() == later
