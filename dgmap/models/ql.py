@@ -122,8 +122,10 @@ def _capsule_points(q: torch.Tensor, base_pose: torch.Tensor | None = None) -> t
 
 def _distance(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Pairwise distances ``(..., M, K)`` of points ``(..., M, 3)`` and ``(..., K, 3)``, with a
-    gradient everywhere (torch.cdist's is undefined at zero)."""
-    return ((a[..., :, None, :] - b[..., None, :, :]) ** 2).sum(-1).clamp_min(1e-12).sqrt()
+    gradient everywhere (torch.cdist's is undefined at zero), through one matrix product: no
+    ``(..., M, K, 3)`` difference tensor."""
+    sq = (a * a).sum(-1)[..., :, None] + (b * b).sum(-1)[..., None, :] - 2 * a @ b.transpose(-1, -2)
+    return sq.clamp_min(1e-10).sqrt()
 
 
 def clearances(obs: torch.Tensor, segments: torch.Tensor, model_config, max_joint_step) -> torch.Tensor:
@@ -213,11 +215,14 @@ class SegmentCritic(nn.Module):
         return torch.minimum(*self(obs, segments))
 
     @torch.no_grad()
-    def score(self, obs: np.ndarray, segments: np.ndarray) -> np.ndarray:
-        """min(Q1, Q2) ``(B,)`` of segments ``(B, H, 6)`` at observations ``(B, cond_dim)``."""
-        o = torch.as_tensor(obs, dtype=torch.float32)
-        a = torch.as_tensor(segments, dtype=torch.float32)
-        return self.q_min(o, a).double().numpy()
+    def score(self, obs: np.ndarray, segments: np.ndarray, chunk: int = 1024) -> np.ndarray:
+        """min(Q1, Q2) ``(B,)`` of segments ``(B, H, 6)`` at observations ``(B, cond_dim)``, in
+        chunks of ``chunk`` rows."""
+        dev = self.obs_min.device
+        out = [self.q_min(torch.as_tensor(obs[k:k + chunk], dtype=torch.float32, device=dev),
+                          torch.as_tensor(segments[k:k + chunk], dtype=torch.float32, device=dev))
+               for k in range(0, len(obs), chunk)]
+        return torch.cat(out).double().cpu().numpy() if out else np.zeros(0)
 
 
 # ------------------------------------------------------------------------------------------------
