@@ -83,7 +83,7 @@ def test_the_critics_loss_falls_and_it_ranks_held_out_colliding_segments_below_f
     critic = ql.SegmentCritic(policy, ql.CriticConfig(hidden=(128, 128)))
     before = ql.ranking(critic, val)
     fit = ql.CriticFit(critic, train, lr=1e-3, batch_size=128)
-    losses = [fit.step() for _ in range(600)]
+    losses = [fit.step() for _ in range(2000)]   # held-out AUC 0.83 at 1000, 0.92 at 2000 (docs/ql.md)
     assert np.mean(losses[-50:]) < 0.5 * np.mean(losses[:50])
     after = ql.ranking(critic, val)
     assert after["colliding"] >= 20

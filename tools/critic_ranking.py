@@ -65,7 +65,7 @@ def main() -> None:
             t = time.perf_counter()
             losses[g] += [fit.step() for _ in range(target - done)]
             seconds[g] += time.perf_counter() - t
-            tr, va = ql.ranking(fit.critic, train), ql.ranking(fit.critic, val)
+            tr, va = ql.ranking(fit.critic, fit.data), ql.ranking(fit.critic, val.with_clearances(fit.critic))
             name = "with clearances" if g else "plain MLP"
             print(f"| {name} | {target} | {np.mean(losses[g][-50:]):.5f} | {tr['auc']:.3f} | "
                   f"{va['auc']:.3f} | {seconds[g] / target:.4f} |", flush=True)

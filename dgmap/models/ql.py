@@ -109,7 +109,7 @@ class QLConfig:
 CLEARANCE_CLIP = (-0.05, 0.25)
 """Clearances (metres) are clipped to this range before the critic sees them (/ 0.1 m): beyond
 a quarter metre the distance says nothing about a contact within the segment."""
-_AXIS_POINTS = 5
+_AXIS_POINTS = 3
 
 
 def _capsule_points(q: torch.Tensor, base_pose: torch.Tensor | None = None) -> torch.Tensor:
@@ -137,8 +137,8 @@ def clearances(obs: torch.Tensor, segments: torch.Tensor, model_config, max_join
     obs ``(B, cond_dim)`` in the kit's convention (its joint values and the other arm's base pose
     are read from it), segments ``(B, H, 6)`` radians. The ego's states are its joint values plus
     the clipped actions' running sum; the other arm goes on at its last step's joint velocity
-    (its two frames). A capsule is reduced to points along its axis (5 on each), so a clearance
-    can be up to a few centimetres more than the checker's exact one: these are the critic's
+    (its two frames). A capsule is reduced to points along its axis (3 on each: its ends and
+    middle), so a clearance can be a few centimetres more than the checker's exact one: these are the critic's
     features, never a collision check."""
     w = observation.frame_width(model_config.layout)
     frames = obs.reshape(obs.shape[0], model_config.obs_frames, -1, w)      # (B, F, arms, W)
@@ -184,19 +184,29 @@ class SegmentCritic(nn.Module):
         if config.geometry:
             width += 3 * mc.horizon + 3        # every state's clearances and the segment's least
 
-        def mlp():
-            layers, d = [], width
-            for h in config.hidden:
+        def mlp(d, hidden):
+            layers = []
+            for h in hidden:
                 layers += [nn.Linear(d, h), nn.Mish()]
                 d = h
             return nn.Sequential(*layers, nn.Linear(d, 1))
 
-        self.q1, self.q2 = mlp(), mlp()
+        self.q1, self.q2 = mlp(width, config.hidden), mlp(width, config.hidden)
+        # and a small head on the clearances alone, added to each: what a contact costs depends
+        # on them and on little else, and a head that sees only them learns it from few contacts
+        # (docs/ql.md: held-out AUC 0.84 without it at 2000 updates, the head's row beside it)
+        n = 3 * mc.horizon + 3
+        self.c1, self.c2 = ((mlp(n, (64,)), mlp(n, (64,))) if config.geometry else (None, None))
 
-    def _inputs(self, obs: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
+    def clearances(self, obs: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
+        """:func:`clearances` of these rows ``(B, H, 3)``, what the critic sees beside them."""
+        return clearances(obs, segments, self.model_config, self.max_joint_step)
+
+    def _inputs(self, obs: torch.Tensor, segments: torch.Tensor,
+                clear: torch.Tensor | None = None) -> torch.Tensor:
         extra = []
         if self.config.geometry:
-            c = clearances(obs, segments, self.model_config, self.max_joint_step) / 0.1
+            c = (self.clearances(obs, segments) if clear is None else clear) / 0.1
             extra = [c.flatten(1), c.amin(1)]
         if self.model_config.quat_convention != observation.CONVENTION:
             obs = observation.to_convention(obs, self.model_config.layout, self.model_config.quat_convention)
@@ -207,21 +217,32 @@ class SegmentCritic(nn.Module):
         a = (segments / self.max_joint_step).clamp(-1, 1).flatten(1)
         return torch.cat([o, a, *extra], -1)
 
-    def forward(self, obs: torch.Tensor, segments: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = self._inputs(obs, segments)
-        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+    def forward(self, obs: torch.Tensor, segments: torch.Tensor,
+                clear: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``clear``: the rows' clearances when already known (:meth:`clearances`; fixed data
+        need them once, not at every update)."""
+        x = self._inputs(obs, segments, clear)
+        q1, q2 = self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
+        if self.c1 is None:
+            return q1, q2
+        c = x[:, -(3 * self.model_config.horizon + 3):]
+        return q1 + self.c1(c).squeeze(-1), q2 + self.c2(c).squeeze(-1)
 
-    def q_min(self, obs: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
-        return torch.minimum(*self(obs, segments))
+    def q_min(self, obs: torch.Tensor, segments: torch.Tensor,
+              clear: torch.Tensor | None = None) -> torch.Tensor:
+        return torch.minimum(*self(obs, segments, clear))
 
     @torch.no_grad()
-    def score(self, obs: np.ndarray, segments: np.ndarray, chunk: int = 1024) -> np.ndarray:
+    def score(self, obs: np.ndarray, segments: np.ndarray, clear: np.ndarray | None = None,
+              chunk: int = 1024) -> np.ndarray:
         """min(Q1, Q2) ``(B,)`` of segments ``(B, H, 6)`` at observations ``(B, cond_dim)``, in
-        chunks of ``chunk`` rows."""
+        chunks of ``chunk`` rows (``clear``: their clearances, when known)."""
         dev = self.obs_min.device
-        out = [self.q_min(torch.as_tensor(obs[k:k + chunk], dtype=torch.float32, device=dev),
-                          torch.as_tensor(segments[k:k + chunk], dtype=torch.float32, device=dev))
-               for k in range(0, len(obs), chunk)]
+
+        def t(x, k):
+            return None if x is None else torch.as_tensor(x[k:k + chunk], dtype=torch.float32, device=dev)
+
+        out = [self.q_min(t(obs, k), t(segments, k), t(clear, k)) for k in range(0, len(obs), chunk)]
         return torch.cat(out).double().cpu().numpy() if out else np.zeros(0)
 
 
@@ -240,12 +261,32 @@ class CriticData:
     next_obs: np.ndarray   # (M, cond_dim) observation after the segment (zeros when done)
     next_segment: np.ndarray  # (M, H, 6) the data's segment from there
     kind: np.ndarray       # (M,) 0 expert, 1 perturbed and free, 2 perturbed and colliding
+    clear: np.ndarray | None = None       # (M, H, 3) clearances of (obs, segment), once computed
+    next_clear: np.ndarray | None = None  # (M, H, 3) of (next_obs, next_segment)
 
     def __len__(self) -> int:
         return len(self.ret)
 
     def subset(self, idx: np.ndarray) -> "CriticData":
-        return CriticData(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+        return CriticData(*(None if getattr(self, f) is None else getattr(self, f)[idx]
+                            for f in self.__dataclass_fields__))
+
+    def with_clearances(self, critic: "SegmentCritic", chunk: int = 2048) -> "CriticData":
+        """This data with both clearance fields filled in for ``critic`` (a no-op for a critic
+        without geometry)."""
+        if not critic.config.geometry or self.clear is not None:
+            return self
+        dev = critic.obs_min.device
+
+        def run(obs, seg):
+            with torch.no_grad():
+                return np.concatenate([critic.clearances(
+                    torch.as_tensor(obs[k:k + chunk], device=dev),
+                    torch.as_tensor(seg[k:k + chunk], device=dev)).cpu().numpy()
+                    for k in range(0, len(obs), chunk)]).astype(np.float32)
+
+        return replace(self, clear=run(self.obs, self.segment),
+                       next_clear=run(self.next_obs, self.next_segment))
 
 
 def _stream_context(data: ds.Dataset, windows: Windows):
@@ -394,9 +435,9 @@ def critic_data(data: ds.Dataset, windows: Windows, count: int, config: QLConfig
 def critic_loss(critic: SegmentCritic, target: SegmentCritic, batch: dict, gamma_h: float) -> torch.Tensor:
     """The TD loss of both heads on one batch (tensors of :class:`CriticData`'s fields)."""
     with torch.no_grad():
-        nxt = target.q_min(batch["next_obs"], batch["next_segment"])
+        nxt = target.q_min(batch["next_obs"], batch["next_segment"], batch.get("next_clear"))
         y = batch["ret"] + gamma_h * (~batch["done"]).float() * nxt
-    q1, q2 = critic(batch["obs"], batch["segment"])
+    q1, q2 = critic(batch["obs"], batch["segment"], batch.get("clear"))
     return nn.functional.mse_loss(q1, y) + nn.functional.mse_loss(q2, y)
 
 
@@ -404,7 +445,7 @@ def ranking(critic: SegmentCritic, data: CriticData) -> dict:
     """How the critic ranks held-out segments: the chance that a colliding segment scores below a
     free one of the same state kind (AUC over all pairs of perturbed-colliding vs free: expert
     and perturbed-free), and the mean score of each kind."""
-    score = critic.score(data.obs, data.segment)
+    score = critic.score(data.obs, data.segment, data.clear if critic.config.geometry else None)
     bad, good = score[data.kind == 2], score[data.kind != 2]
     out = {"mean_expert": float(score[data.kind == 0].mean()) if (data.kind == 0).any() else math.nan,
            "mean_free_perturbed": float(score[data.kind == 1].mean()) if (data.kind == 1).any() else math.nan,
@@ -423,7 +464,7 @@ class CriticFit:
 
     def __init__(self, critic: SegmentCritic, data: CriticData, lr: float = 3e-4, tau: float = 0.005,
                  batch_size: int = 256, seed: int = 0):
-        self.critic, self.data, self.tau, self.batch_size = critic, data, tau, batch_size
+        self.critic, self.data, self.tau, self.batch_size = critic, data.with_clearances(critic), tau, batch_size
         self.target = _copy_of(critic)
         self.opt = torch.optim.Adam(critic.parameters(), lr=lr)
         self.rng = np.random.default_rng(seed)
@@ -440,7 +481,7 @@ class CriticFit:
         with torch.no_grad():
             for p, pt in zip(self.critic.parameters(), self.target.parameters()):
                 pt.mul_(1 - self.tau).add_(p, alpha=self.tau)
-        return float(loss)
+        return loss.item()
 
 
 def _copy_of(critic: SegmentCritic) -> SegmentCritic:
@@ -454,7 +495,8 @@ def _copy_of(critic: SegmentCritic) -> SegmentCritic:
 
 def _tensors(d: CriticData, idx: np.ndarray, dev) -> dict:
     return {f: torch.from_numpy(np.ascontiguousarray(getattr(d, f)[idx])).to(dev)
-            for f in ("obs", "segment", "ret", "done", "next_obs", "next_segment")}
+            for f in ("obs", "segment", "ret", "done", "next_obs", "next_segment", "clear", "next_clear")
+            if getattr(d, f) is not None}
 
 
 def sample_with_grad(policy: DiffusionPolicy, obs: torch.Tensor, steps: int,
