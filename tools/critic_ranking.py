@@ -5,9 +5,9 @@
 Collects ``--demos`` give-way demonstrations (the Repair situation, seed 3, as
 ``tests/test_ql.py`` does; ``--model single`` takes plain single-arm ones), builds the critic's
 data on three quarters of them and a held-out set on the rest (:func:`dgmap.models.ql.critic_data`,
-3 perturbed segments per window), and trains two critics side by side on the same batches: the
-plain MLP on (observation, segment) and the one that also sees the segment's clearances
-(``CriticConfig.geometry``). Prints the AUC of held-out colliding against free segments, and on
+3 perturbed segments per window), and trains three critics side by side on the same batches: the
+plain MLP on (observation, segment), one that also sees the segment's clearances
+(``CriticConfig.geometry``) and one with a head on the clearances alone (``CriticConfig.head``). Prints the AUC of held-out colliding against free segments, and on
 the training rows, after each of ``--steps``. The figures of docs/ql.md.
 """
 
@@ -53,10 +53,12 @@ def main() -> None:
     policy = DiffusionPolicy(mc, 0.02)
     policy.fit_normaliser(torch.from_numpy(window_observations(w_train, np.arange(len(w_train)))))
     fits = {}
-    for geometry in (False, True):
+    names = {(False, False): "plain MLP", (True, False): "clearances as inputs, no head",
+             (True, True): "clearances and their own head"}
+    for geometry, head in names:
         torch.manual_seed(0)
-        critic = ql.SegmentCritic(policy, ql.CriticConfig(hidden=(128, 128), geometry=geometry))
-        fits[geometry] = ql.CriticFit(critic, train, lr=1e-3, batch_size=128, seed=0)
+        critic = ql.SegmentCritic(policy, ql.CriticConfig(hidden=(128, 128), geometry=geometry, head=head))
+        fits[geometry, head] = ql.CriticFit(critic, train, lr=1e-3, batch_size=128, seed=0)
     print("| critic | steps | TD loss (last 50) | AUC, training rows | AUC, held out | s per step |")
     print("|---|---|---|---|---|---|")
     done, losses, seconds = 0, {g: [] for g in fits}, {g: 0.0 for g in fits}
@@ -66,7 +68,7 @@ def main() -> None:
             losses[g] += [fit.step() for _ in range(target - done)]
             seconds[g] += time.perf_counter() - t
             tr, va = ql.ranking(fit.critic, fit.data), ql.ranking(fit.critic, val.with_clearances(fit.critic))
-            name = "with clearances" if g else "plain MLP"
+            name = names[g]
             print(f"| {name} | {target} | {np.mean(losses[g][-50:]):.5f} | {tr['auc']:.3f} | "
                   f"{va['auc']:.3f} | {seconds[g] / target:.4f} |", flush=True)
         done = target

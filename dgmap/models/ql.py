@@ -63,6 +63,8 @@ class CriticConfig:
     """Give the critic the segment's clearances (:func:`clearances`) beside the observation and
     the segment. Without them an MLP has to learn the arms' geometry from the data, which a few
     thousand demonstrations do not teach (docs/ql.md)."""
+    head: bool = True
+    """With ``geometry``: add a small MLP on the clearances alone to each Q (docs/ql.md)."""
 
 
 @dataclass(frozen=True)
@@ -196,7 +198,8 @@ class SegmentCritic(nn.Module):
         # on them and on little else, and a head that sees only them learns it from few contacts
         # (docs/ql.md: held-out AUC 0.84 without it at 2000 updates, the head's row beside it)
         n = 3 * mc.horizon + 3
-        self.c1, self.c2 = ((mlp(n, (64,)), mlp(n, (64,))) if config.geometry else (None, None))
+        self.c1, self.c2 = ((mlp(n, (64,)), mlp(n, (64,))) if config.geometry and config.head
+                            else (None, None))
 
     def clearances(self, obs: torch.Tensor, segments: torch.Tensor) -> torch.Tensor:
         """:func:`clearances` of these rows ``(B, H, 3)``, what the critic sees beside them."""
@@ -626,7 +629,8 @@ def save_critic(path: str | Path, critic: SegmentCritic) -> Path:
     state = {k: v.detach().cpu().contiguous() for k, v in critic.state_dict().items()}
     meta = {"dgmap_critic": "1", "critic": json.dumps({"hidden": list(critic.config.hidden),
                                                        "gamma": critic.config.gamma,
-                                                       "geometry": critic.config.geometry}),
+                                                       "geometry": critic.config.geometry,
+                                                       "head": critic.config.head}),
             "model": json.dumps(critic.model_config.to_dict())}
     tmp = path.with_name(f".{path.name}.tmp")
     save_file(state, str(tmp), metadata=meta)
@@ -658,6 +662,6 @@ def load_critic(path: str | Path, actor: DiffusionPolicy) -> SegmentCritic:
         raise CheckpointError(f"{path}: a critic of a {model['model']!r} model ({model['layout']} "
                               f"layout), not of this {actor.config.model!r} one")
     critic = SegmentCritic(actor, CriticConfig(tuple(cfg["hidden"]), cfg["gamma"],
-                                               cfg.get("geometry", False)))
+                                               cfg.get("geometry", False), cfg.get("head", False)))
     critic.load_state_dict(state)
     return critic.eval()
