@@ -258,7 +258,7 @@ CPU = Profile(
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
     # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs
     # on the first 8 tasks of each of notebook 04's cells (144) and 20 pick-and-place trials.
-    ql=QLProfile(QLConfig(), QLConfig(focus=6.0), tasks_per_cell=8, pickplace_trials=20),
+    ql=QLProfile(QLConfig(), QLConfig(focus=1000.0, focus_span=2), tasks_per_cell=8, pickplace_trials=20),
     ships=True,
     models="cpu",
 )
