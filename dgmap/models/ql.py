@@ -91,6 +91,11 @@ class QLConfig:
     denoise_steps: int = 4
     """DDIM steps of the actor's sample in the Q term (the planner's)."""
     actor_lr: float = 1e-4
+    actor_warmup: int = 100
+    """Joint updates over which the actor's learning rate rises linearly to ``actor_lr``. A fresh
+    AdamW moves every weight by about lr x sign(gradient) on its first updates, all at once: at
+    1e-4 without a warm-up, 4 updates of behaviour cloning alone (eta 0) turned the shipped
+    single-arm model into one that no longer reached an easy 3-arm task (docs/ql.md)."""
     critic_lr: float = 3e-4
     tau: float = 0.005
     ema_decay: float = 0.99
@@ -551,6 +556,8 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     critic = SegmentCritic(actor, config.critic).to(dev)
     fit = CriticFit(critic, train_set, config.critic_lr, config.tau, config.batch_size, config.seed)
     a_opt = torch.optim.AdamW(actor.net.parameters(), lr=config.actor_lr, weight_decay=1e-6)
+    a_sched = torch.optim.lr_scheduler.LambdaLR(
+        a_opt, lambda k: min(1.0, (k + 1) / max(1, config.actor_warmup)))
     ema = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
     rng = np.random.default_rng(config.seed)
     g = torch.Generator(device=dev).manual_seed(config.seed)
@@ -589,9 +596,10 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
             critic.zero_grad(set_to_none=True)
             loss.backward()
             a_opt.step()
+            a_sched.step()
             ema.update_parameters(actor)
-            history["bc_loss"].append(float(bc))
-            history["q_loss"].append(float(q_loss))
+            history["bc_loss"].append(bc.item())
+            history["q_loss"].append(q_loss.item())
         if bar is not None:
             bar.update(1)
             if step % 20 == 0:
