@@ -51,17 +51,21 @@ def test_a_segment_that_reaches_the_target_ends_with_the_success_bonus():
     assert (r[r.argmax() + 1:] == 0).all()
 
 
-def _critic_sets(data, model_config):
-    train_s, val_s = split_streams(data, 0.25, 0)
-    w_train, w_val = Windows(data, model_config, train_s), Windows(data, model_config, val_s)
+MODEL = ModelConfig(model="dual", down_dims=(32, 64, 128))
+
+
+@pytest.fixture(scope="module")
+def critic_sets(give_way):
+    """The critic's rows from 3/4 of the demonstrations and, held out, from the other 1/4."""
+    train_s, val_s = split_streams(give_way, 0.25, 0)
+    w_train, w_val = Windows(give_way, MODEL, train_s), Windows(give_way, MODEL, val_s)
     cfg = ql.QLConfig(perturbed=3)
-    return (ql.critic_data(data, w_train, 10_000, cfg), ql.critic_data(data, w_val, 10_000, cfg),
-            w_train)
+    return (ql.critic_data(give_way, w_train, 10_000, cfg),
+            ql.critic_data(give_way, w_val, 10_000, cfg), w_train)
 
 
-def test_the_critics_data_replay_the_expert_and_score_perturbed_segments_truly(give_way):
-    mc = ModelConfig(model="dual", down_dims=(32, 64, 128))
-    train, _, windows = _critic_sets(give_way, mc)
+def test_the_critics_data_replay_the_expert_and_score_perturbed_segments_truly(critic_sets):
+    train, _, windows = critic_sets
     assert (train.kind == 0).sum() == len(windows)
     assert (train.kind == 2).sum() >= 0.05 * len(train)   # carrying on collides on give-way states
     expert = train.kind == 0
@@ -74,11 +78,10 @@ def test_the_critics_data_replay_the_expert_and_score_perturbed_segments_truly(g
     assert np.isfinite(train.next_obs[free]).all() and (np.abs(train.next_obs[free]).sum(1) > 0).all()
 
 
-def test_the_critics_loss_falls_and_it_ranks_held_out_colliding_segments_below_free_ones(give_way):
+def test_the_critics_loss_falls_and_it_ranks_held_out_colliding_segments_below_free_ones(critic_sets):
     torch.manual_seed(0)
-    mc = ModelConfig(model="dual", down_dims=(32, 64, 128))
-    train, val, windows = _critic_sets(give_way, mc)
-    policy = DiffusionPolicy(mc, 0.02)
+    train, val, windows = critic_sets
+    policy = DiffusionPolicy(MODEL, 0.02)
     policy.fit_normaliser(torch.from_numpy(window_observations(windows, np.arange(len(windows)))))
     critic = ql.SegmentCritic(policy, ql.CriticConfig(hidden=(128, 128)))
     before = ql.ranking(critic, val)

@@ -531,9 +531,8 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     way) and its critic beside it (:func:`critic_path`), and ``out``.history.json. Returns the
     history: critic TD losses, actor BC and Q losses, and the critic's ranking of held-out
     perturbed segments before and after training (:func:`ranking`)."""
-    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
-
-    from dgmap.models.train import load_checkpoint, save_checkpoint, window_observations
+    from dgmap.models.train import (WindowDraws, ema_of, load_checkpoint, save_checkpoint,
+                                    window_observations)
 
     torch.manual_seed(config.seed)
     actor = load_checkpoint(init)
@@ -558,15 +557,15 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     a_opt = torch.optim.AdamW(actor.net.parameters(), lr=config.actor_lr, weight_decay=1e-6)
     a_sched = torch.optim.lr_scheduler.LambdaLR(
         a_opt, lambda k: min(1.0, (k + 1) / max(1, config.actor_warmup)))
-    ema = AveragedModel(actor, multi_avg_fn=get_ema_multi_avg_fn(config.ema_decay), use_buffers=True)
-    rng = np.random.default_rng(config.seed)
+    # a fixed decay, no warm-up: the average starts from the behaviour-cloned weights, not noise
+    ema = ema_of(actor, config.ema_decay)
+    draws = WindowDraws(windows, config)   # the BC term's batches, focused like the training's
     g = torch.Generator(device=dev).manual_seed(config.seed)
     history = {"config": config.to_dict(), "critic_rows": len(train_set),
                "colliding_share": float((train_set.kind == 2).mean()),
                "ranking_before": ranking(critic, val_set), "critic_loss": [], "bc_loss": [],
                "q_loss": []}
     total = config.critic_steps + config.steps
-    cum = np.cumsum(windows.weights(config.focus, config.focus_span)) if config.focus != 1.0 else None
     bar = None
     report = progress if callable(progress) else None
     if progress is True:
@@ -577,11 +576,7 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     for step in range(total):
         history["critic_loss"].append(fit.step())
         if step >= config.critic_steps:
-            if cum is None:
-                idx = rng.integers(0, len(windows), config.batch_size)
-            else:
-                idx = np.minimum(np.searchsorted(cum, rng.uniform(0, cum[-1], config.batch_size), "right"),
-                                 len(windows) - 1)
+            idx = draws.next()
             obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
             act = torch.from_numpy(windows.actions(idx)).to(dev)
             bc = actor.compute_loss(obs, act)

@@ -99,7 +99,9 @@ def ema_of(policy: torch.nn.Module, decay: float, power: float | None = None):
 
 class WindowDraws:
     """The training batches' window indices: uniform, or with ``config.focus`` on the windows
-    just after a lead-in (:meth:`Windows.weights`), from ``config.seed``'s generator."""
+    just after a lead-in (:meth:`Windows.weights`), from ``config.seed``'s generator. ``config``:
+    a :class:`TrainConfig`, or anything with its ``batch_size``, ``seed``, ``focus`` and
+    ``focus_span`` (the QL fine-tune's :class:`dgmap.models.ql.QLConfig`)."""
 
     def __init__(self, windows: Windows, config: TrainConfig):
         self.n, self.batch_size = len(windows), config.batch_size
