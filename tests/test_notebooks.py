@@ -69,7 +69,9 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
             "run-pickplace-dgmap-smoke", "run-table4-smoke"} <= names, names
     assert mf.verify(manifest) == []
     table5 = (runs / "08_diffusion_ql" / "table5.md").read_text()
-    assert "DiffusionQL" in table5 and "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
+    row3 = next(line for line in table5.splitlines() if line.startswith("| 3 |"))
+    assert "QL models" in table5 and "n/a" not in row3  # both models' 3-arm episodes ran
+    assert "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 

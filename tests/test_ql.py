@@ -11,8 +11,8 @@ from dgmap.models import ql
 from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
 from dgmap.models.train import window_observations
 from dgmap.models.windows import Windows, split_streams
-from dgmap.planner.cost import segment_states
 from dgmap.world import kinematics, ur5
+from dgmap.world.ur5 import segment_states
 
 
 @pytest.fixture(scope="module")

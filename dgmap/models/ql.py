@@ -44,8 +44,8 @@ from dgmap.data import dataset as ds
 from dgmap.errors import DgmapError
 from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.windows import Windows, frames, split_streams
-from dgmap.planner.cost import segment_states
 from dgmap.world import collision, kinematics, observation, ur5
+from dgmap.world.ur5 import segment_states
 from dgmap.world.env import WorldConfig
 
 PERTURBATIONS = ("noise", "sweep", "carry_on")

@@ -15,21 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dgmap.world import collision, kinematics, ur5
+from dgmap.world import collision, kinematics
+from dgmap.world.ur5 import segment_states  # noqa: F401  (the planner's name for it)
 
 COLLISION_PENALTY = 10.0
-
-
-def segment_states(q0: np.ndarray, actions: np.ndarray, max_joint_step: float) -> np.ndarray:
-    """States after each action ``(..., T, 6)`` from ``q0`` ``(..., 6)``, with the world's clip
-    (+-``max_joint_step`` radians per joint and step) and joint limits applied step by step."""
-    steps = np.clip(actions, -max_joint_step, max_joint_step)
-    out = np.empty_like(steps)
-    q = np.broadcast_to(q0, steps[..., 0, :].shape).copy()
-    for t in range(steps.shape[-2]):
-        q = np.clip(q + steps[..., t, :], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
-        out[..., t, :] = q
-    return out
 
 
 def unary_cost(states: np.ndarray, actions: np.ndarray, base_pose: np.ndarray,

@@ -221,3 +221,15 @@ def urdf_path() -> str:
 def check_limits(q: np.ndarray) -> np.ndarray:
     """``(...,)`` bool: configurations ``q`` ``(..., 6)`` (radians) within the joint limits."""
     return np.all(np.abs(q) <= JOINT_LIMITS, axis=-1)
+
+
+def segment_states(q0: np.ndarray, actions: np.ndarray, max_joint_step: float) -> np.ndarray:
+    """States after each action ``(..., T, 6)`` from ``q0`` ``(..., 6)``, with the world's clip
+    (+-``max_joint_step`` radians per joint and step) and joint limits applied step by step."""
+    steps = np.clip(actions, -max_joint_step, max_joint_step)
+    out = np.empty_like(steps)
+    q = np.broadcast_to(q0, steps[..., 0, :].shape).copy()
+    for t in range(steps.shape[-2]):
+        q = np.clip(q + steps[..., t, :], -JOINT_LIMITS, JOINT_LIMITS)
+        out[..., t, :] = q
+    return out
