@@ -64,7 +64,7 @@ ckpt = Path(checkpoints_dir) if checkpoints_dir else prof.trained_models(out_dir
 init = benchmark.checkpoint_paths(Path(init_dir) if init_dir else profiles.shipped_checkpoints(),
                                   prof.models)
 paths = benchmark.checkpoint_paths(ckpt, prof.models)
-record_in = prof.manifest() if manifest is None else manifest or None
+record_in = prof.manifest(manifest)
 data_paths = {kind: Path(data_dir) / kind / "dataset.zarr" for kind in ("single", "dual")}
 if not all(p.exists() for p in data_paths.values()):
     collect.collect_all(prof.collect, data_dir, seed=seed, name=profile)
@@ -143,6 +143,9 @@ ids = {p.stem for p in task_dir.glob("*.json")}
 records = [r for r in tables.load(list(runs.values())) if r["task_id"] in ids]
 table5 = tables.ql_table(tables.summarise(records))
 (out / "table5.md").write_text(table5)
+if record_in:
+    mf.record(record_in, f"run-benchmark-dgmap-ql-{profile}", "run", runs["dgmap-ql"])
+    mf.record(record_in, f"run-table5-{profile}", "run", out / "table5.md")
 display(Markdown(table5))
 
 # %%
@@ -169,4 +172,7 @@ for name in ("dgmap", "dgmap-ql"):
                  f"{paper[name][1]} |")
 table5pp = "**Pick-and-place with the QL models**\n\n" + "\n".join(lines) + "\n"
 (out / "table5_pickplace.md").write_text(table5pp)
+if record_in:
+    mf.record(record_in, f"run-pickplace-dgmap-ql-{profile}", "run", pp_runs["dgmap-ql"])
+    mf.record(record_in, f"run-table5-pickplace-{profile}", "run", out / "table5_pickplace.md")
 display(Markdown(table5pp))
