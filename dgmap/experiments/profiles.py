@@ -258,7 +258,12 @@ CPU = Profile(
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
     # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs
     # on the first 8 tasks of each of notebook 04's cells (144) and 20 pick-and-place trials.
-    ql=QLProfile(QLConfig(), QLConfig(focus=1000.0, focus_span=2), tasks_per_cell=8, pickplace_trials=20),
+    # 300 joint steps: in a 500-step fine-tune of the single-arm model (1.8 s a step on 2 cores,
+    # 18 min in all) the actor's Q term levelled off by step 250 (-1.386 over steps 200-250,
+    # -1.394 over 450-500), and the 200 steps more would have taken stage 08 past 45 minutes
+    # (docs/ql.md, "How long the actor is fine-tuned").
+    ql=QLProfile(QLConfig(steps=300), QLConfig(steps=300, focus=1000.0, focus_span=2),
+                 tasks_per_cell=8, pickplace_trials=20),
     ships=True,
     models="cpu",
 )
