@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from dgmap.errors import DgmapError
+from dgmap.io import atomic_write_text
 
 
 def _positive_int(text: str) -> int:
@@ -206,6 +207,14 @@ def _cmd_pickplace(args) -> int:
 def _cmd_tables(args) -> int:
     from dgmap.experiments import tables
 
+    if args.paired:
+        text = tables.paired_table(tables.load(args.results), *args.paired)
+        path = Path(args.out) / f"paired-{args.paired[0]}-{args.paired[1]}.md"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, text)
+        if not args.quiet:
+            print(text + str(path))
+        return 0
     written = tables.render(args.results, args.out)
     if not args.quiet:
         print(tables.markdown_tables(tables.load(args.results)))
@@ -331,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("tables", help="the paper's Tables 1-2 and figures from benchmark results")
     p.add_argument("results", nargs="+", help="results.jsonl files or run folders")
     p.add_argument("--out", required=True, help="folder for tables.md, tables.tex and plots")
+    p.add_argument("--paired", nargs=2, metavar=("A", "B"), default=None,
+                   help="instead: planner B against A episode by episode on the tasks both ran "
+                        "(paired-A-B.md), e.g. --paired dgmap dgmap-ql")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tables)
 

@@ -148,6 +148,16 @@ if record_in:
     mf.record(record_in, f"run-table5-{profile}", "run", out / "table5.md")
 display(Markdown(table5))
 
+# %% [markdown]
+# What the critic changes, episode by episode: the same tasks planned by both (A: the
+# behaviour-cloned models, B: the QL ones): which solved them, in how many steps, and how much
+# search it took.
+
+# %%
+paired = tables.paired_table(records, "dgmap", "dgmap-ql")
+(out / "paired.md").write_text(paired)
+display(Markdown(paired))
+
 # %%
 pp = prof.pickplace
 trials = prof.ql.pickplace_trials or pp.trials

@@ -72,6 +72,7 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     row3 = next(line for line in table5.splitlines() if line.startswith("| 3 |"))
     assert "QL models" in table5 and "n/a" not in row3  # both models' 3-arm episodes ran
     assert "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
+    assert "| 3 |" in (runs / "08_diffusion_ql" / "paired.md").read_text()
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 

@@ -50,3 +50,23 @@ def test_the_stage_table_counts_a_restarted_stage_once_with_its_last_run(tmp_pat
     md = tables.stage_table(path)
     assert "| 04_benchmark | 2.0 |" in md and "| 04_benchmark | 5.0 |" not in md
     assert "| total | 13.0 |" in md
+
+
+def _episode(planner, task, arms, success, steps, repairs, median=0.1):
+    return {"planner": planner, "task_id": task, "arms": arms, "success": success, "steps": steps,
+            "calls": steps // 15, "expanded": steps // 10, "repairs": repairs,
+            "plan_seconds_median": median}
+
+
+def test_the_paired_table_compares_two_planners_on_the_tasks_both_ran():
+    records = [_episode("dgmap", "t0", 3, True, 60, 0), _episode("dgmap-ql", "t0", 3, True, 90, 2),
+               _episode("dgmap", "t1", 3, True, 30, 1), _episode("dgmap-ql", "t1", 3, False, 300, 0),
+               _episode("dgmap", "t2", 4, False, 300, 3),            # only one planner ran t2
+               _episode("dgmap", "t3", 4, False, 300, 0), _episode("dgmap-ql", "t3", 4, True, 150, 1)]
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ")
+            for line in tables.paired_table(records).splitlines() if line.startswith("| ")}
+    assert rows["3"][1:4] == ["2", "1 / 1 / 0 / 0", "60 / 90"]      # steps only where both solved
+    assert rows["4"][1:3] == ["1", "0 / 0 / 1 / 0"]
+    assert rows["all"][6:8] == ["0.33 / 1.00", "1 / 2"]             # t2 is left out
+    with pytest.raises(DgmapError, match="dgmap-ql"):
+        tables.paired_table(records[:1])

@@ -168,6 +168,48 @@ def timing_table(records: list[dict], fmt: str = "md") -> str:
     return _render(cols, rows, fmt, "Steps and planning latency")
 
 
+def paired_table(records: list[dict], a: str = "dgmap", b: str = "dgmap-ql", fmt: str = "md") -> str:
+    """Planner ``b`` against ``a`` episode by episode, on the tasks both ran, per arm count:
+    which solved it, the steps of the episodes both solved, and how hard the search worked
+    (calls, nodes expanded and Repairs per episode, episodes with a Repair, median planning
+    seconds per call)."""
+    by = {p: {r["task_id"]: r for r in records if r["planner"] == p} for p in (a, b)}
+    shared = sorted(set(by[a]) & set(by[b]))
+    if not shared:
+        raise DgmapError(f"no task ran with both {a!r} and {b!r}")
+    la, lb = LABELS.get(a, a), LABELS.get(b, b)
+    cols = ["Arms", "Episodes", "Solved: both / only A / only B / neither", "Mean steps, both solved",
+            "Calls", "Nodes expanded", "Repairs", "Episodes with a Repair", "Median s / call"]
+    rows = []
+    for n in [*ARMS, None]:
+        ids = [t for t in shared if n is None or int(by[a][t]["arms"]) == n]
+        if not ids:
+            continue
+        ra, rb = [by[a][t] for t in ids], [by[b][t] for t in ids]
+        sa, sb = np.array([r["success"] for r in ra], bool), np.array([r["success"] for r in rb], bool)
+        both = sa & sb
+
+        def pair(key, rs_a=ra, rs_b=rb, mask=None, digits=1):
+            va = [r.get(key) or 0 for k, r in enumerate(rs_a) if mask is None or mask[k]]
+            vb = [r.get(key) or 0 for k, r in enumerate(rs_b) if mask is None or mask[k]]
+            if not va:
+                return "n/a"
+            return f"{np.mean(va):.{digits}f} / {np.mean(vb):.{digits}f}"
+
+        def median_call(rs):
+            v = [r["plan_seconds_median"] for r in rs if r.get("plan_seconds_median") is not None]
+            return f"{np.median(v):.3f}" if v else "n/a"
+
+        rows.append(["all" if n is None else str(n), str(len(ids)),
+                     f"{both.sum()} / {(sa & ~sb).sum()} / {(sb & ~sa).sum()} / {(~sa & ~sb).sum()}",
+                     pair("steps", mask=both, digits=0), pair("calls"), pair("expanded"),
+                     pair("repairs", digits=2),
+                     f"{sum((r.get('repairs') or 0) > 0 for r in ra)} / {sum((r.get('repairs') or 0) > 0 for r in rb)}",
+                     f"{median_call(ra)} / {median_call(rb)}"])
+    return _render(cols, rows, fmt, f"A = {la}, B = {lb}: episode by episode on the same tasks "
+                                    "(each cell A / B; calls to Repairs: means per episode)")
+
+
 def ablation_table(rows: list[dict], fmt: str = "md") -> str:
     """The ablations' rows (``dgmap.experiments.ablations.summarise``) as a table."""
     cols = ["Setting", "Arms", "Success", "Wilson 95%", "Median s / call", "Median steps"]
