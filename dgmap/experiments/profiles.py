@@ -254,15 +254,15 @@ CPU = Profile(
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
     pickplace=PickPlaceProfile(trials=50, workers=2),
-    # A fine-tune of the cpu models: the critic alone, then a few hundred joint steps (each
+    # A fine-tune of the cpu models: the critic alone, then 150 joint steps (each
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
     # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs
     # on the first 8 tasks of each of notebook 04's cells (144) and 20 pick-and-place trials.
-    # 300 joint steps: in a 500-step fine-tune of the single-arm model (1.8 s a step on 2 cores,
-    # 18 min in all) the actor's Q term levelled off by step 250 (-1.386 over steps 200-250,
-    # -1.394 over 450-500), and the 200 steps more would have taken stage 08 past 45 minutes
-    # (docs/ql.md, "How long the actor is fine-tuned").
-    ql=QLProfile(QLConfig(steps=300), QLConfig(steps=300, focus=1000.0, focus_span=2),
+    # eta 0.01, 150 joint steps: the Q term at Wang et al.'s eta 1 (and at 0.1) turns the actor
+    # into one that exploits the critic and no longer reaches (0 of 4 probe tasks after 150 steps
+    # at 0.1, 2 of 4 at 0.03, 4 of 4 at 0.01 and at 0), and its Q keeps climbing: fewer steps
+    # drift less (docs/ql.md, "The Q term against reaching").
+    ql=QLProfile(QLConfig(steps=150, eta=0.01), QLConfig(steps=150, eta=0.01, focus=1000.0, focus_span=2),
                  tasks_per_cell=8, pickplace_trials=20),
     ships=True,
     models="cpu",
