@@ -282,8 +282,10 @@ PAPER = Profile(
                                birrt_tasks_per_cell=50),
     ablations=AblationProfile(arms=(4, 6, 8), tasks=200),
     pickplace=PickPlaceProfile(trials=100, workers=32),
+    # eta 0.01 as measured at the cpu profile (docs/ql.md): not measured at this scale, where 5000
+    # joint steps may drift further; check the QL actor's reaching before a benchmark.
     ql=QLProfile(*(QLConfig(windows=200_000, critic_steps=20_000, steps=5000, batch_size=1024,
-                            q_batch=256) for _ in range(2))),
+                            q_batch=256, eta=0.01) for _ in range(2))),
     ships=True,
     models="paper",
 )
