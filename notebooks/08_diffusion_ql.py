@@ -156,6 +156,8 @@ display(Markdown(table5))
 # %%
 paired = tables.paired_table(records, "dgmap", "dgmap-ql")
 (out / "paired.md").write_text(paired)
+if record_in:
+    mf.record(record_in, f"run-table5-paired-{profile}", "run", out / "paired.md")
 display(Markdown(paired))
 
 # %%
