@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -46,7 +45,7 @@ from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.windows import Windows, frames, split_streams
 from dgmap.world import collision, kinematics, observation, ur5
 from dgmap.world.ur5 import segment_states
-from dgmap.world.env import WorldConfig
+from dgmap.world.env import REWARD_ALL_AT_TARGET, REWARD_AT_TARGET, REWARD_CONTACT, WorldConfig
 
 PERTURBATIONS = ("noise", "sweep", "carry_on")
 """How :func:`critic_data` perturbs an expert segment: Gaussian noise on it, a random straight
@@ -325,11 +324,11 @@ def segment_reward(paths: np.ndarray, base_poses: np.ndarray, targets: np.ndarra
     rot = kinematics.rotation_distance(ee[..., 3:], targets[:, 3:])
     at = (pos <= world.pos_tolerance) & (rot <= world.rot_tolerance)                # (H, A)
     everyone = at.all(1)
-    r = 0.01 * at[:, 0] + 1.0 * everyone
+    r = REWARD_AT_TARGET * at[:, 0] + REWARD_ALL_AT_TARGET * everyone
     reach = int(np.argmax(everyone)) if everyone.any() else h
     contact = hit.step if hit is not None and hit.step < h else h
     if contact <= reach and contact < h:
-        r[contact] = -0.05
+        r[contact] = REWARD_CONTACT
         r[contact + 1:] = 0.0
         return r, True, True
     if reach < h:
@@ -511,9 +510,7 @@ def sample_with_grad(policy: DiffusionPolicy, obs: torch.Tensor, steps: int,
                      generator: torch.Generator | None = None) -> torch.Tensor:
     """DDIM samples ``(B, H, 6)`` (radians) whose gradient flows back into the network: the
     actor's side of the Q term."""
-    from dgmap.models.diffusion import make_schedulers
-
-    _, scheduler = make_schedulers(policy.config.diffusion_steps)
+    scheduler = policy.ddim_scheduler   # the planner's sampler; no new schedulers per update
     scheduler.set_timesteps(steps)
     cond = policy.normalise_obs(obs)
     x = torch.randn((obs.shape[0], policy.config.horizon, policy.config.action_dim),
@@ -625,38 +622,22 @@ def critic_path(actor_path: str | Path) -> Path:
 
 
 def save_critic(path: str | Path, critic: SegmentCritic) -> Path:
-    from safetensors.torch import save_file
+    from dgmap.models.train import write_safetensors
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in critic.state_dict().items()}
-    meta = {"dgmap_critic": "1", "critic": json.dumps({"hidden": list(critic.config.hidden),
-                                                       "gamma": critic.config.gamma,
-                                                       "geometry": critic.config.geometry,
-                                                       "head": critic.config.head}),
+    meta = {"dgmap_critic": "1", "critic": json.dumps(asdict(critic.config)),
             "model": json.dumps(critic.model_config.to_dict())}
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file(state, str(tmp), metadata=meta)
-    os.replace(tmp, path)
-    return path
+    return write_safetensors(path, state, meta)
 
 
 def load_critic(path: str | Path, actor: DiffusionPolicy) -> SegmentCritic:
     """The critic at ``path``, for ``actor`` (its model config must match the critic's)."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file, safe_open
-
-    from dgmap.models.train import CheckpointError
+    from dgmap.models.train import CheckpointError, read_safetensors
 
     path = Path(path)
-    if not path.exists():
-        raise CheckpointError(f"{path}: no such critic (a QL model's critic sits beside its actor)")
-    try:
-        with safe_open(str(path), framework="pt") as f:
-            meta = f.metadata() or {}
-        state = load_file(str(path))
-    except (SafetensorError, OSError, ValueError) as e:
-        raise CheckpointError(f"{path}: not a readable safetensors file ({e})") from None
+    state, meta = read_safetensors(path, "critic (a QL model's critic sits beside its actor)")
     if meta.get("dgmap_critic") != "1":
         raise CheckpointError(f"{path}: not a dgmap critic")
     cfg = json.loads(meta["critic"])

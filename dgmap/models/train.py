@@ -231,8 +231,6 @@ def validation_loss(policy: DiffusionPolicy, windows: Windows, n: int = 2048, se
 def save_checkpoint(path: str | Path, policy: DiffusionPolicy, data_path: str | Path | None = None,
                     half: bool = False, extra: dict | None = None) -> Path:
     """The policy's weights (fp16 if ``half``; normalisers stay fp32) and metadata, atomically."""
-    from safetensors.torch import save_file
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {}
@@ -252,27 +250,42 @@ def save_checkpoint(path: str | Path, policy: DiffusionPolicy, data_path: str | 
             pass
     if extra:
         meta["extra"] = json.dumps(extra)
+    return write_safetensors(path, state, meta)
+
+
+def write_safetensors(path: Path, state: dict, meta: dict) -> Path:
+    """``state`` with its string metadata ``meta`` to ``path``, atomically (a temporary file
+    beside it, then a rename): the models' checkpoints and the QL critics."""
+    from safetensors.torch import save_file
+
     tmp = path.with_name(f".{path.name}.tmp")
     save_file(state, str(tmp), metadata=meta)
     os.replace(tmp, path)
     return path
 
 
-def load_checkpoint(path: str | Path, model: str | None = None, layout: str | None = None,
-                    map_location: str | torch.device = "cpu") -> DiffusionPolicy:
-    """A policy from a checkpoint, in float32; ``model``/``layout``: what the caller needs."""
+def read_safetensors(path: str | Path, what: str = "checkpoint") -> tuple[dict, dict]:
+    """(tensors, metadata) of the safetensors file at ``path``; a missing or unreadable file is
+    a :class:`CheckpointError` that names it (``what``: the missing file's kind in the message)."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file, safe_open
 
     path = Path(path)
     if not path.exists():
-        raise CheckpointError(f"{path}: no such checkpoint")
+        raise CheckpointError(f"{path}: no such {what}")
     try:
         with safe_open(str(path), framework="pt") as f:
             meta = f.metadata() or {}
-        state = load_file(str(path))
+        return load_file(str(path)), meta
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{path}: not a readable safetensors file ({e})") from None
+
+
+def load_checkpoint(path: str | Path, model: str | None = None, layout: str | None = None,
+                    map_location: str | torch.device = "cpu") -> DiffusionPolicy:
+    """A policy from a checkpoint, in float32; ``model``/``layout``: what the caller needs."""
+    path = Path(path)
+    state, meta = read_safetensors(path)
     if meta.get("dgmap_checkpoint") != str(CHECKPOINT_VERSION):
         raise CheckpointError(f"{path}: checkpoint version {meta.get('dgmap_checkpoint')!r}, this "
                               f"kit reads version {CHECKPOINT_VERSION}")

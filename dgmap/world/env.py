@@ -32,6 +32,11 @@ DYNAMICS = ("kinematic", "position_control")
 CONTROL_HZ = 20
 PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+REWARD_AT_TARGET = 0.01
+"""Ha et al.'s reward: per arm and step at its target; +REWARD_ALL_AT_TARGET to every arm when
+all are there; REWARD_CONTACT to an arm in a contact (the QL critics' returns use the same)."""
+REWARD_ALL_AT_TARGET = 1.0
+REWARD_CONTACT = -0.05
 
 
 @dataclass(frozen=True)
@@ -207,11 +212,11 @@ class World:
         for k, q in enumerate(states):
             hit = self.motion_collision(path[k:k + 2])  # the state and the way there
             at = self.at_target(q)
-            reward += 0.01 * at + (1.0 if at.all() else 0.0)
+            reward += REWARD_AT_TARGET * at + (REWARD_ALL_AT_TARGET if at.all() else 0.0)
             if hit is not None:
-                reward[hit.i] -= 0.05
+                reward[hit.i] += REWARD_CONTACT
                 if hit.j >= 0 and hit.j != hit.i:
-                    reward[hit.j] -= 0.05
+                    reward[hit.j] += REWARD_CONTACT
                 if first_hit is None:
                     first_hit = hit._replace(step=k)
         success = bool(at.all()) and first_hit is None
@@ -244,11 +249,11 @@ class World:
             raise ValueError(f"the episode is over: {self.steps} of {self.config.max_steps} steps done")
         n = int(min(len(actions), limit, first_hit + 1, first_success + 1))
         collided = first_hit < n
-        reward = 0.01 * at[:n] + all_at[:n, None] * 1.0
+        reward = REWARD_AT_TARGET * at[:n] + all_at[:n, None] * REWARD_ALL_AT_TARGET
         if collided:
-            reward[hit.step, hit.i] -= 0.05
+            reward[hit.step, hit.i] += REWARD_CONTACT
             if hit.j >= 0 and hit.j != hit.i:
-                reward[hit.step, hit.j] -= 0.05
+                reward[hit.step, hit.j] += REWARD_CONTACT
         for q in states[1:n + 1]:
             self._history.append(q.copy())
         self.q = states[n].copy()
