@@ -41,6 +41,24 @@ def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configura
     assert worst <= 0.0, f"a mesh vertex lies {worst * 1000:.2f} mm outside every capsule of its link"
 
 
+def test_the_capsules_hold_ha_et_als_end_effector_box_at_random_configurations(rng):
+    """The box as PyBullet places it on the mesh URDF (its exact primitive, its link's frame),
+    against the flange's capsules as the kit places them: no point more than 1 mm outside
+    (in fact none outside: the fit holds every corner, plus its 1 mm pad)."""
+    bases = random_base_poses(rng, 1)
+    worst = -np.inf
+    with sim.BulletScene(bases, model="meshes") as scene:
+        for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (50, 1, 6)):
+            scene.set_configs(q)
+            flange = scene.link_frames(0)[ur5.FLANGE_LINK]
+            worst = max(worst, ur5_mesh.box_outside(flange, collision.arm_segments(q[0], bases[0])).max())
+    assert worst <= 0.0, f"a point of the box lies {worst * 1000:.2f} mm outside its capsules"
+    # the box is the one of Ha et al.'s URDF: 0.14 x 0.12 x 0.08 m from 2.3 mm behind the flange
+    pts = ur5_mesh.box_surface_points()
+    np.testing.assert_allclose(pts.min(0), (-0.06, -0.04, -0.0023), atol=1e-12)
+    np.testing.assert_allclose(pts.max(0), (0.06, 0.04, 0.1377), atol=1e-12)
+
+
 def test_every_piece_lies_inside_its_capsule_and_the_pieces_make_up_the_mesh():
     tri = {name: ur5_mesh.read_stl(ur5_mesh.asset_dir() / "meshes" / f"{name}.stl")
            for name in ur5_mesh.MESH_NAMES}
@@ -74,7 +92,9 @@ def test_self_collision_pairs_follow_the_srdf():
 @pytest.mark.parametrize("n_arms", [2, 3])
 def test_the_mesh_reference_never_finds_a_contact_the_capsules_missed(rng, n_arms):
     """On many random states near contact, the capsules' distances are never above the meshes'
-    (so capsules free implies meshes free), and states with a mesh contact are capsule contacts."""
+    where the meshes are apart (so capsules free implies meshes free), every mesh overlap is a
+    capsule overlap, and states with a mesh contact are capsule contacts. (Penetration depths of
+    two overlaps are not ordered: PyBullet's box-against-hull depth can exceed the capsules'.)"""
     mesh_hits = capsule_hits = 0
     for _ in range(10):
         bases = random_base_poses(rng, n_arms, spread=0.45)
@@ -85,8 +105,9 @@ def test_the_mesh_reference_never_finds_a_contact_the_capsules_missed(rng, n_arm
                 cs, cg, ca = collision.state_distances(seg)
                 ms, mg, ma = mesh.distances(q, horizon=0.05)
                 for ours, theirs in ((cs, ms), (cg, mg), (ca, ma)):
-                    near = np.isfinite(theirs)
+                    near = np.isfinite(theirs) & (theirs >= 0)
                     assert (ours[near] <= theirs[near] + 1e-6).all()
+                    assert (ours[theirs < 0] < 0).all()  # depths of two overlaps need not order
                 mesh_hit = mesh.in_collision(q)
                 capsule_hit = collision.first_collision(seg[:, None]) is not None
                 assert capsule_hit or not mesh_hit

@@ -14,6 +14,10 @@ corner distance to the segment, plus ``PAD``). The result is printed as the Pyth
 (``dgmap/assets/ur5_description/pieces/``) and the mesh URDF that loads them in PyBullet (one
 convex collision shape per piece, as PyBullet makes of any mesh on a moving body).
 
+The end effector is Ha et al.'s box (:data:`dgmap.world.ur5.EE_BOX_SIZE`), not a mesh: it is
+covered by a grid of capsules along the tool axis (:func:`fit_box`), each holding its cell of
+the box, with the radius that makes the farthest capsule point from the box (the bulge) least.
+
 Deterministic: no randomness; the same meshes give the same table.
 """
 
@@ -53,6 +57,69 @@ PLAN = {
                ("wrist_2_housing", (0, -0.05, 0.0946), (0, 0.04, 0.0946))],
     "wrist3": [("wrist_3", (0, 0, 0.05), (0, 0, 0.075))],
 }
+
+
+BOX_GRID = (2, 2)
+"""Cells of the end-effector box across the tool axis (x, y), one capsule each. Measured
+(``fit_box`` over grids, bulge = the farthest capsule point from the box, 1 mm pad excluded):
+1 x 1 43 mm, 2 x 1 29, 3 x 1 29, 2 x 2 21, 3 x 2 15, 4 x 2 14. 2 x 2 takes the bulge from 29 to
+21 mm for two more capsules; 3 x 2 would cost two more (every arm-arm check grows with the
+square of the capsule count) for 6 mm."""
+
+
+def box_distance(points: np.ndarray) -> np.ndarray:
+    """Distance ``(P,)`` of points ``(P, 3)`` (flange frame) outside the end-effector box."""
+    half = np.array(ur5.EE_BOX_SIZE) / 2
+    d = np.abs(points - np.array(ur5.EE_BOX_CENTRE)) - half
+    return np.linalg.norm(np.maximum(d, 0.0), axis=-1)
+
+
+def _sphere_directions(n: int = 4000) -> np.ndarray:
+    """``(n, 3)`` unit vectors spread evenly over the sphere (a Fibonacci lattice)."""
+    k = np.arange(n) + 0.5
+    z = 1 - 2 * k / n
+    phi = np.pi * (1 + 5 ** 0.5) * k
+    rho = np.sqrt(1 - z * z)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], -1)
+
+
+def box_bulge(caps) -> float:
+    """Metres: the farthest point of capsules ``[(a, b, r)]`` (flange frame) from the box."""
+    dirs = _sphere_directions()
+    worst = 0.0
+    for a, b, r in caps:
+        a, b = np.asarray(a), np.asarray(b)
+        for t in np.linspace(0.0, 1.0, 21):
+            worst = max(worst, float(box_distance(a + t * (b - a) + r * dirs).max()))
+    return worst
+
+
+def box_cover(grid, radius: float):
+    """Capsules ``[(a, b, r)]`` along the tool axis, one per cell of ``grid`` (nx, ny) across it,
+    each holding its cell: the cell's corners lie on the capsule's end spheres, so the segment
+    stops ``sqrt(r^2 - rho^2)`` short of the box's end faces (rho: the cell's half diagonal)."""
+    size, centre = np.array(ur5.EE_BOX_SIZE), np.array(ur5.EE_BOX_CENTRE)
+    w = size[:2] / np.array(grid)
+    rho = float(np.hypot(*(w / 2)))
+    if radius < rho:
+        raise ValueError(f"radius {radius} cannot hold a {w[0]} x {w[1]} m cell")
+    inset = (radius * radius - rho * rho) ** 0.5
+    lo, hi = centre - size / 2, centre + size / 2
+    caps = []
+    for i in range(grid[0]):
+        for j in range(grid[1]):
+            x, y = lo[0] + w[0] * (i + 0.5), lo[1] + w[1] * (j + 0.5)
+            caps.append(((x, y, lo[2] + inset), (x, y, hi[2] - inset), radius))
+    return caps
+
+
+def fit_box(grid=BOX_GRID):
+    """The least-bulge cover of the box on ``grid``: radii from the cells' half diagonal up by
+    0.5 mm steps, the one whose :func:`box_bulge` is smallest. Returns (capsules, bulge)."""
+    w = np.array(ur5.EE_BOX_SIZE[:2]) / np.array(grid)
+    rho = float(np.hypot(*(w / 2)))
+    best = min((box_bulge(box_cover(grid, r)), r) for r in rho + 0.0005 * np.arange(81))
+    return box_cover(grid, best[1]), best[0]
 
 
 def capsule_volume(a, b, r) -> float:
@@ -170,6 +237,11 @@ def main(argv=None) -> int:
             print(f"{cname:17s} link {link}  triangles {int((owner == k).sum()):4d}  "
                   f"radius {r * 1000:6.1f} mm  length {np.linalg.norm(b - a) * 1000:6.1f} mm  "
                   f"volume {capsule_volume(a, b, r) * 1e6:7.0f} cm^3")
+    caps, bulge = fit_box()
+    for k, (a, b, r) in enumerate(caps):
+        rows.append((f"ee_box_{k}", ur5.FLANGE_LINK, np.array(a), np.array(b), r + PAD))
+    print(f"ee box: {BOX_GRID[0]} x {BOX_GRID[1]} capsules of radius {caps[0][2] * 1000:.1f} mm, "
+          f"bulging at most {bulge * 1000:.1f} mm past the box (+{PAD * 1000:.0f} mm pad)")
     print("\n# Fitted by tools/fit_capsules.py to ur_description's UR5 collision meshes "
           f"(radii include a {PAD * 1000:.0f} mm pad).")
     for cname, link, a, b, r in rows:

@@ -5,15 +5,17 @@ Nothing is downloaded: every URDF is generated from the numbers below into a fol
 (:func:`write_assets`), so the geometry that the grasps are computed from is the geometry that
 PyBullet simulates.
 
-**The gripper lies inside the tool capsule.** The benchmark's arm carries a tool capsule on its
-flange (radius 0.035 m, from the flange to the EE point 0.13 m past it: :data:`dgmap.world.ur5.CAPSULES`);
-the models were trained with it and every arm-arm and arm-floor check uses it. A gripper that
-fits inside it keeps those checks conservative without a new collision model: a palm cylinder
-and two finger plates whose every corner, fully open, lies within the capsule's cylindrical part
-(``tests/test_pickplace.py`` checks the corners). The price is a small opening, 0.056 m, so some
-stand-ins are narrower than their YCB counterparts where they are grasped (:data:`OBJECTS`,
-``note``), and the grasp point sits :data:`GRASP_BEHIND_EE` behind the EE point the models
-were trained on: every planner target is for the EE point, never for the fingers.
+**The gripper lies inside the end-effector box.** The benchmark's arm carries Ha et al.'s
+end-effector box on its flange (0.12 x 0.08 x 0.14 m, to 0.1377 m past the flange:
+:data:`dgmap.world.ur5.EE_BOX_SIZE`, held by the capsules of :data:`dgmap.world.ur5.CAPSULES`);
+every arm-arm and arm-floor check uses it, as in Ha et al.'s demo, whose Robotiq 2F-85 hangs at
+the flange where their training arm has the box. A gripper inside it keeps those checks
+conservative without a collision model of its own: a palm cylinder and two finger plates whose
+every corner, fully open, lies within the box (``tests/test_pickplace.py`` checks the corners).
+The fingers close along the box's 0.12 m side and open to :data:`MAX_OPENING` (0.104 m), so the
+stand-ins take their YCB counterparts' extents where they are grasped. The grasp point sits
+1 cm inside the fingertips, :data:`GRASP_BEHIND_EE` behind the EE point: every planner target is
+for the EE point, never for the fingers.
 """
 
 from __future__ import annotations
@@ -28,14 +30,19 @@ PALM_RADIUS = 0.032
 PALM_LENGTH = 0.045
 FINGER_HALF = (0.003, 0.005, 0.022)
 """Half extents of a finger plate (x: thickness, y: width, z: length)."""
-FINGER_TIP = 0.095
-"""Metres from the flange to the fingertips: where the tool capsule's cylinder ends."""
-MAX_OPENING = 0.056
-"""Gap between the fingers' inner faces, fully open (each outer face then 0.034 m from the axis)."""
+FINGER_TIP = 0.13
+"""Metres from the flange to the fingertips: 7.7 mm inside the end of the end-effector box."""
+MAX_OPENING = 0.104
+"""Gap between the fingers' inner faces, fully open (each outer face then 0.058 m from the axis,
+2 mm inside the box's faces at +-0.06)."""
 GRASP_FROM_FLANGE = FINGER_TIP - 0.01
 """The grasp point: between the fingers, 1 cm above their tips."""
 GRASP_BEHIND_EE = ur5.TOOL_LENGTH - GRASP_FROM_FLANGE
-"""Metres from the grasp point to the EE point, along the tool axis (0.045)."""
+"""Metres from the grasp point to the EE point, along the tool axis (0.01)."""
+LOWEST_GRASP = max(c.b[2] + c.radius for c in ur5.CAPSULES if c.link == ur5.FLANGE_LINK) \
+    - GRASP_FROM_FLANGE + 0.005
+"""Metres: the lowest height of a top-down grasp point, where the capsules that cover the
+end-effector box (they bulge 22 mm past its end) stay 5 mm above the floor (0.045)."""
 CLEARANCE = 0.004
 """Metres of free gap beside each finger when the gripper opens around an object."""
 
@@ -77,18 +84,14 @@ class ObjectSpec:
 OBJECTS: dict[str, ObjectSpec] = {o.name: o for o in (
     ObjectSpec("bleach_cleanser", "box", (0.102, 0.068, 0.220), 0.6, (0.102, 0.068, 0.251),
                cap=(0.032, 0.031), note="grasped by its cap"),
-    ObjectSpec("cube", "box", (0.048, 0.048, 0.048), 0.2, (0.050, 0.050, 0.050),
-               note="2 mm smaller: the gripper opens to 0.056 m"),
+    ObjectSpec("cube", "box", (0.050, 0.050, 0.050), 0.2, (0.050, 0.050, 0.050)),
     ObjectSpec("mustard_bottle", "box", (0.097, 0.067, 0.165), 0.5, (0.097, 0.067, 0.191),
                cap=(0.030, 0.026), note="grasped by its cap"),
-    ObjectSpec("potted_meat_can", "box", (0.102, 0.048, 0.084), 0.35, (0.102, 0.060, 0.084),
-               note="12 mm narrower across the grasp"),
-    ObjectSpec("power_drill", "box", (0.184, 0.048, 0.187), 0.9, (0.184, 0.057, 0.187),
-               note="a box of its extents, 9 mm narrower across the grasp"),
-    ObjectSpec("sugar_box", "box", (0.048, 0.094, 0.176), 0.5, (0.049, 0.094, 0.176),
-               note="1 mm narrower"),
-    ObjectSpec("tomato_soup_can", "cylinder", (0.048, 0.048, 0.102), 0.35, (0.068, 0.068, 0.102),
-               note="20 mm thinner: no part of a 0.068 m can fits a gripper inside the tool capsule"),
+    ObjectSpec("potted_meat_can", "box", (0.102, 0.060, 0.084), 0.35, (0.102, 0.060, 0.084)),
+    ObjectSpec("power_drill", "box", (0.184, 0.057, 0.187), 0.9, (0.184, 0.057, 0.187),
+               note="a box of its extents"),
+    ObjectSpec("sugar_box", "box", (0.049, 0.094, 0.176), 0.5, (0.049, 0.094, 0.176)),
+    ObjectSpec("tomato_soup_can", "cylinder", (0.068, 0.068, 0.102), 0.35, (0.068, 0.068, 0.102)),
 )}
 
 

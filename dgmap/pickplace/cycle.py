@@ -6,7 +6,7 @@ A cycle (after Ha et al.'s demo) is a list of phases::
     move  pregrasp      scripted joint move to the exact top-down pregrasp (the grasp 0.10 m higher)
     move  grasp         scripted joint move down to the grasp
     grip  close         the fingers close (a few steps), then the object is attached
-    move  lift          0.3 m up
+    move  lift          0.3 m up (0.2 or 0.1 where the arm cannot reach so high)
     plan  to the tote   the planner drives the arm to the dump point's IK pose (loose tolerance)
     move  dump          scripted joint move to the exact top-down dump pose, then 0.05 m lower
     grip  open          the object is released, the fingers open
@@ -33,6 +33,8 @@ from dgmap.world import collision, kinematics, ur5
 
 PREGRASP_BACKOFF = 0.10
 LIFT = 0.30
+LIFTS = (LIFT, 0.20, 0.10)
+"""Lifts tried in turn: a tall object grasped near its top is lifted as far as the arm reaches."""
 LOWER = 0.05
 GRIP_STEPS = 5
 """Control steps the fingers take to close or open."""
@@ -70,13 +72,14 @@ def grasp_candidates(p: Placement, yaws: int = 4) -> list[Grasp]:
     """Top-down antipodal grasps of a stand-in from its geometry: across each horizontal side of
     a box (or cap) that fits the gripper, or across a cylinder at ``yaws`` directions; both
     finger orders (theta and theta + pi). The grasp point is 1 cm below the grasped part's top,
-    but never so low that the EE point comes within 5 mm of the floor."""
+    but never below :data:`dgmap.pickplace.assets.LOWEST_GRASP` (the capsules covering the
+    end-effector box then stay 5 mm above the floor)."""
     spec = p.spec
     if spec.cap:
         part_shape, width_x, width_y, top = "cylinder", spec.cap[0], spec.cap[0], spec.height
     else:
         part_shape, width_x, width_y, top = spec.shape, spec.size[0], spec.size[1], spec.size[2]
-    z = max(top - 0.01, assets.GRASP_BEHIND_EE + 0.005)
+    z = max(top - 0.01, assets.LOWEST_GRASP)
     limit = assets.MAX_OPENING - 2 * assets.CLEARANCE
     sides = []
     if part_shape == "box":
@@ -194,17 +197,33 @@ def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
     rots = np.stack([top_down_rotation(g.theta) for g in grasps])
     n = len(grasps)
     stages = [np.broadcast_to(approach, (n, 6))]
-    for target in (pre_point, ee_point(point), ee_point(point + np.array([0, 0, LIFT]))):
+    for target in (pre_point, ee_point(point)):
         seeds = np.nan_to_num(stages[-1], nan=0.0)
         stages.append(ik_many(np.broadcast_to(target, (n, 3)).copy(), base_pose, seeds.copy(), rots))
+    # Lift LIFT, or less where a tall object's grasp point is too high for the arm to lift it so far.
+    seeds = np.nan_to_num(stages[-1], nan=0.0)
+    lifted = np.full((n, 6), np.nan)
+    for rise in LIFTS:
+        todo = np.isnan(lifted).any(-1)
+        if todo.any():
+            target = np.broadcast_to(ee_point(point + np.array([0, 0, rise])), (int(todo.sum()), 3))
+            lifted[todo] = ik_many(target.copy(), base_pose, seeds[todo].copy(), rots[todo])
+    stages.append(lifted)
     best = None
     for k, g in enumerate(grasps):
         path = np.stack([s[k] for s in stages])
-        if np.isnan(path).any() or not solo_free(path, base_pose, step):
+        if np.isnan(path).any():
             continue
-        cost = np.abs(path[1] - approach).sum()
-        if best is None or cost < best[0]:
-            best = (cost, g, *path)
+        # The position-only approach pose leaves the wrist where IK put it; turning it straight to
+        # top-down can sweep the end-effector box through the forearm. Then the planner drives the
+        # arm to the top-down pregrasp itself.
+        for first in (path[0], path[1]):
+            legs = np.concatenate([first[None], path[1:]])
+            if solo_free(legs, base_pose, step):
+                cost = np.abs(path[1] - first).sum()
+                if best is None or cost < best[0]:
+                    best = (cost, g, *legs)
+                break
     if best is None:
         raise GraspError(f"no top-down grasp of {placement.name} at {placement.xy} works from the "
                          f"arm at {base_pose[:3].round(2).tolist()} ({n} candidates)")
@@ -217,13 +236,19 @@ def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
     dump = ik_many(np.tile(dump_point, (8, 1)), base_pose, np.tile(to_tote, (8, 1)), rots)
     low = ik_many(np.tile(dump_point - np.array([0, 0, LOWER]), (8, 1)), base_pose,
                   np.nan_to_num(dump, nan=0.0), rots)
-    options = [(np.abs(d - to_tote).sum(), d, lo) for d, lo in zip(dump, low)
-               if not (np.isnan(d).any() or np.isnan(lo).any())
-               and solo_free(np.stack([to_tote, d, lo, d, ur5.HOME]), base_pose, step)]
+    options = []
+    for d, lo in zip(dump, low):
+        if np.isnan(d).any() or np.isnan(lo).any():
+            continue
+        # as for the approach: straight from the position-only pose, or the planner goes top-down
+        for first in (to_tote, d):
+            if solo_free(np.stack([first, d, lo, d, ur5.HOME]), base_pose, step):
+                options.append((np.abs(d - to_tote).sum() + 10.0 * (first is d), first, d, lo))
+                break
     if not options:
         raise GraspError(f"no top-down dump pose over {tuple(dump_xy)} from the arm at "
                          f"{base_pose[:3].round(2).tolist()}")
-    _, dump, low = min(options, key=lambda o: o[0])
+    _, to_tote, dump, low = min(options, key=lambda o: o[0])
     return [
         Phase("plan", "approach", approach), Phase("move", "pregrasp", pre),
         Phase("move", "grasp", grasp), Phase("grip", "close", close=True),

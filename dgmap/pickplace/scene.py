@@ -127,11 +127,16 @@ class Scene:
         return np.stack([self.object_pose(k) for k in range(len(self.objects))])
 
     def in_tote(self, obj: int) -> bool:
-        """Is the object's centre of mass inside the tote's walls, below their top?"""
+        """Does the object lie in the tote: its centre of mass within the inner faces of the walls
+        and its lowest point (PyBullet's bounding box) below their top? A tall object standing in
+        the tote counts although its centre of mass may lie above the walls (an upright bleach
+        bottle's is at 0.135 m, the walls' top at 0.11), and so does one fallen against a wall
+        (its bounding box then reaches into the wall)."""
         x, y, z = assets.TOTE_SIZE
         w = assets.TOTE_WALL
         centre = self.object_pose(obj)[:3]
-        return bool(abs(centre[0]) < x / 2 - w and abs(centre[1]) < y / 2 - w and centre[2] < z)
+        bottom = pb.getAABB(self.objects[obj], physicsClientId=self.client)[0][2]
+        return bool(abs(centre[0]) < x / 2 - w and abs(centre[1]) < y / 2 - w and bottom < z)
 
     def close(self) -> None:
         if self.client is not None:

@@ -18,7 +18,7 @@ from dgmap.world import kinematics, ur5, ur5_mesh
 
 MODELS = ("capsules", "meshes")
 """Arm models a scene can load: the kit's capsules (``dgmap/assets/ur5.urdf``) or the real UR5's
-collision meshes (:mod:`dgmap.world.ur5_mesh`, one convex piece per capsule, plus the kit's tool)."""
+collision meshes (:mod:`dgmap.world.ur5_mesh`, one convex piece per capsule, plus Ha et al.'s end-effector box)."""
 
 _TURN_Z = np.array([0.0, 0.0, 1.0, 0.0])  # quaternion of a half turn about z
 

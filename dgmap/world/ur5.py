@@ -26,7 +26,20 @@ DH_A = np.array([0.0, A2, A3, 0.0, 0.0, 0.0])
 DH_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
 
 TOOL_LENGTH = 0.13
-"""Metres from the flange to the EE point: a stand-in for a gripper."""
+"""Metres from the flange to the EE point (link 8) along the tool axis. The kit's EE point, which
+the shipped models were trained with; Ha et al.'s ``ee_link`` lies 0.0477 m past the flange, and
+moving the EE there (with its orientation) needs the models retrained on the new world's data."""
+
+# Ha et al.'s end effector: link ``ee_link`` of ``assets/ur5/ur5_training.urdf`` in
+# real-stanford/decentralized-multiarm (the arm of their benchmark, which the released DG-MAP
+# code loads too). Its joint ``ee_fixed_joint`` puts ``ee_link`` at xyz (0, 0.13, 0), rpy
+# (0, 0, pi/2) on ``wrist_3_link``, whose ``tool0`` (the flange, DH frame 6) is at (0, 0.0823, 0),
+# rpy (-pi/2, 0, 0); ``ee_link`` carries a box collision of 0.14 x 0.12 x 0.08 m at (0.02, 0, 0)
+# in its own frame. In the flange frame (z = the tool axis) that box is:
+EE_BOX_CENTRE = (0.0, 0.0, 0.13 - 0.0823 + 0.02)
+"""Centre of Ha et al.'s end-effector box in the flange frame (metres): 0.0677 along the tool axis."""
+EE_BOX_SIZE = (0.12, 0.08, 0.14)
+"""Edge lengths of the box along the flange frame's x, y, z (metres): it spans z = -0.0023 .. 0.1377."""
 
 N_JOINTS = 6
 N_LINKS = 9
@@ -62,8 +75,10 @@ class Capsule(NamedTuple):
 # collision meshes of ROS ur_description (dgmap/assets/ur5_description, BSD), in the kit link's
 # frame: every mesh triangle lies inside a capsule of its own link (radii include a 1 mm pad;
 # ``tests/test_mesh.py`` checks the committed numbers against the meshes). Two or three capsules
-# where a link is a tube between joint housings at right angles, one where it is compact. The
-# tool is the kit's own stand-in for a gripper (0.13 m past the flange), not part of the UR5.
+# where a link is a tube between joint housings at right angles, one where it is compact. On the
+# flange, four capsules along the tool axis hold Ha et al.'s end-effector box (EE_BOX_SIZE; one
+# per quarter of its cross-section, fitted for the least bulge: 21.4 mm past the box at most, plus
+# the pad; ``fit_capsules.fit_box``). They replace the kit's earlier 0.13 m tool capsule.
 CAPSULES: tuple[Capsule, ...] = (
     Capsule("base", 0, (-0.0000, -0.0001, 0.0055), (-0.0000, 0.0361, 0.0055), 0.0752),
     Capsule("shoulder", 1, (0.0000, 0.0000, 0.0469), (0.0005, 0.0017, 0.0968), 0.0639),
@@ -79,7 +94,10 @@ CAPSULES: tuple[Capsule, ...] = (
     Capsule("wrist_2", 5, (-0.0000, 0.0000, 0.0615), (0.0003, -0.0066, 0.0946), 0.0408),
     Capsule("wrist_2_housing", 5, (0.0002, -0.0344, 0.0931), (-0.0000, 0.0352, 0.0946), 0.0408),
     Capsule("wrist_3", 6, (-0.0000, 0.0001, 0.0610), (0.0001, -0.0032, 0.0614), 0.0411),
-    Capsule("tool", 7, (0.0, 0.0, 0.0), (0.0, 0.0, TOOL_LENGTH - 0.035), 0.035),
+    Capsule("ee_box_0", 7, (-0.0300, -0.0200, 0.0173), (-0.0300, -0.0200, 0.1181), 0.0421),
+    Capsule("ee_box_1", 7, (-0.0300, 0.0200, 0.0173), (-0.0300, 0.0200, 0.1181), 0.0421),
+    Capsule("ee_box_2", 7, (0.0300, -0.0200, 0.0173), (0.0300, -0.0200, 0.1181), 0.0421),
+    Capsule("ee_box_3", 7, (0.0300, 0.0200, 0.0173), (0.0300, 0.0200, 0.1181), 0.0421),
 )
 N_CAPSULES = len(CAPSULES)
 CAPSULE_LINKS = np.array([c.link for c in CAPSULES], dtype=np.int64)
@@ -89,7 +107,7 @@ CAPSULE_B = np.array([c.b for c in CAPSULES])
 
 DESCRIPTION_LINKS = ("base_link", "shoulder_link", "upper_arm_link", "forearm_link",
                      "wrist_1_link", "wrist_2_link", "wrist_3_link")
-"""ur_description's link names of the kit's links 0..6 (the tool, link 7, is the kit's own)."""
+"""ur_description's link names of the kit's links 0..6 (link 7, the flange, carries Ha et al.'s end-effector box)."""
 
 
 def srdf_disabled_pairs() -> set[tuple[int, int]]:
@@ -104,22 +122,25 @@ def srdf_disabled_pairs() -> set[tuple[int, int]]:
             for d in root.iter("disable_collisions")}
 
 
-# The tool's pairs, which the SRDF cannot know. It rides on wrist 3 and turns about its own
-# axis, so its distance to wrist 2 never changes (and is below zero: the pair would always
-# collide); wrist 1 stays 26-53 mm away in every pose (its housing at a constant 26 mm, on
-# 3000 random configurations), so checking it would only turn any margin above 26 mm into a
-# permanent collision. It is checked against links 0..3.
-_TOOL_UNCHECKED = {(4, 7), (5, 7), (6, 7)}
+# The end-effector box's pairs, which the SRDF cannot know. It is fixed to wrist 3 (link 6: one
+# rigid body). Against wrist 1 and wrist 2 the true box can never touch: on a 181 x 181 grid of
+# (q5, q6), the only joints between them, it stays 12.2 mm from wrist 1's capsules and 4.0 mm from
+# wrist 2's (``python tools/world_report.py``, section 4), and those capsules hold the meshes. The
+# cover bulges past the box toward wrist 2 (8.9 mm into its capsules at worst), so checking that
+# pair would reject poses the real arm takes; it is left out with wrist 1's (6.7 mm clear of the
+# cover, less than some margins). Checked against links 0..3, which the true box can reach
+# (43.6 mm into the forearm's capsules at worst).
+_EE_UNCHECKED = {(4, 7), (5, 7), (6, 7)}
 
 
 def _self_link_pairs() -> list[tuple[int, int]]:
-    off = srdf_disabled_pairs() | _TOOL_UNCHECKED
+    off = srdf_disabled_pairs() | _EE_UNCHECKED
     links = sorted(set(CAPSULE_LINKS.tolist()))
     return [(a, b) for a in links for b in links if a < b and (a, b) not in off]
 
 
 SELF_LINK_PAIRS = _self_link_pairs()
-"""Link pairs checked for self-collision: those the SRDF enables, and the tool against 0..4."""
+"""Link pairs checked for self-collision: those the SRDF enables, and the end-effector box against 0..3."""
 
 
 def _self_pairs() -> np.ndarray:
@@ -145,7 +166,7 @@ OBS_POINT_LINKS = np.array([1, 2, 3, 3, 4, 5, 6, 7, FLANGE_LINK, EE_LINK], dtype
 OBS_POINT_OFFSETS = np.array([
     (0.0, -0.06, D1), (A2 / 2, 0.0, _UPPER_Z), (0.0, 0.0, (_FORE_Z + _UPPER_Z) / 2),
     (A3 / 2, 0.0, _FORE_Z), (0.0, 0.0, (_FORE_Z + D4) / 2), (0.0, 0.0, D5 / 2),
-    (0.0, 0.0, (D6 - 0.02) / 2), (0.0, 0.0, (TOOL_LENGTH - 0.035) / 2),
+    (0.0, 0.0, (D6 - 0.02) / 2), (0.0, 0.0, (0.13 - 0.035) / 2),
     (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
 ])
 OBS_POINTS = len(OBS_POINT_LINKS)
