@@ -11,6 +11,10 @@
 3. Arm-arm and floor: random states of 2-3 arms placed close together: states the meshes find
    in contact and the capsules free (must be 0), and states the capsules reject that the meshes
    find free (the price of conservatism).
+4. Ha et al.'s end-effector box: how far its capsules bulge past it, no point of it outside them
+   at random configurations, and which links the true box can reach: its least distance to the
+   capsules of wrist 1, wrist 2 and the forearm on a grid of (q5, q6), the joints between them
+   (the other joints random), and the same for the capsules that cover it.
 """
 
 from __future__ import annotations
@@ -95,6 +99,51 @@ def multi_price(rng, n_states: int) -> None:
           f"({counts['stricter'] / max(free, 1):.1%})")
 
 
+def box_report(rng, grid: int = 181) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from fit_capsules import box_bulge, box_distance
+
+    flange_caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5.FLANGE_LINK)
+    cover = [(ur5.CAPSULE_A[c], ur5.CAPSULE_B[c], ur5.CAPSULE_RADII[c]) for c in flange_caps]
+    print(f"4. end-effector box ({' x '.join(f'{v:g}' for v in ur5.EE_BOX_SIZE)} m): "
+          f"{len(flange_caps)} capsules of radius {cover[0][2] * 1000:.1f} mm bulge at most "
+          f"{box_bulge(cover) * 1000:.1f} mm past it")
+    base = kinematics.IDENTITY_POSE[None]
+    worst = -np.inf
+    with sim.BulletScene(base, model="meshes") as scene:
+        for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (200, 1, 6)):
+            scene.set_configs(q)
+            worst = max(worst, ur5_mesh.box_outside(scene.link_frames(0)[ur5.FLANGE_LINK],
+                                                    collision.arm_segments(q[0], base[0])).max())
+    print(f"   200 random configurations: the box point farthest out of its capsules "
+          f"{worst * 1000:+.1f} mm (< 0 = inside)")
+    q5, q6 = (a.ravel() for a in np.meshgrid(np.linspace(-np.pi, np.pi, grid),
+                                             np.linspace(-np.pi, np.pi, grid)))
+    q = np.zeros((len(q5), 6))
+    q[:, :4] = rng.uniform(-np.pi, np.pi, (len(q5), 4))
+    q[:, 4], q[:, 5] = q5, q6
+    inv = np.linalg.inv(kinematics.link_frames(q)[:, ur5.FLANGE_LINK])
+    segs = collision.arm_segments(q, kinematics.IDENTITY_POSE)
+    t = np.linspace(0.0, 1.0, 101)
+    print(f"   on a {grid} x {grid} grid of (q5, q6), least distance (mm; < 0: overlap) to the capsules of")
+    print("   | link | true box | its capsules | checked |")
+    print("   |---|---|---|---|")
+    for link, name in ((3, "forearm"), (4, "wrist 1"), (5, "wrist 2")):
+        true_d = cover_d = np.inf
+        for c in np.flatnonzero(ur5.CAPSULE_LINKS == link):
+            a, b = segs[:, c, 0], segs[:, c, 1]
+            pts = a[:, None] + t[None, :, None] * (b - a)[:, None]
+            local = np.einsum("mij,mtj->mti", inv[:, :3, :3], pts) + inv[:, None, :3, 3]
+            d = box_distance(local.reshape(-1, 3)).reshape(len(q), -1).min(1) - ur5.CAPSULE_RADII[c]
+            true_d = min(true_d, float(d.min()))
+            for f in flange_caps:
+                dd = min(collision.segment_distance(segs[m, c, 0], segs[m, c, 1], segs[m, f, 0],
+                                                    segs[m, f, 1]) for m in range(0, len(q), 7))
+                cover_d = min(cover_d, dd - ur5.CAPSULE_RADII[c] - ur5.CAPSULE_RADII[f])
+        checked = (link, ur5.FLANGE_LINK) in ur5.SELF_LINK_PAIRS
+        print(f"   | {name} | {true_d * 1000:+.1f} | {cover_d * 1000:+.1f} | {'yes' if checked else 'no'} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--configs", type=int, default=200, help="configurations for 1 and 2 (x10)")
@@ -105,6 +154,7 @@ def main(argv=None) -> int:
     coverage(rng, args.configs)
     self_price(rng, 10 * args.configs)
     multi_price(rng, args.states)
+    box_report(rng)
     return 0
 
 

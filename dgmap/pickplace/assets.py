@@ -42,7 +42,7 @@ GRASP_BEHIND_EE = ur5.TOOL_LENGTH - GRASP_FROM_FLANGE
 LOWEST_GRASP = max(c.b[2] + c.radius for c in ur5.CAPSULES if c.link == ur5.FLANGE_LINK) \
     - GRASP_FROM_FLANGE + 0.005
 """Metres: the lowest height of a top-down grasp point, where the capsules that cover the
-end-effector box (they bulge 22 mm past its end) stay 5 mm above the floor (0.045)."""
+end-effector box (they reach 19 mm past its end) stay 5 mm above the floor (0.042)."""
 CLEARANCE = 0.004
 """Metres of free gap beside each finger when the gripper opens around an object."""
 
