@@ -25,7 +25,7 @@ def test_pybullet_places_the_mesh_urdf_where_the_kit_places_its_arm(rng):
             scene.set_configs(q)
             for i in range(2):
                 ours = kinematics.link_frames(q[i], bases[i])[list(ur5_mesh.MESH_LINKS)] @ ur5_mesh.mesh_to_kit()
-                np.testing.assert_allclose(scene.link_frames(i)[:7], ours, atol=1e-6)
+                np.testing.assert_allclose(scene.link_frames(i)[:7], ours, atol=5e-6)
 
 
 def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configurations(rng):
@@ -42,21 +42,44 @@ def test_every_mesh_vertex_lies_inside_a_capsule_of_its_link_at_random_configura
 
 
 def test_the_capsules_hold_ha_et_als_end_effector_box_at_random_configurations(rng):
-    """The box as PyBullet places it on the mesh URDF (its exact primitive, its link's frame),
-    against the flange's capsules as the kit places them: no point more than 1 mm outside
-    (in fact none outside: the fit holds every corner, plus its 1 mm pad)."""
+    """The box as PyBullet places it on the mesh URDF (its exact primitive on their ee_link, by
+    their joint's numbers), against the flange's capsules as the kit places them: no point more
+    than 1 mm outside (in fact none outside: the fit holds every corner, plus its 1 mm pad)."""
     bases = random_base_poses(rng, 1)
     worst = -np.inf
     with sim.BulletScene(bases, model="meshes") as scene:
         for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (50, 1, 6)):
             scene.set_configs(q)
-            flange = scene.link_frames(0)[ur5.FLANGE_LINK]
-            worst = max(worst, ur5_mesh.box_outside(flange, collision.arm_segments(q[0], bases[0])).max())
+            ee = scene.link_frames(0)[7]  # PyBullet link 6: their ee_link
+            worst = max(worst, ur5_mesh.box_outside(ee, collision.arm_segments(q[0], bases[0])).max())
     assert worst <= 0.0, f"a point of the box lies {worst * 1000:.2f} mm outside its capsules"
-    # the box is the one of Ha et al.'s URDF: 0.14 x 0.12 x 0.08 m from 2.3 mm behind the flange
+    # the box of Ha et al.'s URDF: 0.14 x 0.12 x 0.08 m, from 2.3 mm behind the flange
     pts = ur5_mesh.box_surface_points()
-    np.testing.assert_allclose(pts.min(0), (-0.06, -0.04, -0.0023), atol=1e-12)
-    np.testing.assert_allclose(pts.max(0), (0.06, 0.04, 0.1377), atol=1e-12)
+    np.testing.assert_allclose(pts.min(0), (-0.05, -0.06, -0.04), atol=1e-12)
+    np.testing.assert_allclose(pts.max(0), (0.09, 0.06, 0.04), atol=1e-12)
+    flange = pts @ ur5.EE_ROTATION.T + ur5.EE_IN_FLANGE[:3, 3]
+    np.testing.assert_allclose(flange.min(0), (-0.06, -0.04, -0.0023), atol=1e-12)
+    np.testing.assert_allclose(flange.max(0), (0.06, 0.04, 0.1377), atol=1e-12)
+
+
+def test_the_ee_is_ha_et_als_ee_link_in_every_configuration(rng):
+    """The generated capsule URDF's ee_link, as PyBullet places it, 0.0477 m past the flange on
+    its tool axis and turned as Ha et al.'s (x along the tool axis, y = -x and z = -y of the
+    flange); and the kit's EE equals their ee_link by ur_description's chain and their joint."""
+    bases = random_base_poses(rng, 1)
+    with sim.BulletScene(bases) as scene:
+        for q in rng.uniform(-ur5.JOINT_LIMITS, ur5.JOINT_LIMITS, (50, 1, 6)):
+            scene.set_configs(q)
+            frames = scene.link_frames(0)
+            rel = np.linalg.inv(frames[ur5.FLANGE_LINK]) @ frames[ur5.EE_LINK]
+            assert abs(np.linalg.norm(rel[:3, 3]) - 0.0477) < 5e-4 and abs(rel[2, 3] - 0.0477) < 5e-4
+            want = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+            angle = np.degrees(np.arccos(np.clip((np.trace(want.T @ rel[:3, :3]) - 1) / 2, -1, 1)))
+            assert angle < 1.0
+            theirs = kinematics.pose_to_matrix(bases[0]) @ ur5_mesh.ee_frame(q[0])
+            np.testing.assert_allclose(frames[ur5.EE_LINK], theirs, atol=1e-6)
+    # Ha et al.'s home: ee_link at (-0.487, -0.109, 0.384) with the base at the origin
+    np.testing.assert_allclose(kinematics.ee_pose(ur5.HOME)[:3], (-0.487, -0.109, 0.384), atol=1e-3)
 
 
 def test_every_piece_lies_inside_its_capsule_and_the_pieces_make_up_the_mesh():

@@ -21,8 +21,8 @@ def test_the_gripper_fully_open_lies_inside_the_end_effector_box_and_its_capsule
     caps = [c for c in ur5.CAPSULES if c.link == ur5.FLANGE_LINK]
     inside = [ur5_mesh.point_segment_distance(pts, np.array(c.a), np.array(c.b)) <= c.radius for c in caps]
     assert np.any(inside, axis=0).all()
-    # and the grasp point is where the docs say, behind the EE point the models know
-    assert assets.GRASP_BEHIND_EE == pytest.approx(ur5.TOOL_LENGTH - assets.GRASP_FROM_FLANGE)
+    # and the grasp point is where the docs say, past the EE (ee_link) the models know
+    assert assets.GRASP_PAST_EE == pytest.approx(assets.GRASP_FROM_FLANGE - 0.0477)
 
 
 def test_every_asset_loads_in_pybullet(tmp_path):

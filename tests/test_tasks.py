@@ -276,3 +276,71 @@ def test_each_arm_takes_whichever_config_reaches_its_target(tmp_path):
     path.write_text(json.dumps(raw))
     with pytest.raises(TaskError, match="start_goal_config.*joint limits"):
         tasks.load_task(path)
+
+
+def _ha_frames_file(tmp_path, name, rng, n=3):
+    """A task file in Ha et al.'s frames and layout, made from their definitions and not the
+    kit's kinematics: base_poses of ur_description's base_link, target_eff_poses = the pose of
+    their ee_link (ur_description's joint chain plus their ee_fixed_joint) at start_goal_config,
+    goal_config an unrelated sample, no 'sampler' and no 'frames' key."""
+    from dgmap.world import ur5_mesh
+
+    yaw = rng.uniform(0, 2 * np.pi, n)
+    xy = np.stack([np.arange(n) * 1.2, np.zeros(n)], -1)
+    bases = np.concatenate([xy, np.zeros((n, 1)), np.zeros((n, 2)), np.sin(yaw / 2)[:, None],
+                            np.cos(yaw / 2)[:, None]], -1)
+    start, start_goal, unrelated = (tasks.sample_configs(rng, bases) for _ in range(3))
+    targets = []
+    for b, q in zip(bases, start_goal):
+        world = kinematics.pose_to_matrix(b) @ ur5_mesh.ee_frame(q)
+        targets.append(kinematics.matrix_to_pose(world))
+    raw = {"ur5_count": n, "difficulty": 0.0, "id": name,
+           "base_poses": [[b[:3].tolist(), b[3:].tolist()] for b in bases],
+           "start_config": start.tolist(), "goal_config": unrelated.tolist(),
+           "start_goal_config": start_goal.tolist(),
+           "target_eff_poses": [[t[:3].tolist(), t[3:].tolist()] for t in targets]}
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(raw))
+    return path, bases, start_goal, np.array(targets)
+
+
+def test_files_in_ha_et_als_frames_load_as_they_are(tmp_path, rng):
+    import warnings
+
+    path, bases, start_goal, targets = _ha_frames_file(tmp_path, "ha_frames", rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no IK fallback, no conversion
+        task = tasks.load_task(path)
+    np.testing.assert_array_equal(task.goal_config, start_goal)
+    ee = kinematics.ee_pose(task.goal_config, task.base_poses)  # the kit's EE where they put it
+    np.testing.assert_allclose(ee[:, :3], targets[:, :3], atol=1e-9)
+    assert kinematics.rotation_distance(ee[:, 3:], targets[:, 3:]).max() < 1e-6
+    np.testing.assert_allclose(task.base_poses[:, :3], bases[:, :3])
+
+
+def test_a_kit_file_in_the_earlier_frames_is_converted_with_a_warning(tmp_path):
+    task = next(tasks.generate_tasks(3, "medium", 1, seed=3))
+    raw = task.to_json()
+    del raw["frames"]
+    # the earlier kit: DH base poses (base_link turned by pi) and some other targets
+    turn = kinematics.matrix_to_pose(np.diag([-1.0, -1.0, 1.0, 1.0]))
+    old_bases = kinematics.compose_poses(task.base_poses, np.broadcast_to(turn, (3, 7)))
+    raw["base_poses"] = [[b[:3].tolist(), b[3:].tolist()] for b in old_bases]
+    raw["target_eff_poses"] = [[[0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]]] * 3
+    (tmp_path / "old.json").write_text(json.dumps(raw))
+    with pytest.warns(UserWarning, match="earlier frames"):
+        back = tasks.load_task(tmp_path / "old.json")
+    np.testing.assert_allclose(back.base_poses, task.base_poses, atol=1e-12)
+    np.testing.assert_allclose(back.target_eff_poses, task.target_eff_poses, atol=1e-9)
+    raw["frames"] = "dh/tool"
+    (tmp_path / "odd.json").write_text(json.dumps(raw))
+    with pytest.raises(TaskError, match="unknown frames"):
+        tasks.load_task(tmp_path / "odd.json")
+
+
+def test_a_folder_with_subfolders_loads_with_unique_ids(tmp_path, rng):
+    for sub in ("4", "6"):
+        (tmp_path / sub).mkdir()
+        _ha_frames_file(tmp_path / sub, "0", rng, n=2)
+    loaded = tasks.load_tasks(tmp_path)
+    assert [t.id for t in loaded] == ["4-0", "6-0"]

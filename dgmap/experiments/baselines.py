@@ -50,6 +50,8 @@ class BCConfig:
     seed: int = 0
     quat_convention: str = observation.CONVENTION
     """Sign of the observation's quaternions the policy was trained with."""
+    world: str = observation.WORLD
+    """The world the policy was trained in (none recorded: the kit's earlier one, with a warning)."""
 
     def __post_init__(self):
         if self.model not in ("baseline-ld", "baseline-ed"):
@@ -186,10 +188,12 @@ def load_bc(path: str | Path) -> LSTMPolicy:
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
         # written before the convention was recorded: trained on w >= 0 quaternions
-        config = {"quat_convention": observation.LEGACY_CONVENTION, **blob["config"]}
+        config = {"quat_convention": observation.LEGACY_CONVENTION,
+                  "world": observation.LEGACY_WORLD, **blob["config"]}
         # "delta_max": written before the bound had one name (the shipped checkpoints)
         bound = blob["max_joint_step"] if "max_joint_step" in blob else blob["delta_max"]
         policy = LSTMPolicy(BCConfig(**config), bound)
+        observation.check_world(policy.config.world, str(path))
         policy.load_state_dict(blob["state"])
     except (KeyError, TypeError, RuntimeError, ValueError) as e:
         raise DgmapError(f"{path}: not a baseline checkpoint ({str(e)[:200]})") from None

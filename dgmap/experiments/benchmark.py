@@ -189,7 +189,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     from dgmap.world.env import WorldConfig
     from dgmap.planner import run_episode
 
-    task = tasks_mod.load_task(task_path)
+    task = tasks_mod.load_task(task_path, spec.get("tasks"))
     world = WorldConfig(**spec["world"])
     t0 = time.perf_counter()
     try:
@@ -265,14 +265,14 @@ def read_results(*paths: str | Path) -> list[dict]:
     return out
 
 
-def check_task_files(files: list[Path]) -> dict[Path, str]:
+def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[Path, str]:
     """Load every task file before the first episode; returns each file's task id. One
     BenchmarkError names every file that does not load (and what is wrong) and every task id
     used twice (a resumed run would skip the second)."""
     ids, bad = {}, []
     for f in files:
         try:
-            ids[f] = tasks_mod.load_task(f).id
+            ids[f] = tasks_mod.load_task(f, root).id
         except TaskError as e:
             bad.append(str(e))
     seen: dict[str, Path] = {}
@@ -299,18 +299,18 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     if planner not in PLANNERS:
         raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
     check_request(backend, workers, BenchmarkError)
-    files = sorted(Path(tasks_dir).glob("*.json"))
+    files = tasks_mod.task_files(tasks_dir)
     if not files:
-        raise BenchmarkError(f"{tasks_dir}: no task files (*.json)")
+        raise BenchmarkError(f"{tasks_dir}: no task files (*.json), subfolders included")
     files = files[:limit]
-    ids = check_task_files(files)
+    ids = check_task_files(files, tasks_dir)
     world = asdict(WorldConfig(**(world or {})))
     out = Path(out)
     spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
             "options": dict(options or {}), "world": world, "recheck": recheck,
-            "out": str(out.resolve())}
+            "out": str(out.resolve()), "tasks": str(Path(tasks_dir).resolve())}
     made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here
-    settings = {k: v for k, v in spec.items() if k != "out"}
+    settings = {k: v for k, v in spec.items() if k not in ("out", "tasks")}
     # The planner's whole configuration, defaults included: a run resumes only with the same
     # effective settings, not merely the same options (a changed default is a new run).
     config = getattr(made, "config", None)

@@ -55,6 +55,9 @@ class ModelConfig:
     quat_convention: str = observation.CONVENTION
     """Sign of the observation's quaternions the model was trained with (a checkpoint that
     records none: :data:`dgmap.world.observation.LEGACY_CONVENTION`)."""
+    world: str = observation.WORLD
+    """The world the model was trained in (a checkpoint that records none:
+    :data:`dgmap.world.observation.LEGACY_WORLD`, which loads with a warning)."""
 
     def __post_init__(self):
         if self.model not in MODELS:

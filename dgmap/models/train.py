@@ -292,8 +292,10 @@ def load_checkpoint(path: str | Path, model: str | None = None, layout: str | No
     cfg = json.loads(meta["config"])
     cfg["down_dims"] = tuple(cfg["down_dims"])
     cfg.setdefault("quat_convention", observation.LEGACY_CONVENTION)  # written before it existed
+    cfg.setdefault("world", observation.LEGACY_WORLD)  # written before the EE was Ha et al.'s
     try:
         config = ModelConfig(**cfg)
+        observation.check_world(config.world, str(path))
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: bad model config in the metadata ({e})") from None
     if model is not None and config.model != model:

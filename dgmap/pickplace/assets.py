@@ -14,8 +14,8 @@ conservative without a collision model of its own: a palm cylinder and two finge
 every corner, fully open, lies within the box (``tests/test_pickplace.py`` checks the corners).
 The fingers close along the box's 0.12 m side and open to :data:`MAX_OPENING` (0.104 m), so the
 stand-ins take their YCB counterparts' extents where they are grasped. The grasp point sits
-1 cm inside the fingertips, :data:`GRASP_BEHIND_EE` behind the EE point: every planner target is
-for the EE point, never for the fingers.
+1 cm inside the fingertips, :data:`GRASP_PAST_EE` past the EE point (``ee_link``): every planner
+target is for the EE, never for the fingers.
 """
 
 from __future__ import annotations
@@ -37,8 +37,9 @@ MAX_OPENING = 0.104
 2 mm inside the box's faces at +-0.06)."""
 GRASP_FROM_FLANGE = FINGER_TIP - 0.01
 """The grasp point: between the fingers, 1 cm above their tips."""
-GRASP_BEHIND_EE = ur5.TOOL_LENGTH - GRASP_FROM_FLANGE
-"""Metres from the grasp point to the EE point, along the tool axis (0.01)."""
+GRASP_PAST_EE = GRASP_FROM_FLANGE - ur5.EE_OFFSET
+"""Metres from the EE point (Ha et al.'s ``ee_link``, 0.0477 past the flange) to the grasp point,
+along the tool axis (0.0723)."""
 LOWEST_GRASP = max(c.b[2] + c.radius for c in ur5.CAPSULES if c.link == ur5.FLANGE_LINK) \
     - GRASP_FROM_FLANGE + 0.005
 """Metres: the lowest height of a top-down grasp point, where the capsules that cover the

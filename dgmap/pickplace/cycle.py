@@ -14,9 +14,10 @@ A cycle (after Ha et al.'s demo) is a list of phases::
     done
 
 Planner targets are made like the training goals: the pose of position-only IK of the point,
-seeded at home (Ha et al.'s generator keeps to that IK branch). All targets are for the EE point
-the models were trained on, which lies :data:`dgmap.pickplace.assets.GRASP_BEHIND_EE` beyond
-the grasp point along the tool axis. A scripted phase is a straight joint-space line at the
+seeded at home (Ha et al.'s generator keeps to that IK branch). All targets are for the EE (Ha et
+al.'s ``ee_link``), which lies :data:`dgmap.pickplace.assets.GRASP_PAST_EE` behind the grasp
+point along the tool axis; a full-pose target turns the flange's top-down frame into the EE's
+(:func:`top_down_ee_rotation`). A scripted phase is a straight joint-space line at the
 world's step bound; its next segment enters the search as that arm's only candidate.
 """
 
@@ -52,9 +53,14 @@ def top_down_rotation(theta: float) -> np.ndarray:
     return np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
 
 
+def top_down_ee_rotation(theta: float) -> np.ndarray:
+    """The EE frame (``ee_link``) of a flange at :func:`top_down_rotation` ``(theta)``."""
+    return top_down_rotation(theta) @ ur5.EE_ROTATION
+
+
 def ee_point(grasp_point: np.ndarray) -> np.ndarray:
-    """The EE point of a top-down tool whose grasp point is ``grasp_point``."""
-    return np.asarray(grasp_point, dtype=np.float64) - np.array([0.0, 0.0, assets.GRASP_BEHIND_EE])
+    """The EE point of a top-down tool whose grasp point is ``grasp_point`` (the EE lies above it)."""
+    return np.asarray(grasp_point, dtype=np.float64) + np.array([0.0, 0.0, assets.GRASP_PAST_EE])
 
 
 @dataclass(frozen=True)
@@ -194,7 +200,7 @@ def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
     approach = ik(pre_point, base_pose, None)
     if approach is None:
         raise GraspError(f"no IK for the approach to {placement.name} at {placement.xy}")
-    rots = np.stack([top_down_rotation(g.theta) for g in grasps])
+    rots = np.stack([top_down_ee_rotation(g.theta) for g in grasps])
     n = len(grasps)
     stages = [np.broadcast_to(approach, (n, 6))]
     for target in (pre_point, ee_point(point)):
@@ -232,7 +238,7 @@ def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
     to_tote = ik(dump_point, base_pose, None)
     if to_tote is None:
         raise GraspError(f"no IK for the dump point over {tuple(dump_xy)}")
-    rots = np.stack([top_down_rotation(k * np.pi / 4) for k in range(8)])
+    rots = np.stack([top_down_ee_rotation(k * np.pi / 4) for k in range(8)])
     dump = ik_many(np.tile(dump_point, (8, 1)), base_pose, np.tile(to_tote, (8, 1)), rots)
     low = ik_many(np.tile(dump_point - np.array([0, 0, LOWER]), (8, 1)), base_pose,
                   np.nan_to_num(dump, nan=0.0), rots)

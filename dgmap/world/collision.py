@@ -58,7 +58,7 @@ def arm_segments(q: np.ndarray, base_pose: np.ndarray) -> np.ndarray:
     if q.shape[-1:] != (ur5.N_JOINTS,) or base_pose.shape[-1:] != (7,):
         raise ValueError(f"arm_segments needs q (..., 6) and base_pose (..., 7), got "
                          f"{q.shape} and {base_pose.shape}")
-    base = kinematics.pose_to_matrix(base_pose)
+    base = kinematics.base_matrix(base_pose)
     shape = np.broadcast_shapes(q.shape[:-1], base.shape[:-2])
     q = np.ascontiguousarray(np.broadcast_to(q, (*shape, 6))).reshape(-1, 6)
     base = np.ascontiguousarray(np.broadcast_to(base, (*shape, 4, 4))).reshape(-1, 4, 4)
@@ -679,7 +679,7 @@ def pair_table(states_i: np.ndarray, base_i: np.ndarray, states_j: np.ndarray,
     if states_i.shape[1] != states_j.shape[1] or states_i.shape[1] < 2:
         raise ValueError(f"states_i and states_j need the same horizon of at least 2 states, got "
                          f"{states_i.shape[1]} and {states_j.shape[1]}")
-    arrays = [(_as_states(q, 3, "states"), np.ascontiguousarray(kinematics.pose_to_matrix(
+    arrays = [(_as_states(q, 3, "states"), np.ascontiguousarray(kinematics.base_matrix(
         np.asarray(b, np.float64))), *_motion_arrays(q, b))
         for q, b in ((states_i, base_i), (states_j, base_j))]
     (qi, bi, si, pi, mi), (qj, bj, sj, pj, mj) = arrays
@@ -727,7 +727,7 @@ def first_motion_collision(states: np.ndarray, base_poses: np.ndarray,
     if states.shape[1] < 2:
         raise ValueError(f"states need a start and at least one more state, got {states.shape[1]}")
     segs, sph, mu_max = _motion_arrays(states, base_poses[:, None])
-    base = np.ascontiguousarray(kinematics.pose_to_matrix(base_poses))
+    base = np.ascontiguousarray(kinematics.base_matrix(base_poses))
     t, i, j, kind = _first_motion_collision(states, base, segs, sph, mu_max, float(margin), _MODEL)
     return None if t < 0 else Collision(int(t), int(i), int(j), _KINDS[kind])
 
@@ -755,7 +755,7 @@ class PairwiseChecker:
         if horizon < 1:
             raise ValueError(f"horizon must be at least 1 step, got {horizon}")
         self.horizon, self.margin = int(horizon), float(margin)
-        self._base = np.ascontiguousarray(kinematics.pose_to_matrix(self.base_poses))
+        self._base = np.ascontiguousarray(kinematics.base_matrix(self.base_poses))
         n, t1 = len(self.start), self.horizon + 1
         self._q = [np.empty((0, t1, ur5.N_JOINTS)) for _ in range(n)]
         self._segs = [np.empty((0, t1, ur5.N_CAPSULES, 2, 3)) for _ in range(n)]

@@ -145,15 +145,20 @@ def rotation_distance(qa, qb):
 # --------------------------------------------------------------------------------------------
 # Forward kinematics
 
-# Fixed transform of DH row k: Tz(d_k) Tx(a_k) Rx(alpha_k); and the tool offset.
+# Fixed transform of DH row k: Tz(d_k) Tx(a_k) Rx(alpha_k); and the flange -> EE transform.
 DH_FIXED = np.zeros((6, 4, 4))
 for _k in range(6):
     _ca, _sa = np.cos(ur5.DH_ALPHA[_k]), np.sin(ur5.DH_ALPHA[_k])
     DH_FIXED[_k] = [[1, 0, 0, ur5.DH_A[_k]], [0, _ca, -_sa, 0], [0, _sa, _ca, ur5.DH_D[_k]],
                      [0, 0, 0, 1]]
 DH_FIXED[np.abs(DH_FIXED) < 1e-15] = 0.0
-_TOOL = np.eye(4)
-_TOOL[2, 3] = ur5.TOOL_LENGTH
+_EE = ur5.EE_IN_FLANGE
+
+
+def base_matrix(base_pose):
+    """``(..., 4, 4)`` the DH base frames (the kit's link 0) of arms whose ur_description
+    ``base_link`` stands at ``base_pose`` ``(..., 7)``: the one place the convention turns."""
+    return pose_to_matrix(base_pose) @ as_like(ur5.DH_BASE_IN_BASE_LINK, base_pose)
 
 
 def _rotate_z(frame, c, s):
@@ -166,15 +171,17 @@ def _rotate_z(frame, c, s):
 
 
 def link_frames(q, base_pose=None):
-    """World frames of the URDF's links 0..8: ``(..., 9, 4, 4)``.
+    """World frames of the URDF's links 0..8: ``(..., 9, 4, 4)`` (link 0 the DH base, 7 the
+    flange, 8 the EE, Ha et al.'s ``ee_link``).
 
-    q: ``(..., 6)`` joint values (radians). base_pose: ``(..., 7)`` or ``(7,)``; identity if None.
+    q: ``(..., 6)`` joint values (radians). base_pose: ``(..., 7)`` or ``(7,)``, the pose of
+    ur_description's ``base_link`` (the DH base turned by pi about z); identity if None.
     """
     xp = array_module(q)
     batch = q.shape[:-1]
     if base_pose is None:
         base_pose = as_like(IDENTITY_POSE, q)
-    base = xp.broadcast_to(pose_to_matrix(as_like(base_pose, q)), (*batch, 4, 4))
+    base = xp.broadcast_to(base_matrix(as_like(base_pose, q)), (*batch, 4, 4))
     cos, sin = xp.cos(q), xp.sin(q)
     frames = [base]
     dh = as_like(DH_FIXED, q)
@@ -184,12 +191,12 @@ def link_frames(q, base_pose=None):
         frames.append(link)
         current = link @ dh[k]
     frames.append(current)  # flange = DH frame 6
-    frames.append(current @ as_like(_TOOL, q))
+    frames.append(current @ as_like(_EE, q))
     return xp.stack(frames, -3)
 
 
 def ee_pose(q, base_pose=None):
-    """End-effector (tool tip) pose ``(..., 7)`` of configurations ``q`` ``(..., 6)``."""
+    """End-effector (``ee_link``) pose ``(..., 7)`` of configurations ``q`` ``(..., 6)``."""
     return matrix_to_pose(link_frames(q, base_pose)[..., ur5.EE_LINK, :, :])
 
 

@@ -31,10 +31,9 @@ should not jump between nearly equal poses):
   Every tool-down orientation has w = 0, so about a fifth of task targets have |w| < 0.1 and the
   sign flips between nearly equal poses. Checkpoints that record no convention used this one.
 
-Base orientations stay w >= 0 in both: they are rotations about z, at 90 degrees to q_home in
-quaternion space (its hemisphere would leave every base on its boundary), and any hemisphere
-cuts the full circle of yaws somewhere; w >= 0 cuts it at a neighbour turned by 180 degrees,
-which is fixed for a whole task.
+Base orientations stay w >= 0 in both: they are rotations about z, and any hemisphere cuts the
+full circle of yaws somewhere; w >= 0 cuts it at a neighbour turned by 180 degrees, which is
+fixed for a whole task.
 """
 
 from __future__ import annotations
@@ -52,8 +51,31 @@ CONVENTION = "home-hemisphere"
 """The sign convention the observation builders write and new training records."""
 LEGACY_CONVENTION = "w-positive"
 """The convention of checkpoints (and datasets) that record none."""
+WORLDS = ("ee_link", "tool")
+WORLD = "ee_link"
+"""The world the observation builders describe: Ha et al.'s EE (``ee_link``) and base_link base
+poses. Models record the world they were trained in."""
+LEGACY_WORLD = "tool"
+"""The kit's earlier world (checkpoints that record none): the EE a tool tip 0.13 m past the
+flange with the flange's orientation, base poses of the DH base. Its models see inputs (EE pose,
+targets, base poses, the EE point) that differ from this world's: retrain them."""
+
+
+def check_world(world: str, what: str) -> None:
+    """Warn once per call when ``what`` (a checkpoint) was trained in another world than this one."""
+    import warnings
+
+    if world not in WORLDS:
+        raise ValueError(f"{what}: unknown world {world!r}: expected one of {WORLDS}")
+    if world != WORLD:
+        warnings.warn(f"{what} was trained in the kit's earlier world (a 0.13 m tool tip as the EE, "
+                      "DH base poses); this world's observations differ (Ha et al.'s ee_link and "
+                      "base_link): retrain it on data collected now", stacklevel=3)
+
+
 HOME_EE_QUAT = kinematics.ee_pose(ur5.HOME)[3:]
-"""The EE orientation at ``ur5.HOME`` in the base frame: (1/sqrt 2, -1/sqrt 2, 0, 0)."""
+"""The EE (``ee_link``) orientation at ``ur5.HOME`` in the base_link frame: (1/sqrt 2, 0,
+-1/sqrt 2, 0), its x axis (the tool axis) straight down."""
 EE_QUAT, TARGET_QUAT, BASE_QUAT = slice(9, 13), slice(16, 20), slice(53, 57)
 """Where the quaternions sit in a frame."""
 

@@ -20,14 +20,11 @@ MODELS = ("capsules", "meshes")
 """Arm models a scene can load: the kit's capsules (``dgmap/assets/ur5.urdf``) or the real UR5's
 collision meshes (:mod:`dgmap.world.ur5_mesh`, one convex piece per capsule, plus Ha et al.'s end-effector box)."""
 
-_TURN_Z = np.array([0.0, 0.0, 1.0, 0.0])  # quaternion of a half turn about z
-
-
-def mesh_base_pose(base_pose: np.ndarray) -> np.ndarray:
-    """Pose ``(7,)`` at which to load the mesh URDF so that its arm stands where the kit's arm at
-    ``base_pose`` stands: ur_description's base_link is the kit's base turned by pi about z."""
-    base_pose = np.asarray(base_pose, dtype=np.float64)
-    return np.concatenate([base_pose[:3], kinematics.quat_multiply(base_pose[3:7], _TURN_Z)])
+def dh_base_pose(base_pose: np.ndarray) -> np.ndarray:
+    """Pose ``(7,)`` at which to load the capsule URDF (its root is the DH base) for an arm whose
+    ur_description ``base_link`` stands at ``base_pose``. The mesh URDF's root is base_link
+    itself: it loads at ``base_pose``."""
+    return kinematics.matrix_to_pose(kinematics.base_matrix(np.asarray(base_pose, dtype=np.float64)))
 
 
 class BulletScene:
@@ -46,9 +43,9 @@ class BulletScene:
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
         self.floor = pb.createMultiBody(0, plane, physicsClientId=c)
         if model == "capsules":
-            urdf, poses = ur5.urdf_path(), self.base_poses
+            urdf, poses = ur5.urdf_path(), [dh_base_pose(p) for p in self.base_poses]
         else:
-            urdf, poses = ur5_mesh.mesh_urdf_path(), [mesh_base_pose(p) for p in self.base_poses]
+            urdf, poses = ur5_mesh.mesh_urdf_path(), self.base_poses
         self.arms = [
             pb.loadURDF(urdf, p[:3].tolist(), p[3:].tolist(), useFixedBase=True,
                         physicsClientId=c)

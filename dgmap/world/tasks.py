@@ -6,6 +6,14 @@ task with Ha et al.'s keys (``base_poses``, ``start_config``, ``goal_config``,
 ``target_eff_poses``, ``ur5_count``, ``difficulty``, ``id``) and nested ``[[xyz], [xyzw]]``
 poses; DG-MAP's spellings (``target_eef_poses``, ``arm_count``) load as they are.
 
+Frames, Ha et al.'s, everywhere: ``base_poses`` are poses of ur_description's ``base_link`` (the DH
+base turned by pi about z) and ``target_eff_poses`` poses of their ``ee_link`` (0.0477 m past the
+flange, :data:`dgmap.world.ur5.EE_IN_FLANGE`), so their benchmark files load as they are. The
+kit's own files say so (``"frames": "base_link/ee_link"``); a kit file without that key was
+written in the kit's earlier frames (DH base poses, the EE a tool tip 0.13 m past the flange
+with the flange's orientation) and is converted on loading, with a warning: its bases turned by
+pi, its targets the new EE pose of its ``goal_config`` (which reached the old target).
+
 The goal of Ha et al.'s files: their generator (``create_task`` in environment/targetEnv.py)
 samples three configurations, ``start_config``, ``goal_config`` and ``start_goal_config``, and
 takes ``target_eff_poses`` from the last one; their ``goal_config`` is unrelated to the target.
@@ -39,6 +47,8 @@ from dgmap.world import collision, kinematics, ur5
 from dgmap.errors import TaskError
 from dgmap.io import atomic_write_json
 
+FRAMES = "base_link/ee_link"
+"""The value of the kit's task files' ``frames`` key: Ha et al.'s base and end-effector frames."""
 REACH = 0.85
 """Metres: the workspace radius used by the difficulty grid and the target sampler."""
 MIN_BASE_DISTANCE = 0.3
@@ -151,6 +161,7 @@ class Task:
         }
         if self.sampler:
             out["sampler"] = self.sampler
+            out["frames"] = FRAMES
         return out
 
 
@@ -235,6 +246,23 @@ def _goal_config(start_goal: np.ndarray | None, goal: np.ndarray | None, base: n
     return None
 
 
+def _from_earlier_frames(base: np.ndarray, goal: np.ndarray | None,
+                         path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Base poses and targets of a kit file written in its earlier frames (no ``frames`` key):
+    its bases were DH bases (base_link = DH base turned by pi), its targets the old tool tip; the
+    goal configurations reached them, so the targets become their ee_link poses."""
+    if goal is None:
+        raise TaskError("a kit task file in the earlier frames (no 'frames' key) needs goal_config "
+                        "to convert its targets to ee_link poses; regenerate it with dgmap tasks",
+                        path=path, field="frames")
+    warnings.warn(f"{path}: written in the kit's earlier frames (DH base poses, a 0.13 m tool tip "
+                  "as the EE); converted to base_link poses and ee_link targets of its goal_config",
+                  stacklevel=4)
+    turn = kinematics.invert_pose(kinematics.matrix_to_pose(ur5.DH_BASE_IN_BASE_LINK))
+    base = kinematics.compose_poses(base, np.broadcast_to(turn, base.shape))
+    return base, kinematics.ee_pose(goal, base)
+
+
 def parse_task(raw: dict, path: str = "<task>") -> Task:
     """Validate a task dictionary (ours, Ha et al.'s or DG-MAP's spelling) into a :class:`Task`.
 
@@ -258,13 +286,19 @@ def parse_task(raw: dict, path: str = "<task>") -> Task:
     for key, q in (("start_config", start), ("goal_config", goal), ("start_goal_config", start_goal)):
         if q is not None and not np.all(ur5.check_limits(q[~np.isnan(q).any(-1)])):
             raise TaskError("outside the joint limits (+-2 pi, elbow +-pi)", path=path, field=key)
-    goal = _goal_config(start_goal, goal, base, target, path)
     d = raw.get("difficulty")
     if d is None:
         d = difficulty(base[:, :3])
     elif not isinstance(d, (int, float)) or isinstance(d, bool) or not math.isfinite(d):
         raise TaskError(f"must be a finite number, got {d!r}", path=path, field="difficulty")
     sampler = raw.get("sampler") or {}
+    frames = raw.get("frames")
+    if frames is not None and frames != FRAMES:
+        raise TaskError(f"unknown frames {frames!r}; this kit reads {FRAMES!r} (Ha et al.'s "
+                        "base_link base poses and ee_link targets)", path=path, field="frames")
+    if sampler and frames is None:
+        base, target = _from_earlier_frames(base, goal, path)
+    goal = _goal_config(start_goal, goal, base, target, path)
     task = Task(id=str(raw.get("id", Path(path).stem)), base_poses=base, start_config=start,
                 goal_config=goal, target_eff_poses=target, difficulty=float(d), sampler=sampler)
     hit = collision.first_collision(collision.arm_segments(start, base)[:, None])
@@ -278,8 +312,14 @@ def parse_task(raw: dict, path: str = "<task>") -> Task:
     return task
 
 
-def load_task(path: str | Path) -> Task:
-    """Read and validate one task file (see :func:`parse_task`)."""
+def load_task(path: str | Path, root: str | Path | None = None) -> Task:
+    """Read and validate one task file (see :func:`parse_task`). With ``root``, a folder above
+    it, a file in a subfolder of ``root`` has the subfolders in its id (``sub-<id>``): Ha et al.'s
+    benchmark download repeats ids across its folders."""
+    if root is not None:
+        sub = Path(path).resolve().relative_to(Path(root).resolve()).parent.parts
+        task = load_task(path)
+        return Task(**{**task.__dict__, "id": "-".join((*sub, task.id))}) if sub else task
     path = str(path)
     try:
         with open(path) as f:
@@ -291,12 +331,29 @@ def load_task(path: str | Path) -> Task:
     return parse_task(raw, path)
 
 
+def task_files(folder: str | Path) -> list[Path]:
+    """The ``*.json`` files in ``folder`` and its subfolders, sorted by relative path."""
+    folder = Path(folder)
+    return sorted(folder.rglob("*.json"), key=lambda f: f.relative_to(folder).parts)
+
+
 def load_tasks(folder: str | Path) -> list[Task]:
-    """Every ``*.json`` task in ``folder``, sorted by file name."""
-    files = sorted(Path(folder).glob("*.json"))
+    """Every ``*.json`` task in ``folder`` and its subfolders (Ha et al.'s benchmark download is
+    one folder per arm count), sorted by relative path. A task in a subfolder has that subfolder
+    in its id (``sub-<id>``), so ids stay unique; two files with the same id are an error."""
+    folder = Path(folder)
+    files = task_files(folder)
     if not files:
-        raise TaskError("no task files (*.json) found", path=str(folder))
-    return [load_task(f) for f in files]
+        raise TaskError("no task files (*.json) found, subfolders included", path=str(folder))
+    out, seen = [], {}
+    for f in files:
+        task = load_task(f, folder)
+        if task.id in seen:
+            raise TaskError(f"task id {task.id!r} is also that of {seen[task.id]}", path=str(f),
+                            field="id")
+        seen[task.id] = f
+        out.append(task)
+    return out
 
 
 # --------------------------------------------------------------------------------------------

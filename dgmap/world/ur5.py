@@ -7,9 +7,12 @@ same geometry.
 
 Frames. The URDF's link ``k`` (k = 1..6) is the standard DH frame ``k-1`` rotated by joint
 ``k`` about its z axis; joint ``k+1`` then sits at the fixed offset
-``Tz(d_k) Tx(a_k) Rx(alpha_k)``. Link 7 is the flange (DH frame 6), link 8 the tool tip
-``TOOL_LENGTH`` past the flange along its z axis: the end effector (EE). Link 0 is the base.
-At q = 0 the flange is at (a2 + a3, -(d4 + d6), d1 - d5) = (-0.817, -0.191, -0.005) m.
+``Tz(d_k) Tx(a_k) Rx(alpha_k)``. Link 7 is the flange (DH frame 6), link 8 Ha et al.'s
+``ee_link``, the end effector (EE): :data:`EE_IN_FLANGE`, 0.0477 m past the flange on the tool
+axis, turned against it. Link 0 is the DH base; a base pose is always the pose of
+ur_description's ``base_link`` (:data:`DH_BASE_IN_BASE_LINK`: the DH base turned by pi), as in
+Ha et al.'s task files. At q = 0 the flange is at (a2 + a3, -(d4 + d6), d1 - d5) =
+(-0.817, -0.191, -0.005) m in the DH base, (0.817, 0.191, -0.005) m in base_link.
 """
 
 from __future__ import annotations
@@ -25,25 +28,36 @@ DH_D = np.array([D1, 0.0, 0.0, D4, D5, D6])
 DH_A = np.array([0.0, A2, A3, 0.0, 0.0, 0.0])
 DH_ALPHA = np.array([math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0])
 
-TOOL_LENGTH = 0.13
-"""Metres from the flange to the EE point (link 8) along the tool axis. The kit's EE point, which
-the shipped models were trained with; Ha et al.'s ``ee_link`` lies 0.0477 m past the flange, and
-moving the EE there (with its orientation) needs the models retrained on the new world's data."""
-
-# Ha et al.'s end effector: link ``ee_link`` of ``assets/ur5/ur5_training.urdf`` in
-# real-stanford/decentralized-multiarm (the arm of their benchmark, which the released DG-MAP
-# code loads too). Its joint ``ee_fixed_joint`` puts ``ee_link`` at xyz (0, 0.13, 0), rpy
-# (0, 0, pi/2) on ``wrist_3_link``, whose ``tool0`` (the flange, DH frame 6) is at (0, 0.0823, 0),
-# rpy (-pi/2, 0, 0); ``ee_link`` carries a box collision of 0.14 x 0.12 x 0.08 m at (0.02, 0, 0)
-# in its own frame. In the flange frame (z = the tool axis) that box is:
-EE_BOX_CENTRE = (0.0, 0.0, 0.13 - 0.0823 + 0.02)
+# Ha et al.'s end effector and base, from ``assets/ur5/ur5_training.urdf`` of
+# real-stanford/decentralized-multiarm (the arm of their benchmark, which the released DG-MAP code
+# loads too): joint ``ee_fixed_joint`` puts link ``ee_link`` at xyz (0, 0.13, 0), rpy (0, 0, pi/2)
+# on ``wrist_3_link``, whose ``tool0`` (the flange, DH frame 6) is at (0, 0.0823, 0), rpy
+# (-pi/2, 0, 0). So in the flange frame ``ee_link`` is Rx(pi/2) Ty(0.13 - 0.0823) Rz(pi/2):
+EE_OFFSET = 0.13 - 0.0823
+"""Metres from the flange to the EE (``ee_link``) along the tool axis: 0.0477."""
+EE_ROTATION = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+"""``ee_link``'s axes in the flange frame (columns): x = the tool axis (0, 0, 1), y = (-1, 0, 0),
+z = (0, -1, 0); a turn of 120 degrees about (1, -1, 1)."""
+EE_IN_FLANGE = np.eye(4)
+EE_IN_FLANGE[:3, :3] = EE_ROTATION
+EE_IN_FLANGE[2, 3] = EE_OFFSET
+"""``(4, 4)`` the EE frame in the flange frame: the one table of the flange -> EE transform."""
+# Their URDF's root is ``base_link`` (a ``world`` link fixed to it at identity), ur_description's
+# base_link, which is the DH base turned by pi about z (its fixed joint to link ``base``, the DH
+# base, has rpy (0, 0, -pi)). So task files' ``base_poses`` are poses of base_link; the kit takes
+# base poses in that one convention everywhere and turns them to the DH base it computes in.
+DH_BASE_IN_BASE_LINK = np.diag([-1.0, -1.0, 1.0, 1.0])
+"""``(4, 4)`` the DH base (the kit's link 0) in ur_description's ``base_link`` frame: Rz(pi)."""
+# And ``ee_link`` carries a box collision of 0.14 x 0.12 x 0.08 m at (0.02, 0, 0) in its own
+# frame: 0.02 m along the tool axis, so in the flange frame (z = the tool axis) the box is:
+EE_BOX_CENTRE = (0.0, 0.0, EE_OFFSET + 0.02)
 """Centre of Ha et al.'s end-effector box in the flange frame (metres): 0.0677 along the tool axis."""
 EE_BOX_SIZE = (0.12, 0.08, 0.14)
 """Edge lengths of the box along the flange frame's x, y, z (metres): it spans z = -0.0023 .. 0.1377."""
 
 N_JOINTS = 6
 N_LINKS = 9
-"""Links 0..8: base, the six joint links, flange, tool tip."""
+"""Links 0..8: the DH base, the six joint links, the flange, ``ee_link`` (the EE)."""
 EE_LINK = 8
 FLANGE_LINK = 7
 
@@ -164,12 +178,13 @@ _UPPER_Z, _FORE_Z = 0.136, 0.016  # the first model's link offsets (observation 
 # The observation's 10 link points (Ha et al. use link centres of mass; any fixed points along
 # the chain serve). Frozen here, apart from the collision model, so that refitting the capsules
 # does not change what the models see: the centres of the first collision model's eight moving
-# capsules (link, point in the link frame), then the flange and the EE.
+# capsules (link, point in the link frame; on the flange the centre of the end-effector box), then
+# the flange and the EE.
 OBS_POINT_LINKS = np.array([1, 2, 3, 3, 4, 5, 6, 7, FLANGE_LINK, EE_LINK], dtype=np.int64)
 OBS_POINT_OFFSETS = np.array([
     (0.0, -0.06, D1), (A2 / 2, 0.0, _UPPER_Z), (0.0, 0.0, (_FORE_Z + _UPPER_Z) / 2),
     (A3 / 2, 0.0, _FORE_Z), (0.0, 0.0, (_FORE_Z + D4) / 2), (0.0, 0.0, D5 / 2),
-    (0.0, 0.0, (D6 - 0.02) / 2), (0.0, 0.0, (0.13 - 0.035) / 2),
+    (0.0, 0.0, (D6 - 0.02) / 2), EE_BOX_CENTRE,
     (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
 ])
 OBS_POINTS = len(OBS_POINT_LINKS)
@@ -189,6 +204,14 @@ def _rpy_z_to(direction: np.ndarray) -> tuple[float, float, float]:
     return 0.0, pitch, yaw
 
 
+def matrix_rpy(rot: np.ndarray) -> tuple[float, float, float]:
+    """URDF roll-pitch-yaw (fixed-axis XYZ: R = Rz(yaw) Ry(pitch) Rx(roll)) of a rotation matrix."""
+    pitch = math.asin(-max(-1.0, min(1.0, float(rot[2, 0]))))
+    if abs(math.cos(pitch)) > 1e-9:
+        return (math.atan2(rot[2, 1], rot[2, 2]), pitch, math.atan2(rot[1, 0], rot[0, 0]))
+    return (math.atan2(-rot[1, 2], rot[1, 1]), pitch, 0.0)
+
+
 def _fmt(v) -> str:
     return " ".join(f"{x:.9g}" for x in v)
 
@@ -199,8 +222,10 @@ def _joint_origin(k: int) -> tuple[tuple[float, float, float], tuple[float, floa
 
 
 def urdf_text() -> str:
-    """The UR5 URDF, written from the DH table and :data:`CAPSULES` (collision and visual)."""
-    names = ["base_link", *(f"{n}_link" for n in JOINT_NAMES), "flange", "ee_link"]
+    """The UR5 URDF, written from the DH table and :data:`CAPSULES` (collision and visual). Its
+    root is the DH base (link ``base``): load it at a base_link pose composed with
+    :data:`DH_BASE_IN_BASE_LINK` (:func:`dgmap.world.sim.dh_base_pose`)."""
+    names = ["base", *(f"{n}_link" for n in JOINT_NAMES), "flange", "ee_link"]
     out = ['<?xml version="1.0"?>', "<!-- Generated by dgmap.world.ur5.urdf_text(); do not edit. -->",
            '<robot name="ur5_capsules">']
     for link in range(N_LINKS):
@@ -229,8 +254,8 @@ def urdf_text() -> str:
     xyz, rpy = _joint_origin(5)
     out.append(f'  <joint name="flange_joint" type="fixed"><parent link="{names[6]}"/>'
                f'<child link="flange"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/></joint>')
-    out.append('  <joint name="ee_joint" type="fixed"><parent link="flange"/><child link="ee_link"/>'
-               f'<origin xyz="0 0 {TOOL_LENGTH}" rpy="0 0 0"/></joint>')
+    out.append('  <joint name="ee_fixed_joint" type="fixed"><parent link="flange"/><child link="ee_link"/>'
+               f'<origin xyz="{_fmt(EE_IN_FLANGE[:3, 3])}" rpy="{_fmt(matrix_rpy(EE_ROTATION))}"/></joint>')
     out.append("</robot>")
     return "\n".join(out) + "\n"
 

@@ -6,8 +6,9 @@ fast; this module holds what those capsules must cover. The seven collision mesh
 are copied unchanged from ``ur_description`` (BSD; as shipped in the ``example-robot-data`` 6.0.0
 wheel on the package index, ``robots/ur_description``); see ``assets/ur5_description/LICENSE``.
 
-Frames. ``ur_description``'s ``base_link`` is the kit's base frame (the DH base) turned by pi
-about z; its joint origins below are copied from its ``ur5_robot.urdf``. With that, its
+Frames. ``ur_description``'s ``base_link`` is the DH base turned by pi about z, and the kit's
+base poses are base_link's (Ha et al.'s convention); its joint origins below are copied from its
+``ur5_robot.urdf``. With that, its
 ``wrist_3_link`` carries the DH flange and the two chains agree to 1e-11 m for the same joint
 values (``tests/test_mesh.py``). Each mesh link is fixed to one kit link (``MESH_LINKS``) by a
 constant transform (:func:`mesh_to_kit`), which is how the capsule fit reads the vertices.
@@ -47,6 +48,11 @@ _JOINTS = (
 )
 # The DH flange in wrist_3_link's frame: 0.0823 m along its y axis, z (the tool axis) along y.
 _FLANGE_IN_WRIST3 = ((0.0, 0.0823, 0.0), (-math.pi / 2, 0.0, 0.0))
+# Ha et al.'s ur5_training.urdf (real-stanford/decentralized-multiarm): joint ee_fixed_joint puts
+# ee_link on wrist_3_link here, and ee_link carries a box collision of this size at this origin.
+EE_IN_WRIST3 = ((0.0, 0.13, 0.0), (0.0, 0.0, math.pi / 2))
+EE_BOX = ((0.02, 0.0, 0.0), (0.14, 0.12, 0.08))
+"""(origin in ee_link's frame, size) of their end-effector box, as their URDF writes it."""
 
 
 def asset_dir() -> Path:
@@ -116,22 +122,24 @@ def _axis_rotation(axis, angle: float) -> np.ndarray:
     return t
 
 
-BASE_LINK_IN_KIT = _transform((0.0, 0.0, 0.0), (0.0, 0.0, math.pi))
-"""``(4, 4)`` pose of ``ur_description``'s ``base_link`` in the kit's base frame (DH base)."""
-
-
 def mesh_link_frames(q: np.ndarray) -> np.ndarray:
-    """Frames ``(7, 4, 4)`` of ``base_link .. wrist_3_link`` in the kit's base frame, for one
+    """Frames ``(7, 4, 4)`` of ``base_link .. wrist_3_link`` in the ``base_link`` frame, for one
     configuration ``q`` ``(6,)`` (radians), by ``ur_description``'s own joint chain."""
-    frames = [BASE_LINK_IN_KIT]
+    frames = [np.eye(4)]
     for k, (xyz, rpy, axis) in enumerate(_JOINTS):
         frames.append(frames[-1] @ _transform(xyz, rpy) @ _axis_rotation(axis, float(q[k])))
     return np.stack(frames)
 
 
 def flange_frame(q: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` flange (tool0) of ``ur_description``'s chain in the kit's base frame."""
+    """``(4, 4)`` flange (tool0) of ``ur_description``'s chain in the ``base_link`` frame."""
     return mesh_link_frames(q)[6] @ _transform(*_FLANGE_IN_WRIST3)
+
+
+def ee_frame(q: np.ndarray) -> np.ndarray:
+    """``(4, 4)`` Ha et al.'s ``ee_link`` by their joint (:data:`EE_IN_WRIST3`), in the
+    ``base_link`` frame: what the kit's EE (:data:`dgmap.world.ur5.EE_IN_FLANGE`) must equal."""
+    return mesh_link_frames(q)[6] @ _transform(*EE_IN_WRIST3)
 
 
 @cache
@@ -179,8 +187,9 @@ def vertices_outside(mesh_frames: np.ndarray, segments: np.ndarray) -> dict[str,
 
 def box_surface_points(per_edge: int = 9) -> np.ndarray:
     """``(P, 3)`` points on the surface of Ha et al.'s end-effector box, its corners among them,
-    in the flange frame (a ``per_edge`` x ``per_edge`` grid on each face)."""
-    half, centre = np.array(ur5.EE_BOX_SIZE) / 2, np.array(ur5.EE_BOX_CENTRE)
+    in ``ee_link``'s frame as their URDF places the box (:data:`EE_BOX`; a ``per_edge`` x
+    ``per_edge`` grid on each face)."""
+    origin, size = (np.array(v) for v in EE_BOX)
     g = np.linspace(-1.0, 1.0, per_edge)
     u, v = (a.ravel() for a in np.meshgrid(g, g))
     faces = []
@@ -190,14 +199,15 @@ def box_surface_points(per_edge: int = 9) -> np.ndarray:
             p = np.empty((len(u), 3))
             p[:, axis], p[:, others[0]], p[:, others[1]] = side, u, v
             faces.append(p)
-    return np.unique(np.concatenate(faces), axis=0) * half + centre
+    return np.unique(np.concatenate(faces), axis=0) * size / 2 + origin
 
 
-def box_outside(flange: np.ndarray, segments: np.ndarray) -> np.ndarray:
+def box_outside(ee: np.ndarray, segments: np.ndarray) -> np.ndarray:
     """How far each point of :func:`box_surface_points` lies outside the nearest capsule of the
-    flange link (metres; negative: inside), for one arm: ``flange`` ``(4, 4)`` the box's frame in
-    the world (from any forward kinematics), ``segments`` ``(C, 2, 3)`` the kit's capsules."""
-    world = box_surface_points() @ flange[:3, :3].T + flange[:3, 3]
+    flange link (metres; negative: inside), for one arm: ``ee`` ``(4, 4)`` the frame of
+    ``ee_link`` in the world (from any forward kinematics), ``segments`` ``(C, 2, 3)`` the kit's
+    capsules."""
+    world = box_surface_points() @ ee[:3, :3].T + ee[:3, 3]
     caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5.FLANGE_LINK)
     return np.min([point_segment_distance(world, *segments[c]) - ur5.CAPSULE_RADII[c] for c in caps],
                   axis=0)
@@ -219,15 +229,15 @@ def pieces(mesh: str) -> list[Path]:
 
 def mesh_urdf_text() -> str:
     """The real UR5 for PyBullet: ur_description's chain, its collision meshes as the fit's pieces
-    (paths relative to the URDF), the kit's joint limits and masses, and Ha et al.'s end-effector
-    box as the exact box primitive (on the flange, link 7 of the kit).
+    (paths relative to the URDF), the kit's joint limits and masses, and Ha et al.'s ``ee_link``
+    with its box collision, transcribed from their URDF (:data:`EE_IN_WRIST3`, :data:`EE_BOX`):
+    the exact box primitive, PyBullet link 6 (it moves with the kit's link 7, the flange).
 
     PyBullet collides a mesh on a moving body as the convex hull of its vertices, so one hull per
     link would make L-shaped links (a tube between two housings) much fatter than the real arm;
     one hull per piece follows the mesh closely, and every piece lies inside its capsule.
 
-    Its root is ``base_link`` (turned by pi from the kit's base): load it with the kit's base
-    pose composed with :data:`BASE_LINK_IN_KIT` (:func:`dgmap.world.sim.mesh_base_pose`)."""
+    Its root is ``base_link``: it loads at the base pose itself (the kit's one convention)."""
     out = ['<?xml version="1.0"?>',
            "<!-- Generated by dgmap.world.ur5_mesh.mesh_urdf_text(); do not edit. Meshes: ROS",
            "     ur_description (BSD), see LICENSE beside this file. -->",
@@ -248,14 +258,12 @@ def mesh_urdf_text() -> str:
                    f'<origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><axis xyz="{_fmt(axis)}"/>'
                    f'<limit lower="{-lim:.12g}" upper="{lim:.12g}" effort="{ur5.EFFORT_LIMITS[k]}" '
                    f'velocity="{ur5.VELOCITY_LIMITS[k]}"/></joint>')
-    size = _fmt(ur5.EE_BOX_SIZE)
-    origin = f'<origin xyz="{_fmt(ur5.EE_BOX_CENTRE)}" rpy="0 0 0"/>'
-    out.append(f'  <link name="ee_box"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/>'
+    (origin, size), (xyz, rpy) = EE_BOX, EE_IN_WRIST3
+    box = f'<origin xyz="{_fmt(origin)}" rpy="0 0 0"/><geometry><box size="{_fmt(size)}"/></geometry>'
+    out.append(f'  <link name="ee_link"><inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/>'
                '<inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>'
-               f'<collision>{origin}<geometry><box size="{size}"/></geometry></collision>'
-               f'<visual>{origin}<geometry><box size="{size}"/></geometry></visual></link>')
-    xyz, rpy = _FLANGE_IN_WRIST3
-    out.append(f'  <joint name="ee_box_joint" type="fixed"><parent link="wrist_3_link"/>'
-               f'<child link="ee_box"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/></joint>')
+               f'<collision>{box}</collision><visual>{box}</visual></link>')
+    out.append(f'  <joint name="ee_fixed_joint" type="fixed"><parent link="wrist_3_link"/>'
+               f'<child link="ee_link"/><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/></joint>')
     out.append("</robot>")
     return "\n".join(out) + "\n"
