@@ -42,7 +42,7 @@ def test_fast_verdicts_equal_pybullet_closest_points_on_10000_configurations(rng
     fast, ref = np.array(verdicts_fast), np.array(verdicts_ref)
     assert len(fast) == 10_000
     assert 0.2 < np.mean(near_margin) < 0.85  # a good share in or near contact
-    assert 0.3 < fast.mean() < 0.7
+    assert 0.3 < fast.mean() < 0.85  # (0.79 at margin 0.02 with the end-effector box)
     assert disagree_far == 0
     assert (fast != ref).sum() <= 5  # any disagreement lies within 1e-4 m of the margin
 
@@ -72,14 +72,14 @@ def test_segment_distance_matches_dense_sampling(rng):
 
 
 def _crossing_plans():
-    """Four arms in a row; arms 2 and 3 (1.3 m apart, facing each other) both lean forwards at
-    step 5 and touch; either alone leaning would miss the other by 0.095 m."""
-    bases = np.array([[x, 0, 0, 0, 0, 0, 1.0] for x in (0.0, 3.0, 6.0, 7.3)])
-    bases[3, 5:] = [1.0, 0.0]  # arm 3 faces arm 2
+    """Four arms in a row; arms 2 and 3 (1.4 m apart, facing each other) both lean forwards at
+    step 5 and touch; either alone leaning would miss the other by 0.05 m."""
+    bases = np.array([[x, 0, 0, 0, 0, 1.0, 0.0] for x in (0.0, 3.0, 6.0, 7.4)])  # reaching +x
+    bases[3, 5:] = [0.0, 1.0]  # arm 3 (base_link at yaw 0, reaching -x) faces arm 2
     horizon = 8
     q = np.broadcast_to(ur5.HOME, (4, horizon, 6)).copy()
     reach = np.array(ur5.HOME)
-    reach[1], reach[2] = -0.3, 0.3  # lean forwards, arm stretched out
+    reach[1], reach[2] = -0.3, 0.2  # lean forwards, arm stretched out, the EE box over the floor
     for t in range(5, horizon):
         q[2, t] = reach
         q[3, t] = reach
@@ -126,7 +126,7 @@ def _dense_first_hit(qi, base_i, qj, base_j, per_motion=40):
 def test_pair_table_finds_every_contact_that_dense_sampling_finds(rng):
     """Sound (no contact between states is missed) and tight (a reported motion that dense
     sampling finds free comes within a millimetre)."""
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [1.05, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-1.05, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
     plans = ur5.HOME + np.cumsum(rng.uniform(-0.12, 0.12, (2, 6, 13, 6)), axis=2)
     table = collision.pair_table(plans[0], bases[0], plans[1], bases[1])
     for bi in range(6):
@@ -142,7 +142,7 @@ def test_pair_table_finds_every_contact_that_dense_sampling_finds(rng):
 
 
 def test_a_step_whose_end_states_are_free_but_whose_motion_passes_through_another_arm_is_caught():
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [0.9, 0, 0, 0, 0, 1.0, 0.0]])
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.9, 0, 0, 0, 0, 1.0, 0.0]])
     q0 = np.array([[-3.821, -2.182, 2.346, -1.072, -1.289, 0.492],
                    [-3.016, -1.32, 1.493, -0.874, -2.019, 0.869]])
     q1 = q0.copy()
@@ -212,7 +212,7 @@ def test_checker_appends_plans_and_finds_the_earliest_conflict_of_a_joint_plan()
 
 
 def test_margin_turns_near_misses_into_collisions():
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [1.2, 0, 0, 0, 0, 1.0, 0.0]])
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-1.2, 0, 0, 0, 0, 1.0, 0.0]])
     q = np.broadcast_to(ur5.HOME, (2, 2, 6))
     segs = collision.arm_segments(q, bases[:, None])
     gap = collision.arm_distance(segs[0, 0], segs[1, 0])

@@ -14,7 +14,7 @@ def task3():
 
 def _face_to_face(distance=1.3):
     """Two arms facing each other; leaning both forwards makes them touch."""
-    base = np.array([[0, 0, 0, 0, 0, 0, 1.0], [distance, 0, 0, 0, 0, 1.0, 0.0]])
+    base = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-distance, 0, 0, 0, 0, 1.0, 0.0]])
     start = np.stack([ur5.HOME, ur5.HOME])
     goal = start.copy()
     goal[:, 0] += 1.0  # somewhere else, so that no step succeeds

@@ -15,10 +15,13 @@ def test_committed_urdf_is_the_one_generated_from_the_capsule_table():
 
 
 def test_fk_at_zero_puts_the_flange_where_the_dh_table_says():
-    flange = kinematics.link_frames(np.zeros(6))[ur5.FLANGE_LINK, :3, 3]
+    """In the DH base (link 0) the DH table's point; the base pose is base_link's, turned by pi."""
+    frames = kinematics.link_frames(np.zeros(6))
+    flange = (np.linalg.inv(frames[0]) @ frames[ur5.FLANGE_LINK])[:3, 3]
     expected = [ur5.A2 + ur5.A3, -(ur5.D4 + ur5.D6), ur5.D1 - ur5.D5]
     np.testing.assert_allclose(flange, expected, atol=1e-12)
     np.testing.assert_allclose(flange, [-0.817, -0.191, -0.005], atol=1e-3)
+    np.testing.assert_allclose(frames[ur5.FLANGE_LINK, :3, 3], [0.817, 0.191, -0.005], atol=1e-3)
 
 
 def test_fk_equals_pybullet_link_states_over_1000_random_configurations_and_bases(rng):
@@ -31,7 +34,8 @@ def test_fk_equals_pybullet_link_states_over_1000_random_configurations_and_base
         body = pb.loadURDF(ur5.urdf_path(), useFixedBase=True, physicsClientId=client)
         worst_pos = worst_rot = 0.0
         for k in range(n):
-            pb.resetBasePositionAndOrientation(body, bases[k, :3].tolist(), bases[k, 3:].tolist(),
+            dh = sim.dh_base_pose(bases[k])  # the URDF's root is the DH base
+            pb.resetBasePositionAndOrientation(body, dh[:3].tolist(), dh[3:].tolist(),
                                                physicsClientId=client)
             for j in range(6):
                 pb.resetJointState(body, j, q[k, j], physicsClientId=client)

@@ -13,8 +13,8 @@ from dgmap.planner.search import SearchConfig
 
 T = 8
 LEAN = np.array(ur5.HOME)
-LEAN[1], LEAN[2] = -0.3, 0.3  # leaning forwards, arm stretched out
-GO = np.broadcast_to((LEAN - ur5.HOME) / T, (T, 6)).copy()   # two facing arms meet at step 3
+LEAN[1], LEAN[2] = -0.3, 0.2  # leaning forwards, arm stretched out (the EE box 2 cm over the floor)
+GO = np.broadcast_to((LEAN - ur5.HOME) / T, (T, 6)).copy()   # two facing arms meet at step 4
 JUMP = np.zeros((T, 6))
 JUMP[0] = LEAN - ur5.HOME                                    # ... or at once
 FLOOR = np.broadcast_to(np.array([0, -1.8, 0, 0, 0, 0]) / T, (T, 6)).copy()    # ground, step 7
@@ -38,9 +38,9 @@ def _world(xs, flip):
     """Arms at home in a row along x, the arms in ``flip`` turned to face -x; targets at home."""
     n = len(xs)
     bases = np.zeros((n, 7))
-    bases[:, 0], bases[:, 6] = xs, 1.0
+    bases[:, 0], bases[:, 5] = xs, 1.0  # base_link turned by pi: home reaches along +x
     for k in flip:
-        bases[k, 5:] = [1.0, 0.0]
+        bases[k, 5:] = [0.0, 1.0]  # base_link at yaw 0: home reaches along -x
     q0 = np.broadcast_to(ur5.HOME, (n, 6)).copy()
     task = tasks.Task("scripted", bases, q0, q0, kinematics.ee_pose(q0, bases), 0.0)
     return World(task, ACT)
@@ -115,7 +115,7 @@ def test_a_plan_that_collides_at_its_first_action_is_not_executed_the_arms_of_th
         hold_plan):
     # no Rebranch: the search's best effort is the root, whose arms 0 and 1 meet at step 0
     planner, actions, steps, record, roll = _plan(
-        [[JUMP], [JUMP], [JUMP]], (0.0, 1.3, 4.0), (1,), hold_plan=hold_plan,
+        [[JUMP], [JUMP], [JUMP]], (0.0, 1.4, 4.0), (1,), hold_plan=hold_plan,
         search=SearchConfig(rebranch=False))
     assert planner.last.result.safe_steps == 0 and not record.collision_free
     assert steps == record.safe_steps == 1 and record.held == "0,1" and not record.in_collision
@@ -126,7 +126,7 @@ def test_a_plan_that_collides_at_its_first_action_is_not_executed_the_arms_of_th
 def test_holding_grows_to_the_arms_of_each_new_first_step_contact():
     # holding arms 0 and 1 leaves arm 2 reaching into arm 1's back at step 0
     planner, actions, steps, record, roll = _plan(
-        [[JUMP], [JUMP], [JUMP]], (0.0, 1.3, 2.2), (1, 2), hold_plan=False,
+        [[JUMP], [JUMP], [JUMP]], (0.0, 1.4, 2.4), (1, 2), hold_plan=False,
         search=SearchConfig(rebranch=False))
     assert steps == 1 and record.held == "0,1,2" and np.all(actions[:, 0] == 0)
     assert roll.collision is None
@@ -135,7 +135,7 @@ def test_holding_grows_to_the_arms_of_each_new_first_step_contact():
 def test_a_current_state_in_contact_is_recorded_and_the_plan_goes_ahead_one_step():
     # a 2 m search margin: every state, holding included, counts as a contact with the floor
     planner, actions, steps, record, roll = _plan(
-        [[GO], [GO]], (0.0, 1.3), (1,), hold_plan=False, search=SearchConfig(margin=2.0))
+        [[GO], [GO]], (0.0, 1.4), (1,), hold_plan=False, search=SearchConfig(margin=2.0))
     assert steps == 1 and record.in_collision and record.held == ""
     assert np.all(actions == GO)
 
@@ -145,7 +145,7 @@ def test_a_sample_that_hits_the_floor_or_itself_is_never_in_a_search_node(bad):
     # Its first contact (step 7 or 4) comes later than the arms' (step 3): kept, it would be the
     # best effort that the search returns
     planner, actions, steps, record, roll = _plan(
-        [[GO, bad], [GO, GO]], (0.0, 1.3), (1,), hold_plan=False)
+        [[GO, bad], [GO, GO]], (0.0, 1.4), (1,), hold_plan=False)
     last = planner.last
     assert last.candidates.checker.solo(0, 1) is not None
     assert last.result.plan[0] == 0 and np.all(actions[0] == GO)
@@ -167,10 +167,10 @@ def test_an_arm_whose_every_sample_is_pruned_holds_or_keeps_the_sample_that_hits
 
 @pytest.mark.parametrize("execute", ["plan", "t_star"])
 def test_t_star_as_algorithm_1_cuts_even_a_collision_free_plan_at_the_first_conflict_met(execute):
-    # the root (GO, GO) meets at step 3; one arm holding is collision-free
-    planner, actions, steps, record, roll = _plan([[GO], [GO]], (0.0, 1.3), (1,), execute=execute)
-    assert record.collision_free and planner.last.result.stats["t_star"] == 3
-    assert steps == (3 if execute == "t_star" else T)
+    # the root (GO, GO) meets at step 4; one arm holding is collision-free
+    planner, actions, steps, record, roll = _plan([[GO], [GO]], (0.0, 1.4), (1,), execute=execute)
+    assert record.collision_free and planner.last.result.stats["t_star"] == 4
+    assert steps == (4 if execute == "t_star" else T)
     assert roll.collision is None
 
 
@@ -180,7 +180,7 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     from dgmap.planner import loop
 
     planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1, deadlock_breaker=breaker))
-    world = _world((0.0, 1.3), (1,))
+    world = _world((0.0, 1.4), (1,))
     lean = np.broadcast_to(LEAN, (2, 6))
     world.targets[:] = kinematics.ee_pose(lean, world.base_poses)  # both arms short of it
     actions, steps, _ = planner.plan(world)

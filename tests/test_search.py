@@ -8,7 +8,7 @@ from dgmap.planner.search import Candidates, SearchConfig, dg_search
 
 T = 8
 LEAN = np.array(ur5.HOME)
-LEAN[1], LEAN[2] = -0.3, 0.3  # leaning forwards, arm stretched out
+LEAN[1], LEAN[2] = -0.3, 0.2  # leaning forwards, arm stretched out (the EE box 2 cm over the floor)
 
 
 def _plan(target):
@@ -23,15 +23,15 @@ def _scene(xs, flip):
     """Arms in a row along x; the arms in ``flip`` are turned to face -x (yaw pi)."""
     n = len(xs)
     bases = np.zeros((n, 7))
-    bases[:, 0], bases[:, 6] = xs, 1.0
+    bases[:, 0], bases[:, 5] = xs, 1.0  # base_link turned by pi: home reaches along +x
     for k in flip:
-        bases[k, 5:] = [1.0, 0.0]
+        bases[k, 5:] = [0.0, 1.0]  # base_link at yaw 0: home reaches along -x
     q0 = np.broadcast_to(ur5.HOME, (n, 6)).copy()
     targets = kinematics.ee_pose(q0, bases)
     return q0, bases, targets
 
 
-def _cands(sets, xs=(0.0, 1.3, 4.0), flip=(1,)):
+def _cands(sets, xs=(0.0, 1.4, 4.0), flip=(1,)):
     q0, bases, targets = _scene(xs, flip)
     c = Candidates(q0, bases, targets, horizon=T, max_joint_step=1.0)
     for i, plans in enumerate(sets):
@@ -97,7 +97,7 @@ def test_the_tree_holds_every_node_made_with_its_parent_and_how_it_was_made():
 
 def test_conflicts_between_later_pairs_are_found_and_resolved():
     # arms 1 and 2 are the close pair here: a checker of (0, 1) only would miss it
-    c = _cands([[HOLD], [GO, HOLD], [GO]], xs=(-5.0, 0.0, 1.3), flip=(2,))
+    c = _cands([[HOLD], [GO, HOLD], [GO]], xs=(-5.0, 0.0, 1.4), flip=(2,))
     assert c.first_collision((0, 0, 0)).i == 1 and c.first_collision((0, 0, 0)).j == 2
     res = dg_search(c, repair=None)
     assert res.collision_free and res.plan == (0, 1, 0)
@@ -147,7 +147,7 @@ def test_the_reference_pybullet_checker_finds_the_same_first_collisions(rng):
     """The `reference` configuration checks pair by pair in PyBullet; on random candidate sets
     it must agree with the compiled checker (same step, same pair), so the latency comparison
     compares equal searches."""
-    q0, bases, targets = _scene((0.0, 1.3, 2.6), flip=(1,))
+    q0, bases, targets = _scene((0.0, 1.4, 2.8), flip=(1,))
     plans = [np.stack([_plan(LEAN) * s + rng.normal(0, 0.01, (T, 6)) for s in (0.0, 0.5, 1.0)])
              for _ in range(3)]
     sets = {}

@@ -170,7 +170,7 @@ def test_contact_points_lie_on_both_arms_at_the_checkers_distance(rng):
 
     base_a = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
     for gap_x in (0.45, 0.9, 1.6):                       # overlapping, near, far apart
-        base_b = np.array([gap_x, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0])
+        base_b = np.array([-gap_x, 0.1, 0.0, 0.0, 0.0, 1.0, 0.0])
         q_a, q_b = ur5.HOME + rng.uniform(-0.5, 0.5, (2, 6))
         pa, pb, gap = plots.contact_points(q_a, base_a, q_b, base_b)
         exact = collision.arm_distance(collision.arm_segments(q_a, base_a),
