@@ -84,6 +84,18 @@ space = expert.JointSpace(task.base_poses)
 plan = expert.birrt(task.start_config, task.goal_config, space, np.random.default_rng(seed))
 print("found:", plan.ok, "| waypoints:", None if plan.path is None else plan.path.shape)
 print(plan.stats)
+# The expert gives up within its iteration cap on some tasks (the collector skips them): for
+# the walkthrough, draw the next task until it plans one.
+draws = 1
+while not plan.ok and draws < 20:
+    task = tasks.generate_task(2, (0.35, 1.0), np.random.default_rng([seed, draws]), "walkthrough")
+    space = expert.JointSpace(task.base_poses)
+    plan = expert.birrt(task.start_config, task.goal_config, space, np.random.default_rng(seed))
+    draws += 1
+if draws > 1:
+    print(f"draw {draws} is the first the expert plans:", plan.path.shape, plan.stats)
+    plots.plot_layout(task)
+    plt.show()
 
 # %% [markdown]
 # ## 3. From path to demonstration
