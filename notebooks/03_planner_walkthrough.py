@@ -44,9 +44,11 @@ task_index = 8             # which 4-arm hard test task (index in the seed's seq
 conflict_call = 0          # which of the episode's calls whose root collides (0: the first)
 
 # %%
+import itertools
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+
 import numpy as np
 import rerun as rr
 
@@ -86,9 +88,6 @@ def save(fig, name):
 # Rerun for section 6.
 
 # %%
-task = list(tasks.generate_tasks(4, "hard", task_index + 1, seed=seed, split="test"))[-1]
-found = []
-
 def on_call(world, planner, record):
     recording.log_planning_call(rec, world, planner.last, world.steps)
     hit = planner.last.root_hit
@@ -96,17 +95,26 @@ def on_call(world, planner, record):
         found.append(dict(last=planner.last, record=record, history=world.recent_states(),
                           step=world.steps))
 
-rec = rr.RecordingStream("dgmap-walkthrough")
+# From task_index on, the first test task whose episode meets a conflict (most 4-arm tasks never
+# do: the models' proposals are collision-free at their first call).
 rrd = out / "walkthrough.rrd"
-rec.save(rrd)
-try:
-    episode = run_episode(planner, task, on_call=on_call)
-    recording.log_episode(rec, task, episode.trajectory)
-finally:
-    rec.disconnect()
-if len(found) <= conflict_call:
-    raise SystemExit(f"{task.id} had {len(found)} calls whose root collides: lower conflict_call "
-                     f"or try another task_index")
+candidates = tasks.generate_tasks(4, "hard", task_index + 12, seed=seed, split="test")
+for task in itertools.islice(candidates, task_index, None):
+    found = []
+    rec = rr.RecordingStream("dgmap-walkthrough")
+    rec.save(rrd)
+    try:
+        episode = run_episode(planner, task, on_call=on_call)
+        recording.log_episode(rec, task, episode.trajectory)
+    finally:
+        rec.disconnect()
+    if len(found) > conflict_call:
+        break
+    print(f"{task.id}: {len(found)} calls whose root collides; the next task")
+else:
+    raise SystemExit(f"no task from index {task_index} on had {conflict_call + 1} calls whose "
+                     "root collides: lower conflict_call or try another task_index")
+print("walkthrough task:", task.id)
 state = found[conflict_call]
 last, step = state["last"], state["step"]
 cands, tree = last.candidates, last.result.tree
