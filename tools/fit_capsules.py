@@ -59,17 +59,25 @@ PLAN = {
 }
 
 
-BOX_GRID = (3, 2)
+BOX_GRID = (4, 2)
 """Cells of the end-effector box across the tool axis (x, y), one capsule each. Measured
 (``fit_box`` over grids, bulge = the farthest capsule point from the box, 1 mm pad excluded, at
 the least-bulge radius): 1 x 1 43 mm, 2 x 1 29, 3 x 1 29, 2 x 2 21, 3 x 2 15, 4 x 2 14."""
 FOREARM_CLEARANCE = 0.0135
 """Metres the true box keeps from the forearm's wrist-end capsule where it comes nearest: its
 +-y faces when wrist 2 folds the tool back along the forearm (q5 near +-pi; 13.5-13.8 mm on the
-330 arm starts of the quick subset, where the capsules of a 2 x 2 cover overlapped it in 65).
-The cover's bulge past those faces, pad included, stays 1 mm below it, so the cover does not
-make the arm hit itself where the real one does not: 3 x 2 at radius 31.5 mm (bulge 17.6 mm; its
-least-bulge radius, 34.3, would overlap the forearm in 28 of those starts)."""
+330 arm starts of the quick subset)."""
+EXPERT_MARGIN = 0.005
+"""Metres: the expert's clearance (``dgmap.data.expert.PlannerConfig.margin``), the largest of
+the kit's checks."""
+# The cover's bulge past the box's +-y faces, pad included, stays EXPERT_MARGIN + 1 mm under
+# FOREARM_CLEARANCE, so the cover neither hits the forearm where the real box does not nor
+# comes within the expert's margin of it there. Measured on the way: a 2 x 2 cover (radius 42.1,
+# bulge 21.4 mm) overlapped that capsule in 65 of the 330 starts; 3 x 2 at 32.3 mm (bulge 17.9,
+# 1 mm under the clearance) in none, but came within 5 mm of it in 32 of 60 generated two-arm
+# starts and goals, where the expert gives up at once (21,161 of 29,656 dual collection attempts
+# failed so). Under the margin: 4 x 1 30 mm of bulge, 4 x 2 17.7 (8 capsules), 5 x 2 14.3 (10),
+# 6 x 2 14.7 (12): 4 x 2 at radius 26.5 mm (27.5 with the pad) bulges no more than 3 x 2 did.
 
 
 def box_distance(points: np.ndarray) -> np.ndarray:
@@ -120,11 +128,12 @@ def box_cover(grid, radius: float):
 
 def fit_box(grid=BOX_GRID):
     """The least-bulge cover of the box on ``grid`` whose bulge past the box's +-y faces (plus the
-    pad) stays 1 mm under :data:`FOREARM_CLEARANCE`: radii from the cells' half diagonal up by
-    0.5 mm steps, the one whose :func:`box_bulge` is smallest. Returns (capsules, bulge)."""
+    pad) stays :data:`EXPERT_MARGIN` + 1 mm under :data:`FOREARM_CLEARANCE`: radii from the
+    cells' half diagonal up by 0.5 mm steps, the one whose :func:`box_bulge` is smallest.
+    Returns (capsules, bulge)."""
     w = np.array(ur5.EE_BOX_SIZE[:2]) / np.array(grid)
     rho = float(np.hypot(*(w / 2)))
-    side = FOREARM_CLEARANCE - 0.001 - PAD + w[1] / 2  # the largest radius: y bulge = r - w_y / 2
+    side = FOREARM_CLEARANCE - EXPERT_MARGIN - 0.001 - PAD + w[1] / 2  # the largest radius: y bulge = r - w_y / 2
     radii = [r for r in rho + 0.0005 * np.arange(81) if r <= side + 1e-12]
     if not radii:
         raise ValueError(f"a {grid} grid cannot keep {FOREARM_CLEARANCE} m from the forearm")

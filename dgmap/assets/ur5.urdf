@@ -52,18 +52,22 @@
   </link>
   <link name="flange">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.05"/><inertia ixx="0.0005" ixy="0" ixz="0" iyy="0.0005" iyz="0" izz="0.0005"/></inertial>
-    <collision name="ee_box_0"><origin xyz="-0.04 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_0"><origin xyz="-0.04 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="ee_box_1"><origin xyz="-0.04 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_1"><origin xyz="-0.04 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="ee_box_2"><origin xyz="0 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_2"><origin xyz="0 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="ee_box_3"><origin xyz="0 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_3"><origin xyz="0 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="ee_box_4"><origin xyz="0.04 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_4"><origin xyz="0.04 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
-    <collision name="ee_box_5"><origin xyz="0.04 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry></collision>
-    <visual name="ee_box_5"><origin xyz="0.04 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0323" length="0.1132"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_0"><origin xyz="-0.045 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_0"><origin xyz="-0.045 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_1"><origin xyz="-0.045 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_1"><origin xyz="-0.045 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_2"><origin xyz="-0.015 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_2"><origin xyz="-0.015 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_3"><origin xyz="-0.015 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_3"><origin xyz="-0.015 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_4"><origin xyz="0.015 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_4"><origin xyz="0.015 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_5"><origin xyz="0.015 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_5"><origin xyz="0.015 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_6"><origin xyz="0.045 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_6"><origin xyz="0.045 -0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
+    <collision name="ee_box_7"><origin xyz="0.045 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry></collision>
+    <visual name="ee_box_7"><origin xyz="0.045 0.02 0.0677" rpy="0 0 0"/><geometry><capsule radius="0.0276" length="0.1224"/></geometry><material name="grey"><color rgba="0.7 0.7 0.75 1"/></material></visual>
   </link>
   <link name="ee_link">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>

@@ -90,10 +90,10 @@ class Capsule(NamedTuple):
 # frame: every mesh triangle lies inside a capsule of its own link (radii include a 1 mm pad;
 # ``tests/test_mesh.py`` checks the committed numbers against the meshes). Two or three capsules
 # where a link is a tube between joint housings at right angles, one where it is compact. On the
-# flange, six capsules along the tool axis hold Ha et al.'s end-effector box (EE_BOX_SIZE; one per
-# cell of a 3 x 2 grid across it, bulging 17.9 mm past the box at most, plus the pad, and less
-# past its +-y faces than the true box keeps from the forearm: ``fit_capsules.fit_box``). They
-# replace the kit's earlier 0.13 m tool capsule.
+# flange, eight capsules along the tool axis hold Ha et al.'s end-effector box (EE_BOX_SIZE; one
+# per cell of a 4 x 2 grid across it, bulging 17.7 mm past the box at most, plus the pad, and so
+# little past its +-y faces that they keep the expert's margin from the forearm where the true box
+# does: ``fit_capsules.fit_box``). They replace the kit's earlier 0.13 m tool capsule.
 CAPSULES: tuple[Capsule, ...] = (
     Capsule("base", 0, (-0.0000, -0.0001, 0.0055), (-0.0000, 0.0361, 0.0055), 0.0752),
     Capsule("shoulder", 1, (0.0000, 0.0000, 0.0469), (0.0005, 0.0017, 0.0968), 0.0639),
@@ -109,12 +109,14 @@ CAPSULES: tuple[Capsule, ...] = (
     Capsule("wrist_2", 5, (-0.0000, 0.0000, 0.0615), (0.0003, -0.0066, 0.0946), 0.0408),
     Capsule("wrist_2_housing", 5, (0.0002, -0.0344, 0.0931), (-0.0000, 0.0352, 0.0946), 0.0408),
     Capsule("wrist_3", 6, (-0.0000, 0.0001, 0.0610), (0.0001, -0.0032, 0.0614), 0.0411),
-    Capsule("ee_box_0", 7, (-0.0400, -0.0200, 0.0111), (-0.0400, -0.0200, 0.1243), 0.0323),
-    Capsule("ee_box_1", 7, (-0.0400, 0.0200, 0.0111), (-0.0400, 0.0200, 0.1243), 0.0323),
-    Capsule("ee_box_2", 7, (0.0000, -0.0200, 0.0111), (0.0000, -0.0200, 0.1243), 0.0323),
-    Capsule("ee_box_3", 7, (0.0000, 0.0200, 0.0111), (0.0000, 0.0200, 0.1243), 0.0323),
-    Capsule("ee_box_4", 7, (0.0400, -0.0200, 0.0111), (0.0400, -0.0200, 0.1243), 0.0323),
-    Capsule("ee_box_5", 7, (0.0400, 0.0200, 0.0111), (0.0400, 0.0200, 0.1243), 0.0323),
+    Capsule("ee_box_0", 7, (-0.0450, -0.0200, 0.0065), (-0.0450, -0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_1", 7, (-0.0450, 0.0200, 0.0065), (-0.0450, 0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_2", 7, (-0.0150, -0.0200, 0.0065), (-0.0150, -0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_3", 7, (-0.0150, 0.0200, 0.0065), (-0.0150, 0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_4", 7, (0.0150, -0.0200, 0.0065), (0.0150, -0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_5", 7, (0.0150, 0.0200, 0.0065), (0.0150, 0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_6", 7, (0.0450, -0.0200, 0.0065), (0.0450, -0.0200, 0.1289), 0.0276),
+    Capsule("ee_box_7", 7, (0.0450, 0.0200, 0.0065), (0.0450, 0.0200, 0.1289), 0.0276),
 )
 N_CAPSULES = len(CAPSULES)
 CAPSULE_LINKS = np.array([c.link for c in CAPSULES], dtype=np.int64)
@@ -143,8 +145,8 @@ def srdf_disabled_pairs() -> set[tuple[int, int]]:
 # rigid body). Against wrist 1 and wrist 2 the true box can never touch: on a 181 x 181 grid of
 # (q5, q6), the only joints between them, it stays 12.2 mm from wrist 1's capsules and 4.0 mm from
 # wrist 2's (``python tools/world_report.py``, section 4), and those capsules hold the meshes. The
-# cover bulges past the box toward wrist 2 (11.6 mm into its capsules at worst), so checking that
-# pair would reject poses the real arm takes; it is left out with wrist 1's (6.0 mm clear of the
+# cover bulges past the box toward wrist 2 (9.3 mm into its capsules at worst), so checking that
+# pair would reject poses the real arm takes; it is left out with wrist 1's (4.2 mm clear of the
 # cover, less than some margins). Checked against links 0..3, which the true box can reach
 # (43.6 mm into the forearm's capsules at worst).
 _EE_UNCHECKED = {(4, 7), (5, 7), (6, 7)}
