@@ -35,7 +35,9 @@ _TRAIN_STEPS = profiles.CPU.train.single.steps + profiles.CPU.train.dual.steps
 
 STAGES = {
     # stage: (minutes at REFERENCE_PACE, where the figure comes from)
-    "01 expert data": (11.1, "measured in the run at 6a316de"),
+    "01 expert data": (22.7, "18.1 min measured with Ha et al.'s end effector (make collect "
+                       "PROFILE=cpu on a fresh clone at 15acd6c, 2026-12-19, single 80 s, dual 895 s, "
+                       "multi 51 s) where this script read 2.26 steps/s; 11.1 with the thin tool at 6a316de"),
     "02 two diffusion models": (_TRAIN_STEPS / REFERENCE_PACE / 60 + 6.2,
                                 f"{_TRAIN_STEPS} steps (the cpu profile's two models) at {REFERENCE_PACE} "
                                 "steps/s, plus that run's 6.2 min of evaluations"),
