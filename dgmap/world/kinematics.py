@@ -152,8 +152,6 @@ for _k in range(6):
     DH_FIXED[_k] = [[1, 0, 0, ur5.DH_A[_k]], [0, _ca, -_sa, 0], [0, _sa, _ca, ur5.DH_D[_k]],
                      [0, 0, 0, 1]]
 DH_FIXED[np.abs(DH_FIXED) < 1e-15] = 0.0
-_EE = ur5.EE_IN_FLANGE
-
 
 def base_matrix(base_pose):
     """``(..., 4, 4)`` the DH base frames (the kit's link 0) of arms whose ur_description
@@ -191,7 +189,7 @@ def link_frames(q, base_pose=None):
         frames.append(link)
         current = link @ dh[k]
     frames.append(current)  # flange = DH frame 6
-    frames.append(current @ as_like(_EE, q))
+    frames.append(current @ as_like(ur5.EE_IN_FLANGE, q))
     return xp.stack(frames, -3)
 
 

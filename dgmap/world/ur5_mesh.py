@@ -179,9 +179,7 @@ def vertices_outside(mesh_frames: np.ndarray, segments: np.ndarray) -> dict[str,
     out = {}
     for m, name in enumerate(MESH_NAMES):
         world = mesh_vertices(name) @ mesh_frames[m, :3, :3].T + mesh_frames[m, :3, 3]
-        caps = np.flatnonzero(ur5.CAPSULE_LINKS == MESH_LINKS[m])
-        out[name] = np.min([point_segment_distance(world, *segments[c]) - ur5.CAPSULE_RADII[c]
-                            for c in caps], axis=0)
+        out[name] = _outside(world, segments, MESH_LINKS[m])
     return out
 
 
@@ -207,9 +205,13 @@ def box_outside(ee: np.ndarray, segments: np.ndarray) -> np.ndarray:
     flange link (metres; negative: inside), for one arm: ``ee`` ``(4, 4)`` the frame of
     ``ee_link`` in the world (from any forward kinematics), ``segments`` ``(C, 2, 3)`` the kit's
     capsules."""
-    world = box_surface_points() @ ee[:3, :3].T + ee[:3, 3]
-    caps = np.flatnonzero(ur5.CAPSULE_LINKS == ur5.FLANGE_LINK)
-    return np.min([point_segment_distance(world, *segments[c]) - ur5.CAPSULE_RADII[c] for c in caps],
+    return _outside(box_surface_points() @ ee[:3, :3].T + ee[:3, 3], segments, ur5.FLANGE_LINK)
+
+
+def _outside(points: np.ndarray, segments: np.ndarray, link: int) -> np.ndarray:
+    """Distance ``(P,)`` of world ``points`` outside the nearest capsule of kit ``link``."""
+    caps = np.flatnonzero(ur5.CAPSULE_LINKS == link)
+    return np.min([point_segment_distance(points, *segments[c]) - ur5.CAPSULE_RADII[c] for c in caps],
                   axis=0)
 
 
