@@ -140,6 +140,19 @@ def test_a_current_state_in_contact_is_recorded_and_the_plan_goes_ahead_one_step
     assert np.all(actions == GO)
 
 
+def test_a_contact_of_the_current_state_does_not_let_another_first_step_contact_through():
+    # arms 0, 1 stand 71 mm apart (inside the 0.1 m search margin: every plan of theirs
+    # "collides" at step 0, holding too); arms 2, 3 leap into each other at step 0. Holding
+    # 0 and 1 cannot clear their contact, but 2 and 3 must still hold: they were executed before.
+    still = np.zeros((T, 6))
+    planner, actions, steps, record, roll = _plan(
+        [[still], [still], [JUMP], [JUMP]], (0.0, 1.0, 4.0, 5.4), (1, 3), hold_plan=False,
+        search=SearchConfig(rebranch=False, margin=0.1))
+    assert steps == 1 and record.in_collision and record.held == "2,3"
+    assert np.all(actions[:, 0] == 0)
+    assert roll.collision is None
+
+
 @pytest.mark.parametrize("bad", [FLOOR, SELF], ids=["floor", "self"])
 def test_a_sample_that_hits_the_floor_or_itself_is_never_in_a_search_node(bad):
     # Its first contact (step 7 or 4) comes later than the arms' (step 3): kept, it would be the
@@ -174,9 +187,12 @@ def test_t_star_as_algorithm_1_cuts_even_a_collision_free_plan_at_the_first_conf
     assert roll.collision is None
 
 
-@pytest.mark.parametrize("breaker", [True, False])
+@pytest.mark.parametrize("breaker,executed", [(True, T), (False, T), (True, 3)],
+                         ids=["breaker", "no-breaker", "part-of-the-plan-executed"])
 def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_its_target(
-        breaker, monkeypatch):
+        breaker, executed, monkeypatch):
+    # executed < T: the caller cut the plan short (pick-and-place at a phase change); the
+    # planner still remembers who held
     from dgmap.planner import loop
 
     planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1, deadlock_breaker=breaker))
@@ -186,7 +202,7 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     actions, steps, _ = planner.plan(world)
     held = [i for i in range(2) if np.all(actions[i] == 0)]
     assert len(held) == 1 and steps == T
-    world.rollout(np.swapaxes(actions, 0, 1))
+    world.rollout(np.swapaxes(actions[:, :executed], 0, 1))
     seen = []
 
     def spy(cands, repair, config, initial, excluded):
@@ -198,6 +214,32 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     planner.plan(world)
     hold_index = 1  # the one sample, then the hold plan
     assert (hold_index in seen[0][held[0]]) == breaker
+
+
+def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_result_stays(
+        monkeypatch):
+    from dgmap.planner import loop
+    from dgmap.planner.search import SearchResult
+
+    planner = DGMAP(Scripted([[GO], [GO]]), None,
+                    PlannerConfig(samples=1, search=SearchConfig(timeout=1.0)))
+    world = _world((0.0, 1.4), (1,))
+    world.targets[:] = kinematics.ee_pose(np.broadcast_to(LEAN, (2, 6)), world.base_poses)
+    actions, _, _ = planner.plan(world)          # one arm holds short of its target
+    world.rollout(np.swapaxes(actions, 0, 1))
+    timeouts = []
+
+    def fake(cands, repair, config, initial, excluded):
+        # the breaker's search: not free, safe for 5 steps; the second one: for 2 only
+        timeouts.append(config.timeout)
+        stats = dict(expanded=3, repairs=0, repair_seconds=0.0, check_seconds=0.0, seconds=0.4,
+                     checks=0, cache_hits=0, t_star=2)
+        return SearchResult(tuple(initial), 5 if len(timeouts) == 1 else 2, False, "nodes", stats)
+
+    monkeypatch.setattr(loop, "dg_search", fake)
+    _, steps, record = planner.plan(world)
+    assert timeouts == [1.0, pytest.approx(0.6)]
+    assert steps == record.safe_steps == 5 and record.expanded == 6
 
 
 @pytest.mark.parametrize("escape", [True, False])
@@ -216,3 +258,34 @@ def test_an_arm_whose_every_sample_hits_itself_escapes_along_a_solo_birrt(escape
     states = np.concatenate([world.q[None, 0], world.q[0] + np.cumsum(actions[0], 0)])
     assert collision.first_motion_collision(states[None], world.base_poses) is None
     assert np.abs(states[-1] - LEAN).max() < np.abs(world.q[0] - LEAN).max()  # on its way
+
+
+def test_the_solo_escapes_time_is_a_part_of_its_own_in_the_calls_split_not_the_searchs(monkeypatch):
+    import time
+
+    world = _world((0.0,), ())
+    world.goal_config[:] = LEAN
+    world.targets[:] = kinematics.ee_pose(world.goal_config, world.base_poses)
+    planner = DGMAP(Scripted([[SELF, SELF]]), None, PlannerConfig(samples=2, escape=True))
+    real = planner._escape
+
+    def slow(world, i):
+        time.sleep(0.3)
+        return real(world, i)
+
+    monkeypatch.setattr(planner, "_escape", slow)
+    _, _, record = planner.plan(world)
+    assert record.escapes == 1 and record.escape_seconds >= 0.3 and record.search_seconds < 0.3
+
+
+def test_the_hold_plan_is_never_the_roots_choice_even_where_it_is_the_cheapest_plan():
+    # an arm at its target: standing still costs least, yet the root takes its sample (the
+    # search reaches the hold plan by Rebranch, when the arm must give way)
+    planner = DGMAP(Scripted([[GO]]), None, PlannerConfig(samples=1, hold_plan=True))
+    world = _world((0.0,), ())
+    planner.plan(world)
+    cands, root = planner.last.candidates, planner.last.root
+    hold = 1                                   # the sample, then the hold plan
+    assert np.all(cands.actions[0][hold] == 0)
+    assert cands.unary[0][hold] < cands.unary[0][0]
+    assert root == (0,)

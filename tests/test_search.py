@@ -121,11 +121,18 @@ def test_node_cost_is_the_appendix_formula():
     assert c.cost((1, 1, 0), None) == pytest.approx(0.0, abs=1e-6)  # holding at home = at target
 
 
-def test_t_star_is_the_earliest_conflict_seen():
-    c = _cands([[GO, GO * 1.2], [GO, GO * 1.2], [HOLD]])
-    res = dg_search(c, repair=None)
-    steps = [v for v in c.checker.cache.values() if v >= 0]
-    assert res.stats["t_star"] == min(steps)
+def test_t_star_is_the_earliest_conflict_of_the_expanded_nodes_not_of_every_node_made():
+    # one expansion: the root (first contact at step 4) is expanded; its Rebranch children,
+    # which lean faster and meet at step 2, are made but never expanded
+    c = _cands([[GO, GO * 1.5], [GO, GO * 1.5], [HOLD]])
+    res = dg_search(c, repair=None, config=SearchConfig(max_nodes=1))
+    root, *children = res.tree
+    assert res.stats["expanded"] == 1 and root.hit.step == 4
+    assert children and all(n.hit is not None and n.hit.step < 4 for n in children)
+    assert res.stats["t_star"] == 4
+    more = dg_search(_cands([[GO, GO * 1.5], [GO, GO * 1.5], [HOLD]]), repair=None,
+                     config=SearchConfig(max_nodes=2))
+    assert more.stats["t_star"] == 2       # a child expanded too: its earlier contact counts
 
 
 def test_timeout_returns_the_best_effort():
@@ -133,6 +140,24 @@ def test_timeout_returns_the_best_effort():
     res = dg_search(c, repair=None, config=SearchConfig(timeout=0.0))
     assert res.reason == "timeout" and not res.collision_free
     assert res.plan == (0, 0, 0) and 0 < res.safe_steps < T
+
+
+def test_a_timeout_after_a_collision_free_child_was_made_returns_that_child(monkeypatch):
+    from dgmap.planner import search as search_mod
+
+    clock = [0.0]
+    monkeypatch.setattr(search_mod.time, "perf_counter", lambda: clock[0])
+    expand = search_mod.Search.expand
+
+    def slow_expand(self, node, config, sample):
+        expand(self, node, config, sample)
+        clock[0] += 100.0                  # the root's expansion used up the time
+
+    monkeypatch.setattr(search_mod.Search, "expand", slow_expand)
+    c = _cands([[GO, HOLD], [GO, HOLD], [HOLD]])
+    res = dg_search(c, repair=None, config=SearchConfig(timeout=50.0))
+    assert res.reason == "timeout" and res.stats["expanded"] == 1
+    assert res.collision_free and res.safe_steps == T and res.plan in {(0, 1, 0), (1, 0, 0)}
 
 
 def test_a_search_out_of_nodes_returns_the_collision_free_child_it_pushed_but_never_expanded():

@@ -21,9 +21,10 @@ from dgmap.world.tasks import Task, load_task
 BUCKETS = ("easy", "medium", "hard")
 ARMS = (3, 4, 5, 6, 7, 8)
 LATENCY_PARTS = ("sample_seconds", "repair_seconds", "check_seconds", "search_seconds",
-                 "observe_seconds")
-"""A replanning call's parts (``CallRecord``); records made before observation was timed on its
-own lack ``observe_seconds`` (0 here; it was inside sampling and Repair)."""
+                 "observe_seconds", "escape_seconds")
+"""A replanning call's parts (``CallRecord``); records made before observation (or the solo
+escape) was timed on its own lack ``observe_seconds`` (``escape_seconds``): 0 here, it was inside
+sampling and Repair (the search)."""
 
 # Tables 1 and 2 of the paper (success rates; None where the paper prints "-": no successes).
 PAPER = {
@@ -45,7 +46,8 @@ PAPER_QL_AVERAGE = (0.973, 0.970, 0.955, 0.923, 0.924, 0.919)
 PAPER_QL_PICKPLACE = (0.908, 5254)
 LABELS = {"dgmap": "DG-MAP", "dgmap-ql": "DG-MAP (DiffusionQL models)", "dgmap-rebranch": "DG-MAP (Rebranch only)",
           "dgmap-repair": "DG-MAP (Repair only)", "no-search": "No search",
-          "baseline-ld": "Baseline-LD (BC)", "baseline-ed": "Baseline-ED (BC)",
+          "baseline-ld": "Baseline-LD (DAgger)", "baseline-ld-bc": "Baseline-LD (BC)",
+          "baseline-ed": "Baseline-ED (DAgger)", "baseline-ed-bc": "Baseline-ED (BC)",
           "birrt-centralized": "BiRRT (centralized)", "reference": "DG-MAP (reference config)"}
 
 
@@ -142,7 +144,7 @@ def ql_table(summary: dict, fmt: str = "md") -> str:
 def timing_table(records: list[dict], fmt: str = "md") -> str:
     """Median steps of successful episodes and median planning time per replanning call."""
     cols = ["Method", "Arms", "Episodes", "Median steps (success)", "Median s / call",
-            "Sampling %", "Repair %", "Checking %", "Search %", "Observing %",
+            "Sampling %", "Repair %", "Checking %", "Search %", "Observing %", "Escape %",
             "Episodes with a conflict",
             "Failures: collision / step limit / error"]
     rows = []

@@ -23,7 +23,7 @@ import os
 import time
 import zlib
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -150,6 +150,8 @@ class CallRecord:
     """Collision checks: the samples' self/floor checks and FindFirstCollision."""
     observe_seconds: float = 0.0
     """Building the models' observations (single and pairs)."""
+    escape_seconds: float = 0.0
+    """The solo escapes' single-arm BiRRT (``PlannerConfig.escape``)."""
     expanded: int = 0
     repairs: int = 0
     checks: int = 0
@@ -208,12 +210,13 @@ class DGMAP:
         self.last: LastCall | None = None
         self._held: set[int] = set()
         self._last_step = -1
+        self._call_step = -1
         self._times: dict[str, float] = {}
 
     def reset(self, seed: int) -> None:
         """Reseed before an episode, so that its result does not depend on what ran before."""
         self.generator.manual_seed(int(seed) ^ self.config.seed)
-        self._held, self._last_step = set(), -1
+        self._held, self._last_step, self._call_step = set(), -1, -1
 
     def sample(self, policy, obs: np.ndarray) -> np.ndarray:
         """Segments ``(M, T_p, 6)`` (delta actions, radians) from ``policy`` (the single- or the
@@ -227,7 +230,7 @@ class DGMAP:
         candidate, so the search plans the other arms around it and never Repairs it (when it
         collides at its first action, such an arm still holds, like any other)."""
         t0 = time.perf_counter()
-        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0}
+        self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0, "escape": 0.0}
         fixed = {} if fixed is None else fixed
         acts = self._sample_candidates(world, [i for i in range(world.n_arms) if i not in fixed])
         sample_seconds = time.perf_counter() - t0 - self._times["observe"]
@@ -248,7 +251,7 @@ class DGMAP:
             steps = max(1, min(steps, result.stats["t_star"]))
         self.last = LastCall(cands, root.plans, root_hit, result)
         self._held = {i for i, b in enumerate(plan) if root.hold.get(i) == b}
-        self._last_step = world.steps + steps
+        self._call_step, self._last_step = world.steps, world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
                               result, held, in_collision, self._times, len(root.escaped))
@@ -309,7 +312,9 @@ class DGMAP:
             self._times["solo"] += time.perf_counter() - t
             kept = [b for b in samples if solo[b] is None]
             if not kept and cfg.escape:
+                t = time.perf_counter()
                 seg = self._escape(world, i)
+                self._times["escape"] += time.perf_counter() - t
                 if seg is not None:
                     # the BiRRT checked its path; this checks the states the candidate reaches
                     # (the world's clip and joint limits) with the search's own checker
@@ -384,8 +389,10 @@ class DGMAP:
         without it (then the search runs again with every hold plan allowed, and the result
         counts the work of both). Without this, an arm parked at its target in another's way
         stays there for good: holding the other arm is always the cheaper child."""
-        if world.steps == 0 or world.steps != self._last_step:
-            self._held = set()  # a new episode, or the world moved without this planner
+        if world.steps == 0 or not self._call_step < world.steps <= self._last_step:
+            # a new episode, or the world moved without this planner; a part of the last plan
+            # executed (pick-and-place replans at every phase change) keeps the memory
+            self._held = set()
         blocked = {}
         if self._held and self.config.deadlock_breaker:
             at_target = world.at_target()
@@ -394,10 +401,15 @@ class DGMAP:
         excluded = {i: root.pruned[i] | blocked.get(i, set()) for i in range(world.n_arms)}
         result = dg_search(cands, repair, search, root.plans, excluded)
         if blocked and not result.collision_free:
-            again = dg_search(cands, repair, search, root.plans, root.pruned)
+            # within the call's one time limit; the better of the two results, the first (which
+            # keeps the breaker's rule) on a tie
+            left = replace(search, timeout=max(0.0, search.timeout - result.stats["seconds"]))
+            again = dg_search(cands, repair, left, root.plans, root.pruned)
             for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
                 again.stats[k] += result.stats[k]
-            result = again
+                result.stats[k] = again.stats[k]
+            if (again.collision_free, again.safe_steps) > (result.collision_free, result.safe_steps):
+                result = again
         return result
 
 
@@ -413,33 +425,50 @@ def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
     return CallRecord(
         step=step, seconds=seconds, safe_steps=steps, collision_free=result.collision_free,
         reason=result.reason, sample_seconds=sample_seconds,
-        search_seconds=max(0.0, seconds - sample_seconds - observe_total - repair - check),
+        search_seconds=max(0.0, seconds - sample_seconds - observe_total - repair - check
+                           - times["escape"]),
         repair_seconds=repair, check_seconds=check, observe_seconds=observe_total,
+        escape_seconds=times["escape"],
         expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
         cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=escapes,
         in_collision=in_collision)
 
 
+def _first_step_contacts(cands: Candidates, plan: tuple[int, ...]) -> list[set[int]]:
+    """The arms of every contact of the joint plan ``plan`` at its first action: ``{i}`` for an
+    arm against itself or the floor, ``{i, j}`` for a pair."""
+    checker, n = cands.checker, cands.n_arms
+    out = []
+    for i, b in enumerate(plan):
+        hit = checker.solo(i, b)
+        if hit is not None and hit.step == 0:
+            out.append({i})
+    out += [{i, j} for i in range(n) for j in range(i + 1, n)
+            if checker.pair(i, plan[i], j, plan[j]) == 0]
+    return out
+
+
 def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
                      hold: dict[int, int]) -> tuple[tuple[int, ...], tuple[int, ...], bool]:
-    """A plan that collides at its first action, made safe for one step: the arms of each
+    """A plan that collides at its first action, made safe for one step: the arms of every
     first-step contact switch to their hold plan (a zero plan joins ``cands`` for an arm without
-    one, and ``hold`` learns its index) until the first action is collision-free. Returns (the
-    plan, the arms held, False), or (``plan`` unchanged, (), True) when arms already holding are
-    in contact: the current state itself collides."""
+    one, and ``hold`` learns its index) until no first-step contact is left but those of the
+    current state itself (arms or pairs within the search's margin already, which every plan of
+    theirs meets at step 0 and no holding undoes: those arms go ahead with their plans).
+    Returns (the safe plan, the arms held, whether the current state has such a contact)."""
+    for i in range(cands.n_arms):
+        if i not in hold:
+            hold[i] = cands.add(i, np.zeros((1, cands.horizon, 6)))[0]
+    standing = {frozenset(c) for c in _first_step_contacts(cands, tuple(hold[i] for i in range(cands.n_arms)))}
     held: set[int] = set()
-    safe, hit = plan, cands.first_collision(plan)
-    while hit is not None and hit.step == 0:
-        arms = {hit.i, hit.j} - {-1}
-        if arms <= held:
-            return plan, (), True
-        for i in arms - held:
-            if i not in hold:
-                hold[i] = cands.add(i, np.zeros((1, cands.horizon, 6)))[0]
-        held |= arms
+    safe = plan
+    while True:
+        new = [c for c in _first_step_contacts(cands, safe) if frozenset(c) not in standing]
+        if not new:
+            return safe, tuple(sorted(held)), bool(standing)
+        for arms in new:
+            held |= arms
         safe = tuple(hold[i] if i in held else b for i, b in enumerate(plan))
-        hit = cands.first_collision(safe)
-    return safe, tuple(sorted(held)), False
 
 
 NO_SEARCH = dict(samples=1, denoise_steps=10)
