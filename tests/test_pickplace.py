@@ -157,3 +157,15 @@ def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
         run.run_pickplace("scripted", 1, out, config=run.PickPlaceConfig(seed=0), progress=False)
     rrd = run.save_recording(out / "trials" / f"{recs[0]['trial']}.npz", tmp_path / "t.rrd")
     assert rrd.stat().st_size > 10_000
+
+
+def test_a_trial_that_starts_in_collision_fails_as_such_without_planning(tmp_path):
+    from dataclasses import replace
+
+    trial = run.make_trial(0, 0)
+    start = trial.start.copy()
+    start[0] = [0.0, 0.4, 0.0, 0.0, 0.0, 0.0]      # arm 0's upper arm tilted below the floor
+    bad = replace(trial, start=start)
+    rec = run.run_trial(run.ScriptedPlanner(), bad, run.PickPlaceConfig(), tmp_path)
+    assert rec["failure"] == "start in collision" and not rec["success"]
+    assert rec["steps"] == 0 and rec["calls"] == 0 and rec["collision"] is not None

@@ -37,10 +37,11 @@ from dgmap.world.tasks import Task
 ARM_XY = ((0.6, 0.6), (0.6, -0.6), (-0.6, 0.6), (-0.6, -0.6))
 OBJECT_XY = ((1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (-1.0, 0.0))
 DUMP_XY = ((0.2, 0.2), (0.2, -0.2), (-0.2, 0.2), (-0.2, -0.2))
-PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "no-search", "scripted")
+PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "baseline-ed-bc", "baseline-ld-bc",
+            "no-search", "scripted")
 """``scripted``: no learned planner, the planner phases are straight joint moves too (the
 stand-in for tests; it knows nothing of the other arms)."""
-FAILURES = ("collision", "outside", "timeout", "error")
+FAILURES = ("collision", "outside", "timeout", "error", "start in collision")
 
 
 class PickPlaceError(DgmapError):
@@ -199,6 +200,8 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
         for c in cycles:
             c.log.append((0, c.phase.label))
         hit = world.in_collision()
+        if hit is not None:
+            failure = "start in collision"   # a failure of the draw, not of the planner
         try:
             while failure is None and not all(c.done for c in cycles):
                 fixed = {c.arm: c.segment(world.q[c.arm], horizon, step) for c in cycles if not c.planned}
