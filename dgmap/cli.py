@@ -21,6 +21,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
 def _cmd_tasks(args) -> int:
     from tqdm import tqdm
 
@@ -91,16 +101,30 @@ def _cmd_train(args) -> int:
     from dgmap.models import train
 
     if args.model.startswith("baseline"):
-        from dgmap.experiments import baselines
+        from dgmap.experiments import baselines, dagger
 
         cfg = profiles.baseline(args.profile, args.model)
         overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
                                        ("seed", args.seed), ("quat_convention", args.quat_convention))
                      if v is not None}
-        log = baselines.train_bc(args.data, args.out, replace(cfg, **overrides),
-                                 progress=not args.quiet)
+        cfg = replace(cfg, **overrides)
+        if args.model.endswith("-bc"):
+            if args.init:
+                raise DgmapError("--init: a clone starts from nothing (--init is for baseline-ld|-ed: "
+                                 "the clone DAgger starts from)")
+            log = baselines.train_bc(args.data, args.out, cfg, progress=not args.quiet)
+            if not args.quiet:
+                print(f"checkpoint: {args.out} ({log['seconds']:.0f} s, final loss {log['loss'][-1][1]:.4f})")
+            return 0
+        rounds = profiles.dagger(args.profile, args.model)
+        rounds = replace(rounds, **{k: v for k, v in (("workers", args.workers), ("rounds", args.rounds),
+                                                      ("seed", args.seed)) if v is not None})
+        result = dagger.run(args.model, args.data, args.out, cfg, rounds, init=args.init,
+                            progress=not args.quiet)
         if not args.quiet:
-            print(f"checkpoint: {args.out} ({log['seconds']:.0f} s, final loss {log['loss'][-1][1]:.4f})")
+            print(dagger.rounds_table(result["rounds"]))
+            print(f"checkpoint: {args.out} (round {result['chosen_round']}, the best held-out); "
+                  f"rounds: {args.out}.dagger.json")
         return 0
 
     if args.model.endswith("-ql"):
@@ -260,7 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train a diffusion model (or a baseline) on expert data")
     p.add_argument("--model", choices=["single", "dual", "single-ql", "dual-ql", "baseline-ld",
-                                       "baseline-ed"], required=True)
+                                       "baseline-ed", "baseline-ld-bc", "baseline-ed-bc"],
+                   required=True, help="baseline-ld|-ed: DAgger on the expert (the profile's "
+                   "rounds after a clone); baseline-ld-bc|-ed-bc: the behaviour clone alone")
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu")
     p.add_argument("--data", required=True,
                    help="single|dual: dataset.zarr; baselines: the data folder holding "
@@ -275,7 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "w-positive: the kit's first, that of the shipped checkpoints)")
     p.add_argument("--init", default=None,
                    help="single-ql|dual-ql: the behaviour-cloned checkpoint to start from "
-                        "(default: the shipped <model>_<profile>.safetensors)")
+                        "(default: the shipped <model>_<profile>.safetensors); baseline-ld|-ed: "
+                        "the clone DAgger starts from (default: one cloned first)")
+    p.add_argument("--rounds", type=_nonnegative_int, default=None,
+                   help="baseline-ld|-ed: DAgger rounds (default: the profile's)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="baseline-ld|-ed: processes for the rollouts (default: the profile's)")
     p.add_argument("--steps", type=_positive_int, default=None,
                    help="optimiser steps (single-ql|dual-ql: the joint actor-critic steps)")
     p.add_argument("--epochs", type=float, default=None, help="instead of --steps")

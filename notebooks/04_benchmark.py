@@ -21,8 +21,9 @@
 #
 # * `dgmap`: the method; `no-search`: every arm runs its first single-model sample (the
 #   decentralised diffusion policy);
-# * `baseline-ld` / `baseline-ed`: Ha et al.'s LSTM policy, **behaviour-cloned** on our expert data
-#   (1-2 arms / 1-4 arms): stand-ins for the paper's SAC-trained baselines, not reproductions;
+# * `baseline-ld` / `baseline-ed`: Ha et al.'s LSTM policy trained on our expert (1-2 arms /
+#   1-4 arms) by **DAgger**, stand-ins for the paper's SAC-trained baselines, not reproductions;
+#   `baseline-ld-bc` / `baseline-ed-bc`: the behaviour clones DAgger starts from;
 # * `birrt-centralized`: BiRRT in the joint space of all arms, open-loop, on a subset.
 #
 # Every run folder holds `results.jsonl` (one record per episode) and `trajectories/`; a rerun
@@ -35,10 +36,10 @@ out_dir = "runs/smoke/04_benchmark"
 checkpoints_dir = ""       # empty: the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
-planners = None            # None: the profile's (dgmap, no-search, baseline-ld, baseline-ed)
+planners = None            # None: the profile's (dgmap, no-search, the baselines and their clones)
 workers = None             # None: the profile's
 backend = None             # process | ray (None: the profile's)
-train_baselines = None     # behaviour-clone the baselines on data_dir first (None: the profile's)
+train_baselines = None     # clone + DAgger the baselines on data_dir first (None: the profile's)
 manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
@@ -48,8 +49,8 @@ import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
 from dgmap import manifest as mf
-from dgmap.experiments import baselines, benchmark, profiles, tables
-from dgmap.viz import recording
+from dgmap.experiments import baselines, benchmark, dagger, profiles, tables
+from dgmap.viz import plots, recording
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -67,17 +68,37 @@ print(bp)
 print(len(list(task_dir.glob("*.json"))), "tasks in", task_dir)
 
 # %% [markdown]
-# ## 1. The baselines (behaviour cloning)
+# ## 1. The baselines: a behaviour clone, then DAgger on the expert
+#
+# Round 0 clones the expert's demonstrations (`baseline-*-bc`, a planner of its own); each
+# DAgger round then rolls the current policy out on training-seed tasks of its arm counts
+# (LD 1-2, ED 1-4), labels every state it visits with the centralized BiRRT's first step from
+# there, and trains on. The best round on held-out tasks becomes `baseline-ld` / `baseline-ed`.
 
 # %%
+paths = benchmark.checkpoint_paths(ckpt, checkpoints_profile)
+curves = {}
 for name in ("baseline-ld", "baseline-ed"):
-    path = benchmark.checkpoint_paths(ckpt, checkpoints_profile)[name]
+    clone, path = paths[f"{name}-bc"], paths[name]
+    if train_baselines or not clone.exists():
+        log = baselines.train_bc(data_dir, clone, prof.baselines.config(name))
+        print(f"{name}-bc", baselines.describe(log))
+        if record_in:  # only a baseline trained here: the shipped ones are already listed
+            mf.record(record_in, f"checkpoint-{name}-bc-{profile}", "checkpoint", clone)
     if train_baselines or not path.exists():
-        log = baselines.train_bc(data_dir, path, prof.baselines.config(name))
-        print(name, baselines.describe(log))
-        if record_in:  # only a baseline cloned here: the shipped ones are already listed
+        dagger.run(name, data_dir, path, prof.baselines.config(name), prof.baselines.dagger(name),
+                   init=clone)
+        if record_in:
             mf.record(record_in, f"checkpoint-{name}-{profile}", "checkpoint", path)
-    print(name, path)
+            mf.record(record_in, f"dagger-{name}-{profile}", "run", dagger.table_path(path))
+    print(name, path, "from", clone)
+    if dagger.table_path(path).exists():
+        curves[name] = dagger.load_table(path)["rounds"]
+        display(Markdown(f"**{name}**, chosen round {dagger.load_table(path)['chosen_round']}\n\n"
+                         + dagger.rounds_table(curves[name])))
+if curves:
+    plots.plot_dagger(curves)
+    plt.show()
 
 # %% [markdown]
 # ## 2. Run every method

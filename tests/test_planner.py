@@ -266,14 +266,16 @@ def test_the_solo_escapes_time_is_a_part_of_its_own_in_the_calls_split_not_the_s
     world = _world((0.0,), ())
     world.goal_config[:] = LEAN
     world.targets[:] = kinematics.ee_pose(world.goal_config, world.base_poses)
+    from dgmap.planner import loop
+
     planner = DGMAP(Scripted([[SELF, SELF]]), None, PlannerConfig(samples=2, escape=True))
-    real = planner._escape
+    real = loop.birrt
 
-    def slow(world, i):
+    def slow(*args):
         time.sleep(0.3)
-        return real(world, i)
+        return real(*args)
 
-    monkeypatch.setattr(planner, "_escape", slow)
+    monkeypatch.setattr(loop, "birrt", slow)   # the escape's BiRRT
     _, _, record = planner.plan(world)
     assert record.escapes == 1 and record.escape_seconds >= 0.3 and record.search_seconds < 0.3
 

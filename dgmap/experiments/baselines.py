@@ -124,7 +124,8 @@ def sequences(data: Dataset) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     return groups
 
 
-def _merge(groups: list[dict]) -> dict:
+def merge(groups: list[dict]) -> dict:
+    """Sequence groups ``{L: (seq, action)}`` joined length by length."""
     out: dict[int, list] = {}
     for g in groups:
         for k, v in g.items():
@@ -133,50 +134,80 @@ def _merge(groups: list[dict]) -> dict:
             for k, v in sorted(out.items())}
 
 
-def train_bc(data_dir: str | Path, out: str | Path, config: BCConfig, progress: bool = True) -> dict:
-    """Behaviour-clone the baseline on ``data_dir``/{single,dual[,multi]}; writes ``out``
-    (.pt: weights, config, normaliser) atomically. Returns the training log."""
-    data_dir, out = Path(data_dir), Path(out)
-    kinds = ["single", "dual"] + (["multi"] if config.model == "baseline-ed" else [])
+def demonstrations(data_dir: str | Path, model: str) -> tuple[dict, float, list[str]]:
+    """The expert's sequences for ``model`` from ``data_dir``/{single,dual[,multi]}: (groups,
+    the world's ``max_joint_step``, the kinds read)."""
+    data_dir = Path(data_dir)
+    kinds = ["single", "dual"] + (["multi"] if model == "baseline-ed" else [])
     loaded = [load_dataset(data_dir / k / "dataset.zarr", require=("obs", "goal_delta", "action"))
               for k in kinds]
     max_joint_step = float(loaded[0].attrs["settings"]["world"]["max_joint_step"])
-    groups = _merge([sequences(d) for d in loaded])
+    return merge([sequences(d) for d in loaded]), max_joint_step, kinds
+
+
+def new_policy(config: BCConfig, max_joint_step: float, groups: dict) -> LSTMPolicy:
+    """A fresh policy whose input normaliser is that of ``groups``' elements."""
     flat = np.concatenate([s.reshape(-1, ELEMENT) for s, _ in groups.values()])
     mean, std = flat.mean(0), flat.std(0)
     std[std < 1e-6] = 1.0
     torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    policy = LSTMPolicy(config, max_joint_step, mean.astype(np.float32), std.astype(np.float32))
-    opt = torch.optim.Adam(policy.parameters(), lr=config.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
-    lengths = list(groups)
-    sizes = np.array([len(groups[k][1]) for k in lengths], float)
-    log = {"loss": [], "sequences": {int(k): int(n) for k, n in zip(lengths, sizes)}, "kinds": kinds}
+    return LSTMPolicy(config, max_joint_step, mean.astype(np.float32), std.astype(np.float32))
+
+
+def fit(policy: LSTMPolicy, sources: list[tuple[float, dict]], steps: int, lr: float,
+        batch_size: int, rng: np.random.Generator, progress: bool = True,
+        desc: str = "baseline") -> tuple[LSTMPolicy, dict]:
+    """Train ``policy`` ``steps`` Adam steps (cosine from ``lr``) on the mean squared action
+    error (in units of the step bound). ``sources``: ``(weight, groups)``; each batch comes from
+    one source drawn by weight, then one sequence length drawn by its share of that source's
+    rows. Returns the policy (in eval mode) and the log."""
+    policy.train()
+    opt = torch.optim.Adam(policy.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    weights = np.array([w for w, _ in sources], float)
+    table = []
+    for _, groups in sources:
+        lengths = list(groups)
+        sizes = np.array([len(groups[k][1]) for k in lengths], float)
+        table.append((groups, lengths, sizes / sizes.sum()))
+    log = {"loss": [], "sequences": [{int(k): len(g[k][1]) for k in g} for _, g in sources]}
+    bound = policy.max_joint_step
     t0 = time.perf_counter()
-    for step in tqdm(range(config.steps), desc=config.model, disable=not progress, mininterval=2):
-        k = lengths[rng.choice(len(lengths), p=sizes / sizes.sum())]
-        seq, act = groups[k]
-        idx = rng.integers(0, len(act), config.batch_size)
-        loss = (policy(torch.from_numpy(seq[idx])) - torch.from_numpy(act[idx])) / max_joint_step
-        loss = loss.pow(2).mean()
+    for step in tqdm(range(steps), desc=desc, disable=not progress, mininterval=2):
+        # one source: no draw, so a clone's batches are those of the kit's earlier clones
+        pick = rng.choice(len(table), p=weights / weights.sum()) if len(table) > 1 else 0
+        groups, lengths, p = table[pick]
+        seq, act = groups[lengths[rng.choice(len(lengths), p=p)]]
+        idx = rng.integers(0, len(act), batch_size)
+        loss = ((policy(torch.from_numpy(seq[idx])) - torch.from_numpy(act[idx])) / bound).pow(2).mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
         sched.step()
-        if step % 50 == 0 or step == config.steps - 1:
+        if step % 50 == 0 or step == steps - 1:
             log["loss"].append((step, loss.item()))
     log["seconds"] = time.perf_counter() - t0
+    return policy.eval(), log
+
+
+def train_bc(data_dir: str | Path, out: str | Path, config: BCConfig, progress: bool = True) -> dict:
+    """Behaviour-clone the baseline on ``data_dir``/{single,dual[,multi]}; writes ``out``
+    (.pt: weights, config, normaliser) atomically. Returns the training log."""
+    groups, max_joint_step, kinds = demonstrations(data_dir, config.model)
+    policy = new_policy(config, max_joint_step, groups)
+    policy, log = fit(policy, [(1.0, groups)], config.steps, config.lr, config.batch_size,
+                      np.random.default_rng(config.seed), progress, config.model)
+    log["sequences"], log["kinds"] = log["sequences"][0], kinds
     save_bc(out, policy)
     return log
 
 
-def save_bc(path: str | Path, policy: LSTMPolicy) -> Path:
+def save_bc(path: str | Path, policy: LSTMPolicy, extra: dict | None = None) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save({"config": asdict(policy.config), "max_joint_step": policy.max_joint_step,
-                "state": policy.state_dict()}, tmp)
+                "state": policy.state_dict(), **(extra or {})}, tmp)
     tmp.replace(path)
     return path
 

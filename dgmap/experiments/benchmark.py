@@ -38,11 +38,14 @@ def checkpoint_paths(checkpoints: str | Path, profile: str) -> dict[str, Path]:
     return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
             "single-ql": d / f"single-ql_{profile}.safetensors",
             "dual-ql": d / f"dual-ql_{profile}.safetensors",
-            "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt"}
+            "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt",
+            "baseline-ld-bc": d / f"baseline_ld_bc_{profile}.pt",
+            "baseline-ed-bc": d / f"baseline_ed_bc_{profile}.pt"}
 
 
 def _behaviour_cloning(name: str, paths: dict[str, Path], options: dict):
-    """Ha et al.'s LSTM baseline ``name`` (its options are none)."""
+    """Ha et al.'s LSTM baseline ``name`` (its options are none): DAgger on the expert, or the
+    behaviour clone it starts from (``-bc``)."""
     from dgmap.experiments import baselines
 
     return baselines.BCPlanner(baselines.load_bc(paths[name]))
@@ -132,6 +135,8 @@ PLANNERS: dict[str, Callable[[dict[str, Path], dict], object]] = {
     "no-search": partial(_diffusion, "no-search"),
     "baseline-ld": partial(_behaviour_cloning, "baseline-ld"),
     "baseline-ed": partial(_behaviour_cloning, "baseline-ed"),
+    "baseline-ld-bc": partial(_behaviour_cloning, "baseline-ld-bc"),
+    "baseline-ed-bc": partial(_behaviour_cloning, "baseline-ed-bc"),
     "birrt-centralized": _centralized_birrt,
     "reference": partial(_diffusion, "reference"),
 }
@@ -232,7 +237,7 @@ def _record(spec, task, ep, wall, error, recheck=None) -> dict:
         "plan_seconds_total": float(secs.sum()),
         "sample_seconds": total("sample_seconds"), "repair_seconds": total("repair_seconds"),
         "check_seconds": total("check_seconds"), "search_seconds": total("search_seconds"),
-        "observe_seconds": total("observe_seconds"),
+        "observe_seconds": total("observe_seconds"), "escape_seconds": total("escape_seconds"),
         "expanded": int(total("expanded")), "repairs": int(total("repairs")),
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
         "escapes": int(total("escapes")),

@@ -17,6 +17,7 @@ from pathlib import Path
 from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
 from dgmap.experiments.baselines import BCConfig
+from dgmap.experiments.dagger import DAggerConfig
 from dgmap.models.ql import QLConfig
 from dgmap.models.train import ModelConfig, TrainConfig
 
@@ -69,16 +70,31 @@ class QLProfile:
 
 @dataclass(frozen=True)
 class BaselineProfile:
-    """Behaviour cloning of Ha et al.'s baselines (notebook 04, ``dgmap train-baseline``)."""
+    """Ha et al.'s baselines (notebook 04, ``dgmap train --model baseline-*``): the behaviour
+    clone (round 0) and the DAgger rounds after it (:mod:`dgmap.experiments.dagger`)."""
 
     ld: BCConfig
     ed: BCConfig
+    ld_dagger: DAggerConfig = DAggerConfig(rounds=0)
+    ed_dagger: DAggerConfig = DAggerConfig(rounds=0)
 
     def config(self, model: str) -> BCConfig:
-        """The run of ``model`` baseline-ld|baseline-ed."""
-        if model not in ("baseline-ld", "baseline-ed"):
-            raise DgmapError(f"unknown baseline {model!r}: expected baseline-ld or baseline-ed")
+        """The clone of ``model`` baseline-ld|baseline-ed (a ``-bc`` suffix: the same)."""
+        model = _baseline_name(model)
         return self.ld if model == "baseline-ld" else self.ed
+
+    def dagger(self, model: str) -> DAggerConfig:
+        """The DAgger rounds of ``model`` baseline-ld|baseline-ed."""
+        model = _baseline_name(model)
+        return self.ld_dagger if model == "baseline-ld" else self.ed_dagger
+
+
+def _baseline_name(model: str) -> str:
+    name = model.removesuffix("-bc")
+    if name not in ("baseline-ld", "baseline-ed"):
+        raise DgmapError(f"unknown baseline {model!r}: expected baseline-ld or baseline-ed "
+                         "(or their clones, baseline-ld-bc and baseline-ed-bc)")
+    return name
 
 
 @dataclass(frozen=True)
@@ -171,7 +187,9 @@ def shipped_checkpoints() -> Path:
     return KIT / "checkpoints"
 
 
-MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed")
+MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed", "baseline-ld-bc", "baseline-ed-bc")
+"""The benchmark's planners: DG-MAP, the decentralised diffusion policy, Ha et al.'s baselines
+(DAgger) and the behaviour clones they start from (Tables 1-2's companion rows)."""
 
 
 def _train(model: str, name: str) -> TrainConfig:
@@ -212,7 +230,9 @@ SMOKE = Profile(
     collect=CollectProfile(single=20, dual=8, multi=4, workers=1),
     train=_models("smoke"),
     baselines=BaselineProfile(BCConfig("baseline-ld", hidden=32, mlp=32, steps=30, batch_size=64),
-                              BCConfig("baseline-ed", hidden=32, mlp=32, steps=30, batch_size=64)),
+                              BCConfig("baseline-ed", hidden=32, mlp=32, steps=30, batch_size=64),
+                              *(DAggerConfig(rounds=1, tasks=4, held_out=1, steps=20, max_steps=60)
+                                for _ in range(2))),
     evaluation=EvaluationProfile(eval_tasks=4, conflict_states=4),
     benchmark=BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
                                birrt_arms=(3,), max_steps=120),
@@ -232,7 +252,9 @@ CPU = Profile(
     collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2),
     train=_models("cpu"),
     # 8000 behaviour-cloning steps each (12,000 took 5.2 and 5.9 min in the run at 6a316de).
-    baselines=BaselineProfile(BCConfig("baseline-ld", steps=8000), BCConfig("baseline-ed", steps=8000)),
+    baselines=BaselineProfile(BCConfig("baseline-ld", steps=8000), BCConfig("baseline-ed", steps=8000),
+                              *(DAggerConfig(rounds=4, tasks=128, beta=0.3, steps=2000, held_out=25,
+                                             workers=2) for _ in range(2))),
     # 200 held-out reaching tasks: a success rate near 0.99 is told from 0.95.
     evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
     # 612 tasks x 4 planners plus BiRRT on 72 tasks: 44.6 min with the baselines' cloning (README).
@@ -273,8 +295,12 @@ PAPER = Profile(
     # Ha et al. scale is hundreds of thousands of steps per kind: use a Ray cluster.
     collect=CollectProfile(single=100_000, dual=100_000, multi=20_000, workers=32, backend="ray"),
     train=_models("paper"),
+    # DAgger at scale: more rounds, 15x the states per round, rollouts on a Ray cluster. Not run
+    # here (docs/baselines.md): the rounds' curve of this scale is its own to read.
     baselines=BaselineProfile(BCConfig("baseline-ld", steps=60000, batch_size=2048),
-                              BCConfig("baseline-ed", steps=60000, batch_size=2048)),
+                              BCConfig("baseline-ed", steps=60000, batch_size=2048),
+                              *(DAggerConfig(rounds=10, tasks=2000, beta=0.3, steps=20000, held_out=200,
+                                             workers=32, backend="ray") for _ in range(2))),
     evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
     # The paper's 3000 tasks per arm count (1000 per bucket), on a Ray cluster.
     benchmark=BenchmarkProfile(arms=(3, 4, 5, 6, 7, 8), tasks_per_cell=1000, planners=MAIN_PLANNERS,
@@ -316,3 +342,8 @@ def ql(name: str, model: str) -> QLConfig:
 def baseline(name: str, model: str) -> BCConfig:
     """The behaviour-cloning profile of Ha et al.'s baseline ``model`` (baseline-ld|-ed)."""
     return get(name).baselines.config(model)
+
+
+def dagger(name: str, model: str) -> DAggerConfig:
+    """The DAgger rounds of profile ``name`` for ``model`` (baseline-ld|-ed)."""
+    return get(name).baselines.dagger(model)

@@ -93,6 +93,28 @@ def plot_training(histories: dict[str, dict]):
     return fig
 
 
+def plot_dagger(runs: dict[str, list[dict]]):
+    """DAgger's curve per baseline: held-out success per arm count and their mean against the
+    round (round 0: the behaviour clone), with the labelled states gathered so far."""
+    fig, axes = plt.subplots(1, len(runs), figsize=(6 * len(runs), 3.6), squeeze=False)
+    for ax, (name, table) in zip(axes[0], runs.items()):
+        rounds = [e["round"] for e in table]
+        for arms in table[0]["held_out"]:
+            ax.plot(rounds, [e["held_out"][arms] for e in table], ".-", alpha=0.6,
+                    label=f"{arms} arm{'s' if arms != '1' else ''}")
+        ax.plot(rounds, [e["held_out_mean"] for e in table], "ko-", lw=2, label="mean")
+        ax.set(xlabel="round (0: the clone)", ylabel="held-out success", ylim=(-0.02, 1.02),
+               title=name, xticks=rounds)
+        twin = ax.twinx()
+        twin.bar(rounds, [e.get("aggregate", 0) for e in table], alpha=0.15, color="C7")
+        twin.set_ylabel("labelled arm-states (aggregate)")
+        ax.set_zorder(twin.get_zorder() + 1)
+        ax.patch.set_visible(False)
+        ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
 def plot_denoising(trace: list, joint: int = 0, every: int = 1):
     """One joint's 16-step delta sequence across the denoising steps, noise to sample."""
     fig, ax = plt.subplots(figsize=(7, 3.6))
