@@ -43,6 +43,14 @@ STAGES = {
                                 "steps/s, plus that run's 6.2 min of evaluations"),
     "03 walkthrough": (0.4, "measured"),
     "04 benchmark": (40.9, "that run's 44.6 min, less 3.7 for cloning the baselines 8000 steps, not 12,000"),
+    # measured 2026-12-20 on the new world's cpu data, where training ran at about 2.4 steps/s
+    # (docs/baselines.md): 38.6 min of DAgger, and the clones 14.7 min, not 8.1 (more data)
+    "04 + DAgger, longer clones": ((38.6 + 14.7 - 8.1) * 2.4 / REFERENCE_PACE,
+                                   "both baselines' 4 DAgger rounds (ED 22.1, LD 16.5 min) and the clones' "
+                                   "6.0 + 8.7, measured at about 2.4 steps/s"),
+    "04 + the clones' runs": (2 * 6 * 2.5 * 2.4 / REFERENCE_PACE,
+                              "an estimate: baseline-ld-bc and -ed-bc on 612 tasks, at the 2.5 min per "
+                              "102 tasks the 8-arm runs took (an upper bound: fewer arms run faster)"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
     "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
