@@ -48,9 +48,9 @@ STAGES = {
     "04 + DAgger, longer clones": ((38.6 + 14.7 - 8.1) * 2.4 / REFERENCE_PACE,
                                    "both baselines' 4 DAgger rounds (ED 22.1, LD 16.5 min) and the clones' "
                                    "6.0 + 8.7, measured at about 2.4 steps/s"),
-    "04 + the clones' runs": (2 * 6 * 2.5 * 2.4 / REFERENCE_PACE,
-                              "an estimate: baseline-ld-bc and -ed-bc on 612 tasks, at the 2.5 min per "
-                              "102 tasks the 8-arm runs took (an upper bound: fewer arms run faster)"),
+    "04 + the clones' runs": ((6.2 + 4.5) * 2.4 / REFERENCE_PACE,
+                              "baseline-ed-bc and -ld-bc on the 612 tasks, 6.2 + 4.5 min measured "
+                              "on 2 workers (docs/baselines.md)"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
     "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
