@@ -187,8 +187,6 @@ class DAggerRollout:
     def plan(self, world):
         seq = self.bc.sequences(world)
         label = self.expert.label(world.q)
-        with torch.no_grad():
-            action = self.policy(torch.from_numpy(seq)).double().numpy()
         coin = self.rng.uniform()
         if label is None:
             self.unlabelled += world.n_arms
@@ -196,8 +194,10 @@ class DAggerRollout:
             self.seqs.append(seq)
             self.labels.append(label.astype(np.float32))
             if coin < self.beta:
-                action = label
                 self.expert_steps += 1
+                return label[:, None], 1, None   # the expert's step: no need to ask the policy
+        with torch.no_grad():
+            action = self.policy(torch.from_numpy(seq)).double().numpy()
         return action[:, None], 1, None
 
 
