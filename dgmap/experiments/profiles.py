@@ -252,9 +252,12 @@ CPU = Profile(
     collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2),
     train=_models("cpu"),
     # 8000 behaviour-cloning steps each (12,000 took 5.2 and 5.9 min in the run at 6a316de).
+    # DAgger within its stage's 25 minutes (docs/baselines.md): 4 rounds of 128 tasks and 2000 steps
+    # each took 38.6 min for the two; the held-out curves had flattened after round 1 (LD, 0.80 of
+    # 0.78) and round 3 (ED, 0.79 of 0.80), so LD runs 2 short rounds and ED 3.
     baselines=BaselineProfile(BCConfig("baseline-ld", steps=8000), BCConfig("baseline-ed", steps=8000),
-                              *(DAggerConfig(rounds=4, tasks=128, beta=0.3, steps=2000, held_out=25,
-                                             workers=2) for _ in range(2))),
+                              DAggerConfig(rounds=2, tasks=96, beta=0.3, steps=1000, held_out=25, workers=2),
+                              DAggerConfig(rounds=3, tasks=128, beta=0.3, steps=1500, held_out=25, workers=2)),
     # 200 held-out reaching tasks: a success rate near 0.99 is told from 0.95.
     evaluation=EvaluationProfile(eval_tasks=200, conflict_states=100),
     # 612 tasks x 4 planners plus BiRRT on 72 tasks: 44.6 min with the baselines' cloning (README).
