@@ -4,14 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train walkthrough benchmark ablations tables pickplace ql lab quick clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough baselines benchmark ablations tables pickplace ql lab quick clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce PROFILE=cpu notebooks 01-08 headless: data, models, benchmark, ablations, tables, pick-and-place, DiffusionQL"
+	@echo "make reproduce PROFILE=cpu notebooks 01-08 headless (04 in two: baselines, benchmark): data, models, benchmark, ablations, tables, pick-and-place, DiffusionQL"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
 	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
-	@echo "make walkthrough|benchmark|ablations|tables|pickplace|ql   notebooks 03|04|05|06|07|08 alone"
+	@echo "make walkthrough|baselines|benchmark|ablations|tables|pickplace|ql   notebooks 03|04_baselines|04_benchmark|05|06|07|08 alone"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
@@ -71,6 +71,10 @@ train: venv
 walkthrough: venv
 	$(call notebook,03_planner_walkthrough,$(WALKTHROUGH))
 
+# The baselines' clones and DAgger rounds (their stage's minutes apart from the benchmark's).
+baselines: venv
+	$(call notebook,04_baselines)
+
 # The benchmark and the ablations resume: rerunning after an interruption loses nothing.
 benchmark: venv
 	$(call notebook,04_benchmark)
@@ -87,7 +91,7 @@ pickplace: venv
 ql: venv
 	$(call notebook,08_diffusion_ql)
 
-# The whole paper on this machine, 01-08 in order; ends with the tables and the time per stage.
+# The whole paper on this machine, 01-08 in order (04_baselines before 04_benchmark); ends with the tables and the time per stage.
 # Each stage leaves a stamp, $(RUNS)/.done/NN_name, when its notebook has finished: an
 # interrupted `make reproduce` starts again at the first stage without one (and the benchmark
 # and the ablations resume inside their stage). Delete a stamp to redo that stage and the ones
@@ -107,7 +111,11 @@ $(DONE)/03_planner_walkthrough: $(DONE)/02_train_models
 	$(call notebook,03_planner_walkthrough,$(WALKTHROUGH))
 	touch $@
 
-$(DONE)/04_benchmark: $(DONE)/03_planner_walkthrough
+$(DONE)/04_baselines: $(DONE)/03_planner_walkthrough
+	$(call notebook,04_baselines)
+	touch $@
+
+$(DONE)/04_benchmark: $(DONE)/04_baselines
 	$(call notebook,04_benchmark)
 	touch $@
 

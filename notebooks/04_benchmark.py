@@ -22,8 +22,9 @@
 # * `dgmap`: the method; `no-search`: every arm runs its first single-model sample (the
 #   decentralised diffusion policy);
 # * `baseline-ld` / `baseline-ed`: Ha et al.'s LSTM policy trained on our expert (1-2 arms /
-#   1-4 arms) by **DAgger**, stand-ins for the paper's SAC-trained baselines, not reproductions;
-#   `baseline-ld-bc` / `baseline-ed-bc`: the behaviour clones DAgger starts from;
+#   1-4 arms) by **DAgger** (notebook 04_baselines), stand-ins for the paper's SAC-trained
+#   baselines, not reproductions; `baseline-ld-bc` / `baseline-ed-bc`: the behaviour clones
+#   DAgger starts from;
 # * `birrt-centralized`: BiRRT in the joint space of all arms, open-loop, on a subset.
 #
 # Every run folder holds `results.jsonl` (one record per episode) and `trajectories/`; a rerun
@@ -39,7 +40,6 @@ seed = 0
 planners = None            # None: the profile's (dgmap, no-search, the baselines and their clones)
 workers = None             # None: the profile's
 backend = None             # process | ray (None: the profile's)
-train_baselines = None     # clone + DAgger the baselines on data_dir first (None: the profile's)
 manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
@@ -49,8 +49,8 @@ import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
 from dgmap import manifest as mf
-from dgmap.experiments import baselines, benchmark, dagger, profiles, tables
-from dgmap.viz import plots, recording
+from dgmap.experiments import benchmark, profiles, tables
+from dgmap.viz import recording
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -59,7 +59,6 @@ prof = profiles.get(profile)
 record_in = prof.manifest(manifest)
 bp = prof.benchmark
 checkpoints_profile = checkpoints_profile or prof.models
-train_baselines = prof.ships if train_baselines is None else train_baselines
 planners = list(planners or bp.planners)
 workers = workers or bp.workers
 backend = backend or bp.backend
@@ -68,40 +67,7 @@ print(bp)
 print(len(list(task_dir.glob("*.json"))), "tasks in", task_dir)
 
 # %% [markdown]
-# ## 1. The baselines: a behaviour clone, then DAgger on the expert
-#
-# Round 0 clones the expert's demonstrations (`baseline-*-bc`, a planner of its own); each
-# DAgger round then rolls the current policy out on training-seed tasks of its arm counts
-# (LD 1-2, ED 1-4), labels every state it visits with the centralized BiRRT's first step from
-# there, and trains on. The best round on held-out tasks becomes `baseline-ld` / `baseline-ed`.
-
-# %%
-paths = benchmark.checkpoint_paths(ckpt, checkpoints_profile)
-curves = {}
-for name in ("baseline-ld", "baseline-ed"):
-    clone, path = paths[f"{name}-bc"], paths[name]
-    if train_baselines or not clone.exists():
-        log = baselines.train_bc(data_dir, clone, prof.baselines.config(name))
-        print(f"{name}-bc", baselines.describe(log))
-        if record_in:  # only a baseline trained here: the shipped ones are already listed
-            mf.record(record_in, f"checkpoint-{name}-bc-{profile}", "checkpoint", clone)
-    if train_baselines or not path.exists():
-        dagger.run(name, data_dir, path, prof.baselines.config(name), prof.baselines.dagger(name),
-                   init=clone)
-        if record_in:
-            mf.record(record_in, f"checkpoint-{name}-{profile}", "checkpoint", path)
-            mf.record(record_in, f"dagger-{name}-{profile}", "run", dagger.table_path(path))
-    print(name, path, "from", clone)
-    if dagger.table_path(path).exists():
-        curves[name] = dagger.load_table(path)["rounds"]
-        display(Markdown(f"**{name}**, chosen round {dagger.load_table(path)['chosen_round']}\n\n"
-                         + dagger.rounds_table(curves[name])))
-if curves:
-    plots.plot_dagger(curves)
-    plt.show()
-
-# %% [markdown]
-# ## 2. Run every method
+# ## 1. Run every method
 
 # %%
 runs = {}
@@ -123,7 +89,7 @@ if record_in:
         mf.record(record_in, f"run-benchmark-{name}-{profile}", "run", path)
 
 # %% [markdown]
-# ## 3. Results
+# ## 2. Results
 
 # %%
 written = tables.render(list(runs.values()), out / "tables")
@@ -134,7 +100,7 @@ tables.plot_latency(records, "dgmap", axes[1])
 plt.show()
 
 # %% [markdown]
-# ## 4. Episodes in Rerun
+# ## 3. Episodes in Rerun
 #
 # A few episodes per method (failures first) in one recording: `rerun episodes.rrd`.
 

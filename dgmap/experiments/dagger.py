@@ -412,3 +412,32 @@ def rounds_table(table: list[dict]) -> str:
                      + (f"{e['rollout_success']:.2f}" if "rollout_success" in e else "-")
                      + f" | {mins:.1f} |")
     return "\n".join(lines)
+
+
+def prepare_baselines(data_dir: str | Path, paths: dict[str, Path], profile, train: bool,
+                      record_in: str | Path | None = None) -> dict[str, dict]:
+    """Notebook 04_baselines: for Baseline-LD and -ED, the behaviour clone (``paths[name-bc]``)
+    and DAgger from it (``paths[name]``) on the expert data of ``data_dir`` with the settings of
+    ``profile`` (a :class:`~dgmap.experiments.profiles.Profile`), when ``train`` or when the
+    checkpoint is missing; what is trained is recorded in the manifest ``record_in``. Returns
+    each baseline's rounds' table (those of the checkpoints found, if they have one)."""
+    from dgmap import manifest as mf
+
+    tables = {}
+    for name in ARMS:
+        clone, path = paths[f"{name}-bc"], paths[name]
+        if train or not clone.exists():
+            log = baselines.train_bc(data_dir, clone, profile.baselines.config(name))
+            print(f"{name}-bc", baselines.describe(log))
+            if record_in:  # only a baseline trained here: the shipped ones are already listed
+                mf.record(record_in, f"checkpoint-{name}-bc-{profile.name}", "checkpoint", clone)
+        if train or not path.exists():
+            run(name, data_dir, path, profile.baselines.config(name), profile.baselines.dagger(name),
+                init=clone)
+            if record_in:
+                mf.record(record_in, f"checkpoint-{name}-{profile.name}", "checkpoint", path)
+                mf.record(record_in, f"dagger-{name}-{profile.name}", "run", table_path(path))
+        print(name, path, "from", clone)
+        if table_path(path).exists():
+            tables[name] = load_table(path)
+    return tables

@@ -70,7 +70,7 @@ class QLProfile:
 
 @dataclass(frozen=True)
 class BaselineProfile:
-    """Ha et al.'s baselines (notebook 04, ``dgmap train --model baseline-*``): the behaviour
+    """Ha et al.'s baselines (notebook 04_baselines, ``dgmap train --model baseline-*``): the behaviour
     clone (round 0) and the DAgger rounds after it (:mod:`dgmap.experiments.dagger`)."""
 
     ld: BCConfig
