@@ -15,6 +15,7 @@ dependencies:
       - papermill==2.7.0
       - jupytext==1.19.8
       - ipykernel==7.4.0
+      - ipywidgets==8.1.9
       - jupyterlab==4.6.6
       - tqdm==4.70.1
       - zarr==3.1.6

@@ -104,3 +104,27 @@ def test_no_file_reads_another_files_private_names():
         code = "\n".join(line for line in code.splitlines() if not line.lstrip().startswith(("%", "!")))
         found += _private_reads(code, str(nb.relative_to(ROOT)), set())
     assert not found, "private names read from outside their file:\n" + "\n".join(found)
+
+
+def test_the_world_layer_has_no_import_cycle():
+    """Inside ``world/`` too the modules form layers: no module imports (at the top or inside a
+    function) one that imports it back, directly or through others (env -> tasks -> config)."""
+    world = {_module_name(p): p for p in sorted((PACKAGE / "world").glob("*.py")) if p.stem != "__init__"}
+    graph = {me: {m for _, m, _ in _imports(ast.parse(p.read_text())) if m in world and m != me}
+             for me, p in world.items()}
+
+    def cycle_from(start):
+        stack, seen = [(start, [start])], set()
+        while stack:
+            node, path = stack.pop()
+            for nxt in graph[node]:
+                if nxt == start:
+                    return path + [start]
+                if nxt not in seen:
+                    seen.add(nxt)
+                    stack.append((nxt, path + [nxt]))
+        return None
+
+    cycles = [c for c in map(cycle_from, graph) if c]
+    assert graph["dgmap.world.env"] >= {"dgmap.world.tasks", "dgmap.world.config"}
+    assert not cycles, " ; ".join(" -> ".join(c) for c in cycles)

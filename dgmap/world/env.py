@@ -26,9 +26,8 @@ import numpy as np
 import pybullet as pb
 
 from dgmap.world import collision, kinematics, observation, sim, ur5
+from dgmap.world.config import DYNAMICS, WorldConfig  # noqa: F401  (env's users import it from here too)
 from dgmap.world.tasks import Task
-
-DYNAMICS = ("kinematic", "position_control")
 CONTROL_HZ = 20
 PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
@@ -37,32 +36,6 @@ REWARD_AT_TARGET = 0.01
 all are there; REWARD_CONTACT to an arm in a contact (the QL critics' returns use the same)."""
 REWARD_ALL_AT_TARGET = 1.0
 REWARD_CONTACT = -0.05
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """Settings of the world; the defaults are the benchmark's."""
-
-    dynamics: str = "kinematic"
-    """'kinematic' (joints move by the clipped delta) or 'position_control' (PyBullet motors)."""
-    max_joint_step: float = 0.02
-    """Radians per 20 Hz step and joint: the clip bound of every action (and its normaliser)."""
-    pos_tolerance: float = 0.03
-    """Metres between EE and target for an arm to count as at its target."""
-    rot_tolerance: float = 0.1
-    """Radians between EE and target orientation (2 arccos |<q_a, q_b>|)."""
-    max_steps: int = 400
-    margin: float = 0.0
-    """Metres: surfaces closer than this count as a collision."""
-
-    def __post_init__(self):
-        if self.dynamics not in DYNAMICS:
-            raise ValueError(f"unknown dynamics {self.dynamics!r}: expected one of {DYNAMICS}")
-        for name in ("max_joint_step", "pos_tolerance", "rot_tolerance"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be at least 1, got {self.max_steps}")
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.world import collision, kinematics, ur5
+from dgmap.world.config import WorldConfig
 from dgmap.errors import TaskError
 from dgmap.io import atomic_write_json
 
@@ -219,8 +220,6 @@ def _optional_configs(raw: dict, key: str, n: int, path: str) -> np.ndarray | No
 def _reaches(q: np.ndarray | None, base: np.ndarray, target: np.ndarray) -> np.ndarray:
     """``(N,)`` whether each arm's configuration puts its EE at its target, within the world's
     success tolerance (False for a missing configuration or a NaN row)."""
-    from dgmap.world.env import WorldConfig  # here: env imports this module
-
     if q is None:
         return np.zeros(len(base), dtype=bool)
     tol = WorldConfig()
@@ -511,8 +510,6 @@ if __name__ == "__main__":
     import sys
 
     if "--reach" in sys.argv:
-        from dgmap.world.env import WorldConfig
-
         step = WorldConfig().max_joint_step
         for n, bucket in ((1, "easy"), (3, "medium"), (8, "hard")):
             made = list(generate_tasks(n, bucket, 300 // n, seed=1, split="val"))
