@@ -52,6 +52,7 @@ def _cmd_tasks(args) -> int:
 
 
 DEFAULT_MANIFEST = "data_manifest.json"
+CHECKPOINTS_HELP = "folder of the models (default: the kit's shipped checkpoints/, wherever you run)"
 
 
 def _cmd_collect(args) -> int:
@@ -321,7 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="run folder: results.jsonl, trajectories/")
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--backend", choices=BACKENDS, default="process")
-    p.add_argument("--checkpoints", default="checkpoints", help="folder of the models")
+    p.add_argument("--checkpoints", default=None, help=CHECKPOINTS_HELP)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
                    help="which checkpoints: <model>_<profile>.safetensors")
     p.add_argument("--option", action="append", metavar="KEY=VALUE",
@@ -335,7 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("conflicts", help="how often each model's ego segments hit the other arm "
                                          "on held-out dual-arm conflict states")
-    p.add_argument("--checkpoints", default="checkpoints")
+    p.add_argument("--checkpoints", default=None, help=CHECKPOINTS_HELP)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
                    help="which models: <model>_<profile>.safetensors")
     p.add_argument("--single", default=None, help="a single-arm checkpoint instead of the profile's")
@@ -355,7 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--backend", choices=BACKENDS, default="process")
     p.add_argument("--out", required=True, help="run folder (results.jsonl, trials/)")
-    p.add_argument("--checkpoints", default="checkpoints")
+    p.add_argument("--checkpoints", default=None, help=CHECKPOINTS_HELP)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
                    help="which models: <model>_<profile>.*")
     p.add_argument("--seed", type=int, default=0)
@@ -388,6 +389,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if getattr(args, "checkpoints", "") is None:   # found from any working folder, not ./checkpoints
+        from dgmap.experiments.profiles import shipped_checkpoints
+
+        args.checkpoints = str(shipped_checkpoints())
     try:
         return args.run(args)
     except DgmapError as e:

@@ -292,3 +292,36 @@ def test_benchmark_options_parse_as_json_or_as_text():
     assert cli.parse_option("sampler=ddpm") == ("sampler", "ddpm")
     with pytest.raises(benchmark.BenchmarkError, match="KEY=VALUE"):
         cli.parse_option("samples")
+
+
+@pytest.mark.parametrize("planner, option, named", [
+    ("dgmap", "samples=-3", "samples"), ("dgmap", "samples=2.5", "samples=2.5"),
+    ("dgmap", "hold_plan=1", "hold_plan=1"), ("dgmap", "sampler=ddpx", "ddpx"),
+    ("dgmap", "timeout=0", "timeout"), ("no-search", "denoise_steps=0", "denoise_steps"),
+    ("dgmap-ql", "max_nodes=0", "max_nodes"), ("birrt-centralized", "max_iters=-1", "max_iters"),
+    ("birrt-centralized", "samples=3", "samples"), ("baseline-ed", "samples=3", "samples")])
+def test_a_bad_planner_option_is_refused_by_name(planner, option, named):
+    """Every planner's options are checked where the planner is made (the shipped models: the
+    default folder), with the benchmark's error naming the option, not a ValueError or a
+    failure deep inside a worker."""
+    from dgmap import cli
+
+    with pytest.raises(benchmark.BenchmarkError, match=named):
+        benchmark.make_planner(planner, None, "cpu", dict([cli.parse_option(option)]))
+
+
+def test_the_cli_finds_the_shipped_models_from_any_folder_and_refuses_an_option_in_one_line(
+        task_dir, tmp_path):
+    """`dgmap benchmark --option samples=-3` once ended in a ValueError traceback, and from a
+    folder other than the checkout in "checkpoints/single_cpu.safetensors: no such checkpoint"
+    (the shipped models looked up relative to the working folder). From an empty folder with
+    the default checkpoints the shipped models load, then the option is refused in one line."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "dgmap.cli", "benchmark", "--tasks", str(task_dir),
+                           "--planner", "dgmap", "--out", str(tmp_path / "run"), "--option", "samples=-3"],
+                          cwd=tmp_path, capture_output=True, text=True)
+    err = [line for line in done.stderr.splitlines() if not line.startswith("pybullet build time")]
+    assert done.returncode == 2 and len(err) == 1 and "samples" in err[0], done.stderr[-2000:]
+    assert "no such checkpoint" not in err[0] and not (tmp_path / "run" / "results.jsonl").exists()

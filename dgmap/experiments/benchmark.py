@@ -33,8 +33,19 @@ class BenchmarkError(DgmapError):
     """Bad benchmark input: unknown planner, missing checkpoints, a mismatched resume."""
 
 
-def checkpoint_paths(checkpoints: str | Path, profile: str) -> dict[str, Path]:
-    d = Path(checkpoints)
+def checkpoint_folder(checkpoints: str | Path | None) -> Path:
+    """``checkpoints`` as a folder; None: the kit's shipped checkpoints/ (from any working folder)."""
+    if checkpoints is None:
+        from dgmap.experiments.profiles import shipped_checkpoints
+
+        return shipped_checkpoints()
+    return Path(checkpoints)
+
+
+def checkpoint_paths(checkpoints: str | Path | None, profile: str) -> dict[str, Path]:
+    """Each model's file in the folder ``checkpoints`` (None: the kit's shipped checkpoints/,
+    found from any working folder) for the models of ``profile``."""
+    d = checkpoint_folder(checkpoints)
     return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
             "single-ql": d / f"single-ql_{profile}.safetensors",
             "dual-ql": d / f"dual-ql_{profile}.safetensors",
@@ -48,6 +59,8 @@ def _behaviour_cloning(name: str, paths: dict[str, Path], options: dict):
     behaviour clone it starts from (``-bc``)."""
     from dgmap.experiments import baselines
 
+    if options:
+        raise BenchmarkError(f"planner {name} takes no options, got {sorted(options)}")
     return baselines.BCPlanner(baselines.load_bc(paths[name]))
 
 
@@ -56,9 +69,50 @@ def _centralized_birrt(paths: dict[str, Path], options: dict):
     from dgmap.experiments import baselines
     from dgmap.data.expert import BiRRTConfig
 
-    return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=int(options.get("max_iters", 1500)),
-                                                  margin=0.0),
-                                      seed=int(options.get("seed", 0)))
+    unknown = set(options) - {"max_iters", "seed"}
+    if unknown:
+        raise BenchmarkError(f"unknown planner options {sorted(unknown)} (birrt-centralized takes max_iters, seed)")
+    for key, value in options.items():
+        if not _is_int(value) or value < (1 if key == "max_iters" else 0):
+            raise BenchmarkError(f"planner option {key}={value!r}: expected an integer of at least "
+                                 f"{1 if key == 'max_iters' else 0}")
+    return baselines.CentralizedBiRRT(BiRRTConfig(max_iters=options.get("max_iters", 1500), margin=0.0),
+                                      seed=options.get("seed", 0))
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+_TYPES = {"int": (_is_int, "an integer"), "float": (lambda v: _is_int(v) or isinstance(v, float), "a number"),
+          "bool": (lambda v: isinstance(v, bool), "true or false"), "str": (lambda v: isinstance(v, str), "a name")}
+
+
+def _check_options(options: dict, classes) -> None:
+    """Each option's value against the type its dataclass field declares (``samples=2.5``,
+    ``hold_plan=1`` are refused here with the option's name, not deep inside a worker)."""
+    for key, value in options.items():
+        declared = next((f.type for c in classes for f in fields(c) if f.name == key), None)
+        if isinstance(declared, type):       # a module without postponed annotations
+            declared = declared.__name__
+        if not isinstance(declared, str):
+            continue
+        kinds = [k.strip() for k in declared.split("|")]
+        if value is None and "None" in kinds:
+            continue
+        tests = [_TYPES[k] for k in kinds if k in _TYPES]
+        if tests and not any(test(value) for test, _ in tests):
+            raise BenchmarkError(f"planner option {key}={value!r}: expected "
+                                 + " or ".join(what for _, what in tests))
+
+
+def _configured(make):
+    """``make()``, a planner's settings, with their own checks (samples >= 1, a known sampler)
+    turned into the benchmark's one-line error."""
+    try:
+        return make()
+    except ValueError as e:
+        raise BenchmarkError(f"planner options: {e}") from None
 
 
 def _diffusion(kind: str, paths: dict[str, Path], options: dict):
@@ -79,16 +133,17 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     unknown = set(options) - search_names - plan_names - {"max_iters"}
     if unknown:
         raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
+    _check_options(options, (planner.PlannerConfig, search.SearchConfig))
     s_opts = {k: v for k, v in options.items() if k in search_names}
     p_opts = {k: v for k, v in options.items() if k in plan_names}
     if kind == "no-search":
-        return planner.NoSearch(single, planner.PlannerConfig(**{**planner.NO_SEARCH, **p_opts}))
+        return planner.NoSearch(single, _configured(lambda: planner.PlannerConfig(**{**planner.NO_SEARCH, **p_opts})))
     if kind == "rebranch":
         s_opts["repair"] = False
     if kind == "repair":
         s_opts["rebranch"] = False
     base = planner.REFERENCE if kind == "reference" else planner.PlannerConfig()
-    cfg = replace(base, search=replace(base.search, **s_opts), **p_opts)
+    cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
     dual = None if not cfg.search.repair else load_checkpoint(paths["dual"], "dual",
                                                               layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
@@ -114,12 +169,13 @@ def _diffusion_ql(paths: dict[str, Path], options: dict):
     unknown = set(options) - search_names - plan_names
     if unknown:
         raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
+    _check_options(options, (planner.PlannerConfig, search.SearchConfig))
     p_opts = {k: v for k, v in options.items() if k in plan_names}
     s_opts = {k: v for k, v in options.items() if k in search_names}
     base = planner.PlannerConfig()
-    samples = int(p_opts.get("samples", base.samples))
+    samples = p_opts.get("samples", base.samples)
     p_opts.setdefault("ql_pool", QL_POOL * samples)
-    cfg = replace(base, search=replace(base.search, **s_opts), **p_opts)
+    cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
     single = load_checkpoint(paths["single-ql"], "single").eval()
     dual = load_checkpoint(paths["dual-ql"], "dual", layout=single.config.layout).eval()
     critics = {"single": ql.load_critic(ql.critic_path(paths["single-ql"]), single),
@@ -145,7 +201,7 @@ paths, options). ``reference``: DG-MAP planned the released code's way (DDPM 100
 after another, PyBullet pair by pair) with the same networks."""
 
 
-def make_planner(name: str, checkpoints: str | Path = "checkpoints", profile: str = "cpu",
+def make_planner(name: str, checkpoints: str | Path | None = None, profile: str = "cpu",
                  options: dict | None = None):
     """The planner called ``name`` (a key of :data:`PLANNERS`). ``options``: for the diffusion
     planners PlannerConfig fields (samples, sampler, denoise_steps, hold_plan, seed) and
@@ -292,7 +348,7 @@ def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[
 
 
 def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers: int = 1,
-                  backend: str = "process", checkpoints: str | Path = "checkpoints",
+                  backend: str = "process", checkpoints: str | Path | None = None,
                   profile: str = "cpu", options: dict | None = None, world: dict | None = None,
                   limit: int | None = None, recheck: bool = True, progress: bool = True) -> Path:
     """Run ``planner`` on every task in ``tasks_dir`` (the first ``limit``); returns the
@@ -311,7 +367,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     ids = check_task_files(files, tasks_dir)
     world = asdict(WorldConfig(**(world or {})))
     out = Path(out)
-    spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
+    spec = {"planner": planner, "checkpoints": str(checkpoint_folder(checkpoints)), "profile": profile,
             "options": dict(options or {}), "world": world, "recheck": recheck,
             "out": str(out.resolve()), "tasks": str(Path(tasks_dir).resolve())}
     made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here

@@ -294,7 +294,7 @@ def run_one(spec: dict, k: int, trials_dir: str | None = None) -> dict:
 
 
 def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
-                  backend: str = "process", checkpoints: str | Path = "checkpoints",
+                  backend: str = "process", checkpoints: str | Path | None = None,
                   profile: str = "cpu", options: dict | None = None,
                   config: PickPlaceConfig = PickPlaceConfig(), progress: bool = True,
                   trials_dir: str | Path | None = None) -> Path:
@@ -311,7 +311,9 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
         raise PickPlaceError(f"--trials must be at least 1, got {trials}")
     check_request(backend, workers, PickPlaceError)
     out = Path(out)
-    spec = {"planner": planner, "checkpoints": str(checkpoints), "profile": profile,
+    from dgmap.experiments.benchmark import checkpoint_folder
+
+    spec = {"planner": planner, "checkpoints": str(checkpoint_folder(checkpoints)), "profile": profile,
             "options": dict(options or {}), "config": asdict(config), "out": str(out.resolve())}
     if planner != "scripted":
         _planner(spec)  # bad names and missing checkpoints fail here, before any trial

@@ -46,6 +46,16 @@ class SearchConfig:
     repair: bool = True
     margin: float = 0.0
 
+    def __post_init__(self):
+        if not self.timeout > 0:
+            raise ValueError(f"timeout must be positive, got {self.timeout}")
+        if self.max_nodes < 1:
+            raise ValueError(f"max_nodes must be at least 1, got {self.max_nodes}")
+        if self.margin < 0:
+            raise ValueError(f"margin must be at least 0, got {self.margin}")
+        if not (self.rebranch or self.repair):
+            raise ValueError("rebranch and repair cannot both be off (that is no-search)")
+
 
 class Candidates:
     """Candidate plans of every arm from the current state, with what the search needs of them.
