@@ -13,5 +13,16 @@ it in this list (``tests/test_layout.py`` holds it to that):
 * ``viz``: matplotlib figures and Rerun recordings.
 
 Beside them: ``errors``, ``io``, ``manifest`` and ``runner`` (the process/Ray runner) used by
-every layer, and ``cli`` on top.
+every layer, and ``cli`` and ``api`` (:func:`plan`, DG-MAP on one's own arms) on top.
 """
+
+
+
+def __getattr__(name):
+    """``dgmap.plan`` and ``dgmap.PlanResult`` (:mod:`dgmap.api`), imported on first use so
+    that ``import dgmap`` stays light."""
+    if name in ("plan", "PlanResult"):
+        from dgmap import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'dgmap' has no attribute {name!r}")

@@ -190,6 +190,20 @@ def _cmd_benchmark(args) -> int:
     return 0
 
 
+def _cmd_plan(args) -> int:
+    from dgmap import api
+
+    options = dict(parse_option(item) for item in args.option or [])
+    result = api.plan(args.task, planner=args.planner, options=options, checkpoints=args.checkpoints,
+                      profile=args.profile, max_steps=args.max_steps, recheck=not args.no_recheck)
+    paths = result.save(args.out)
+    r = result.record
+    what = "success" if r["success"] else f"failed: {(r['collision'] or {}).get('kind') or r['error'] or 'step limit'}"
+    print(f"{result.task.id}: {what} in {r['steps']} steps ({r['calls']} planning calls, "
+          f"median {r['plan_seconds_median'] or 0:.3f} s); wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0 if r["success"] else 1
+
+
 def _cmd_conflicts(args) -> int:
     from dgmap.experiments import benchmark, evaluation
     from dgmap.models import train
@@ -333,6 +347,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the PyBullet re-check of every executed trajectory")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_benchmark)
+
+    p = sub.add_parser("plan", help="plan one task file (your own arms: docs/own_arms.md) and write the "
+                                    "trajectory, the record and a Rerun recording")
+    p.add_argument("task", help="a task file (Ha et al.'s base_link / ee_link poses; dgmap tasks writes them)")
+    p.add_argument("--out", required=True, help="folder: trajectory.npz, record.json, task.json, episode.rrd")
+    p.add_argument("--planner", choices=list(PLANNERS), default="dgmap")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE", help="as for dgmap benchmark")
+    p.add_argument("--checkpoints", default=None, help=CHECKPOINTS_HELP)
+    p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
+                   help="which models: <model>_<profile>.*")
+    p.add_argument("--max-steps", type=_positive_int, default=400, help="control steps (20 Hz)")
+    p.add_argument("--no-recheck", action="store_true", help="skip the PyBullet re-check on the meshes")
+    p.set_defaults(run=_cmd_plan)
 
     p = sub.add_parser("conflicts", help="how often each model's ego segments hit the other arm "
                                          "on held-out dual-arm conflict states")

@@ -256,7 +256,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     try:
         ep = run_episode(_planner_for(spec), task, world)
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
-        return _record(spec, task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
+        return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
     recheck = None
     if spec.get("recheck", True) and ep.steps:
@@ -273,15 +273,18 @@ def run_one(spec: dict, task_path: str) -> dict:
     np.savez_compressed(tmp, trajectory=ep.trajectory, base_poses=task.base_poses,
                         targets=task.target_eff_poses, **calls)
     os.replace(tmp, out / f"{task.id}.npz")
-    return _record(spec, task, ep, wall, ep.error, recheck)
+    return episode_record(spec["planner"], task, ep, wall, ep.error, recheck)
 
 
-def _record(spec, task, ep, wall, error, recheck=None) -> dict:
+def episode_record(planner: str, task, ep, wall: float, error: str | None, recheck: int | None = None) -> dict:
+    """The benchmark's record of one episode (a line of ``results.jsonl``): ``planner``'s name,
+    the task, the :class:`~dgmap.planner.Episode` (None: the planner did not start), its wall
+    seconds, the error, and the PyBullet re-check's first colliding state (None: none)."""
     calls = ep.calls if ep is not None else []
     secs = np.array([c.seconds for c in calls]) if calls else np.zeros(0)
     total = lambda k: float(sum(getattr(c, k) for c in calls))  # noqa: E731
     return {
-        "task_id": task.id, "planner": spec["planner"], "arms": task.n_arms,
+        "task_id": task.id, "planner": planner, "arms": task.n_arms,
         "difficulty": task.bucket, "difficulty_value": round(float(task.difficulty), 4),
         "success": bool(ep.success) if ep is not None else False,
         "collision": None if ep is None or ep.collision is None else ep.collision._asdict(),

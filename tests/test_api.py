@@ -1,0 +1,85 @@
+"""The planner on one's own arms: the README's example, `dgmap plan`, and their bad input."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dgmap
+from dgmap.errors import DgmapError, TaskError
+from dgmap.world import kinematics, ur5
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _readme_example() -> str:
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Planning for your own arms"):]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+@pytest.fixture(scope="module")
+def example(tmp_path_factory):
+    """The README's example as written, run in a fresh folder (so its runs/my_arms lands there)."""
+    here = tmp_path_factory.mktemp("example")
+    code = _readme_example()
+    assert len(code.strip().splitlines()) <= 12
+    namespace: dict = {}
+    cwd = os.getcwd()
+    os.chdir(here)
+    try:
+        exec(compile(code, "README.md", "exec"), namespace)
+    finally:
+        os.chdir(cwd)
+    return here, namespace
+
+
+def test_the_readme_example_plans_both_arms_to_their_targets_and_saves_the_episode(example):
+    here, ns = example
+    result = ns["result"]
+    assert result.success and result.record["collision"] is None
+    assert result.record["recheck_first_collision"] is None   # PyBullet on the meshes agrees
+    traj = result.trajectory
+    assert traj.shape[1:] == (2, 6) and np.allclose(traj[0], ns["start"])
+    reached = kinematics.ee_pose(traj[-1], ns["bases"])
+    assert np.linalg.norm(reached[:, :3] - ns["targets"][:, :3], axis=-1).max() <= 0.03
+    assert np.abs(np.diff(traj, axis=0)).max() <= 0.02 + 1e-9      # the world's clip per step
+    saved = here / "runs" / "my_arms"
+    assert np.array_equal(np.load(saved / "trajectory.npz")["trajectory"], traj)
+    assert json.loads((saved / "record.json").read_text())["steps"] == len(traj) - 1
+
+
+def test_dgmap_plan_writes_a_trajectory_a_record_and_a_recording_rerun_verifies(example, tmp_path):
+    here, ns = example
+    task = here / "runs" / "my_arms" / "task.json"
+    done = subprocess.run([sys.executable, "-m", "dgmap.cli", "plan", str(task), "--out", str(tmp_path / "p")],
+                          cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "success" in done.stdout
+    record = json.loads((tmp_path / "p" / "record.json").read_text())
+    assert record["success"] and record["steps"] == len(np.load(tmp_path / "p" / "trajectory.npz")["trajectory"]) - 1
+    rerun = Path(sys.executable).with_name("rerun")
+    verified = subprocess.run([str(rerun), "rrd", "verify", str(tmp_path / "p" / "episode.rrd")],
+                              capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "false"})
+    assert verified.returncode == 0, verified.stderr[-2000:]
+
+
+def test_plan_names_what_is_wrong_with_its_input():
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1], [0.9, 0, 0, 0, 0, 1, 0]])
+    start = np.tile(ur5.HOME, (2, 1))
+    targets = kinematics.ee_pose(start, bases)
+    with pytest.raises(DgmapError, match="missing target_poses"):
+        dgmap.plan(base_poses=bases, start_config=start)
+    with pytest.raises(DgmapError, match="not both"):
+        dgmap.plan("some_task.json", base_poses=bases)
+    with pytest.raises(TaskError, match="start_config"):
+        dgmap.plan(base_poses=bases, start_config=start[:1], target_poses=targets)
+    on_top = bases.copy()
+    on_top[1, :3] = 0.05                 # the second arm's base inside the first
+    with pytest.raises(TaskError, match="collision"):
+        dgmap.plan(base_poses=on_top, start_config=start, target_poses=targets)
