@@ -60,6 +60,8 @@ def test_no_layer_imports_a_higher_one():
             if not (ROOT / Path(*module.split("."))).with_suffix(".py").exists() and \
                     not (ROOT / Path(*module.split("."))).is_dir():
                 continue  # a name imported from a module, not a module
+            if me == "dgmap" and module == "dgmap.api":
+                continue  # the front door: dgmap.plan, imported on first use (dgmap/__init__.py)
             if _rank(module) > _rank(me):
                 wrong.append(f"{path.relative_to(ROOT)}:{line} imports {module}")
     assert not wrong, "a lower layer imports a higher one:\n" + "\n".join(wrong)
