@@ -44,7 +44,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from dgmap.data import collect, dataset, expert
-from dgmap.viz import plots, recording
+from dgmap.viz import plots, recording, render
 from dgmap.experiments import profiles
 from dgmap.world import tasks
 from dgmap.world.env import World
@@ -70,6 +70,16 @@ plt.show()
 print("difficulty", round(task.difficulty, 3))
 print("start (rad)", task.start_config.round(2))
 print("goal  (rad)", task.goal_config.round(2))
+
+# %% [markdown]
+# The same task in the mesh world (PyBullet's TinyRenderer, headless): the real UR5s with Ha et
+# al.'s end-effector box, at the start and at the goal, each target a sphere of its arm's colour.
+
+# %%
+with render.Renderer(task.base_poses, task.target_eff_poses) as view:
+    shots = [view.frame(task.start_config), view.frame(task.goal_config)]
+render.show_frames(shots, ["start", "goal (the target spheres sit inside the boxes)"])
+plt.show()
 
 # %% [markdown]
 # ## 2. The expert: BiRRT in the joint space of both arms

@@ -54,7 +54,7 @@ import rerun as rr
 
 from dgmap.experiments import benchmark, profiles
 from dgmap.planner import conflicts, run_episode
-from dgmap.viz import plots, recording
+from dgmap.viz import plots, recording, render
 from dgmap.world import collision, tasks
 from dgmap.world.env import World
 
@@ -176,6 +176,16 @@ for i in range(n):
         t = cands.checker.pair(i, b0[i], j, b0[j])
         print(f"  arms {i}-{j}: {'-' if t == collision.NO_HIT else t}")
 save(plots.plot_conflict_3d(task, cands, b0, hit), "conflict.png")
+
+# %% [markdown]
+# The same conflict in the mesh world: the arms now (left) and at t̂ under b_0 (right), where the
+# root's plans touch.
+
+# %%
+with render.Renderer(task.base_poses, task.target_eff_poses) as view:
+    shots = [view.frame(cands.q0), view.frame(render.plan_states(cands, b0, hit.step))]
+save(render.show_frames(shots, ["now", f"t̂ = {hit.step}: {plots.conflict_text(hit, tex=False)}"]),
+     "conflict_render.png")
 
 # %% [markdown]
 # ## 3. Expanding the root: Rebranch and Repair

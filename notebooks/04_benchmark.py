@@ -50,7 +50,7 @@ from IPython.display import Markdown, display
 
 from dgmap import manifest as mf
 from dgmap.experiments import benchmark, profiles, tables
-from dgmap.viz import recording
+from dgmap.viz import recording, render
 
 out = Path(out_dir)
 out.mkdir(parents=True, exist_ok=True)
@@ -97,6 +97,19 @@ display(Markdown(tables.markdown_tables(records)))
 fig, axes = plt.subplots(1, 2, figsize=(12, 4))
 tables.plot_success(tables.summarise(records), axes[0])
 tables.plot_latency(records, "dgmap", axes[1])
+plt.show()
+
+# %% [markdown]
+# One of DG-MAP's episodes in the mesh world, the largest team of the run: its start and its
+# last state (every arm at its target sphere when the episode succeeded).
+
+# %%
+shown_run = runs["dgmap"] if "dgmap" in runs else next(iter(runs.values()))
+shown = max(tables.load([shown_run]), key=lambda r: (r["arms"], r["success"], r["task_id"]))
+frames, at = render.trajectory_frames(Path(shown_run).parent / "trajectories" / f"{shown['task_id']}.npz", 2)
+fig = render.show_frames(frames, [f"{shown['planner']}, {shown['task_id']}: start",
+                                  f"step {at[-1]}: {'success' if shown['success'] else 'failed'}"])
+fig.savefig(out / "episode_frames.png", dpi=110, bbox_inches="tight")
 plt.show()
 
 # %% [markdown]

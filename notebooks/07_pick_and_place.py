@@ -49,6 +49,7 @@ from IPython.display import Markdown, display
 from dgmap import manifest as mf
 from dgmap.experiments import benchmark, profiles
 from dgmap.pickplace import assets, run
+from dgmap.viz import render
 
 prof = profiles.get(profile)
 pp = prof.pickplace
@@ -122,3 +123,17 @@ for name, path in results.items():
         rrd = run.save_recording(out / name / "trials" / f"{r['trial']}.npz",
                                  out / f"{name}_{r['trial']}.rrd")
         print(name, r["trial"], "success" if r["success"] else r["failure"], rrd)
+
+# %% [markdown]
+# ## A trial in the mesh world
+#
+# DG-MAP's first trial as a filmstrip (PyBullet's TinyRenderer): the real UR5s, the tote and the
+# objects where the physics put them, from the start to the trial's last step.
+
+# %%
+first = "dgmap" if "dgmap" in results else next(iter(results))
+r = min(benchmark.read_results(results[first]), key=lambda r: r["k"])
+frames, at = run.filmstrip(out / first / "trials" / f"{r['trial']}.npz", 4)
+fig = render.show_frames(frames, [f"{first}, {r['trial']}: step {t}" for t in at])
+fig.savefig(out / "filmstrip.png", dpi=110, bbox_inches="tight")
+plt.show()

@@ -177,3 +177,40 @@ def test_contact_points_lie_on_both_arms_at_the_checkers_distance(rng):
                                        collision.arm_segments(q_b, base_b))
         assert gap == pytest.approx(exact, abs=5e-3)
         assert np.linalg.norm(pb - pa) == pytest.approx(abs(gap), abs=1e-9)
+
+
+def test_a_rendered_frame_shows_each_arm_in_its_colour_and_moves_with_it():
+    """The mesh world through TinyRenderer: the STL meshes carry zero normals (PyBullet shades
+    them black whatever their colour), so the renderer's own bodies must come out in the arms'
+    colours; a configuration change moves pixels; a wrong shape is refused by name."""
+    from dgmap.viz import plots, render
+
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1], [0.9, 0, 0, 0, 0, 1, 0]], dtype=float)
+    q = np.tile(ur5.HOME, (2, 1))
+    with render.Renderer(bases, kinematics.ee_pose(q, bases), width=160, height=120) as view:
+        a = view.frame(q)
+        b = view.frame(q + [[0.8, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0]])
+        with pytest.raises(ValueError, match=r"\(2, 6\)"):
+            view.frame(q[:1])
+    assert a.shape == (120, 160, 3) and a.dtype == np.uint8
+    for i in range(2):
+        colour = plots.arm_colour(i) * 255
+        # lit surfaces of arm i: pixels near its colour's hue (brighter or darker by shading)
+        rgb = a.reshape(-1, 3).astype(float)
+        cos = rgb @ colour / (np.linalg.norm(rgb, axis=1) * np.linalg.norm(colour) + 1e-9)
+        assert (cos > 0.995).sum() > 100, i
+    dark = (a.reshape(-1, 3).max(1) < 40).sum()
+    assert dark < 0.02 * a.shape[0] * a.shape[1]     # not the black meshes of the STL normals
+    assert (np.abs(a.astype(int) - b).sum(-1) > 30).sum() > 50
+
+
+def test_plan_states_are_the_candidates_states_where_a_conflict_touches():
+    from types import SimpleNamespace
+
+    from dgmap.viz import render
+
+    states = [np.arange(2 * 4 * 6, dtype=float).reshape(2, 4, 6) + 100 * i for i in range(3)]
+    cands = SimpleNamespace(states=states, horizon=4)
+    got = render.plan_states(cands, (1, 0, 1), 2)
+    assert np.array_equal(got, np.stack([states[0][1, 2], states[1][0, 2], states[2][1, 2]]))
+    assert np.array_equal(render.plan_states(cands, (0, 0, 0), 9)[0], states[0][0, 3])

@@ -123,13 +123,19 @@ def object_urdf(spec: ObjectSpec, rgba: str = "0.8 0.5 0.2 1") -> str:
             f'{_inertia(spec.mass, (*spec.size[:2], spec.height))}</inertial>{body}</link></robot>')
 
 
-def tote_urdf() -> str:
-    """A static open box: a floor and four walls, its base frame at the bottom centre."""
+def tote_boxes() -> list[tuple[tuple, tuple]]:
+    """(size, centre) of the tote's five boxes, a floor and four walls, in its base frame (the
+    bottom centre)."""
     x, y, z = TOTE_SIZE
     w = TOTE_WALL
-    boxes = [((x, y, w), (0, 0, w / 2)),
-             ((w, y, z), (x / 2 - w / 2, 0, z / 2)), ((w, y, z), (-x / 2 + w / 2, 0, z / 2)),
-             ((x, w, z), (0, y / 2 - w / 2, z / 2)), ((x, w, z), (0, -y / 2 + w / 2, z / 2))]
+    return [((x, y, w), (0, 0, w / 2)),
+            ((w, y, z), (x / 2 - w / 2, 0, z / 2)), ((w, y, z), (-x / 2 + w / 2, 0, z / 2)),
+            ((x, w, z), (0, y / 2 - w / 2, z / 2)), ((x, w, z), (0, -y / 2 + w / 2, z / 2))]
+
+
+def tote_urdf() -> str:
+    """A static open box: a floor and four walls, its base frame at the bottom centre."""
+    boxes = tote_boxes()
     body = "".join(
         f'<{k}><origin xyz="{c[0]:.6g} {c[1]:.6g} {c[2]:.6g}"/><geometry>'
         f'<box size="{s[0]:.6g} {s[1]:.6g} {s[2]:.6g}"/></geometry>'

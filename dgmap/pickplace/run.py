@@ -397,3 +397,42 @@ def save_recording(trial_file: str | Path, path: str | Path) -> Path:
     finally:
         rec.disconnect()
     return path
+
+
+def filmstrip(trial_file: str | Path, count: int = 4, **view) -> tuple[list[np.ndarray], list[int]]:
+    """``count`` rendered frames of one finished trial (its ``trials/<id>.npz``), evenly spaced
+    from its first step to its last: the arms' meshes, the tote and the objects where they were
+    (:mod:`dgmap.viz.render`; ``view``: its camera settings). Returns the frames and their steps."""
+    import pybullet as pb
+
+    from dgmap.viz import render
+
+    z = np.load(trial_file)
+    traj, poses, bases = z["trajectory"], z["object_poses"], z["base_poses"]
+    names = [str(n) for n in z["objects"]]
+    steps = sorted({int(round(s)) for s in np.linspace(0, len(traj) - 1, count)})
+    view = {"look_at": [0.0, 0.0, 0.1], "distance": 2.9, "pitch": -45.0, **view}
+    frames = []
+    with render.Renderer(bases, **view) as r:
+        c = r.client
+        for size, centre in assets.tote_boxes():
+            shape = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[v / 2 for v in size],
+                                         rgbaColor=[0.3, 0.4, 0.9, 1.0], physicsClientId=c)
+            pb.createMultiBody(0, baseVisualShapeIndex=shape, basePosition=list(centre), physicsClientId=c)
+        parts = []   # (object, body, height of the part's centre above the object's centre of mass)
+        for k, name in enumerate(names):
+            for shape_kind, size, zc in assets.OBJECTS[name].parts(centre_of_mass=True):
+                if shape_kind == "cylinder":
+                    shape = pb.createVisualShape(pb.GEOM_CYLINDER, radius=size[0] / 2, length=size[2],
+                                                 rgbaColor=[0.95, 0.65, 0.2, 1.0], physicsClientId=c)
+                else:
+                    shape = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[v / 2 for v in size],
+                                                 rgbaColor=[0.95, 0.65, 0.2, 1.0], physicsClientId=c)
+                parts.append((k, pb.createMultiBody(0, baseVisualShapeIndex=shape, physicsClientId=c), zc))
+        for t in steps:
+            for k, body, zc in parts:
+                pose = poses[min(t, len(poses) - 1), k]
+                centre = kinematics.transform_points(pose, np.array([[0.0, 0.0, zc]]))[0]
+                pb.resetBasePositionAndOrientation(body, centre.tolist(), pose[3:].tolist(), physicsClientId=c)
+            frames.append(r.frame(traj[t]))
+    return frames, steps
