@@ -84,11 +84,12 @@ for name in planners:
 # ## Table 4
 
 # %%
-PAPER = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED", 0.714, 6018),
-         "baseline-ld": ("Baseline-LD", 0.375, 4479)}
+PAPER = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED (DAgger)", 0.714, 6018),
+         "baseline-ld": ("Baseline-LD (DAgger)", 0.375, 4479),
+         "no-search": ("control: no search", None, None), "scripted": ("control: scripted", None, None)}
 rows = {}
 lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | "
-         "Failures: collision / outside / timeout / error | Paper: success | Paper: steps |",
+         "Failures: collision / outside / timeout / error / start in collision | Paper: success | Paper: steps |",
          "|---|---|---|---|---|---|---|"]
 for name, path in results.items():
     recs = [r for r in benchmark.read_results(path) if r["k"] < trials]
@@ -98,7 +99,7 @@ for name, path in results.items():
     steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
     lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
                  f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
-                 f"{f['collision']} / {f['outside']} / {f['timeout']} / {f['error']} | "
+                 f"{f['collision']} / {f['outside']} / {f['timeout']} / {f['error']} / {f['start in collision']} | "
                  f"{'' if p_success is None else f'{p_success:.3f}'} | {p_steps or ''} |")
 table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
 (out / "table4.md").write_text(table)
@@ -109,6 +110,9 @@ if record_in:
         mf.record(record_in, f"run-pickplace-{name}-{profile}", "run", path)
     mf.record(record_in, f"run-table4-{profile}", "run", out / "table4.md")
 display(Markdown(table))
+drawn = rows[planners[0]]["objects_drawn"]   # the same draws for every planner
+print(f"objects drawn over {trials} trials x 4 arms:", drawn,
+      "| never drawn:", [o for o, k in drawn.items() if not k] or "none")
 
 # %% [markdown]
 # ## Recordings

@@ -146,7 +146,9 @@ class PickPlaceProfile:
     """The 4-arm pick-and-place trials (notebook 07, ``dgmap pickplace``)."""
 
     trials: int
-    planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld")
+    planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
+    """DG-MAP, the paper's baselines and two controls on the same draws: no search (each arm's
+    first single-model sample) and scripted (straight joint moves, blind to the other arms)."""
     workers: int = 1
 
 

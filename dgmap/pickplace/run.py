@@ -342,7 +342,18 @@ def summarise(records: list[dict]) -> dict:
             "wilson95": wilson(len(wins), n) if n else (0.0, 1.0),
             "mean_steps": float(np.mean([r["steps"] for r in wins])) if wins else None,
             "failures": {f: sum(r["failure"] == f for r in records) for f in FAILURES},
-            "objects_binned": sum(r["binned"] for r in records)}
+            "objects_binned": sum(r["binned"] for r in records),
+            "objects_drawn": object_counts(records)}
+
+
+def object_counts(records: list[dict]) -> dict[str, int]:
+    """How often each of the seven objects was drawn over the trials of ``records`` (0 for one
+    never drawn): every planner of a seed runs the same draws, so one run's counts are all's."""
+    counts = {name: 0 for name in assets.OBJECTS}
+    for r in records:
+        for name in r.get("objects") or []:
+            counts[name] += 1
+    return counts
 
 
 # -- recordings --------------------------------------------------------------------------------
