@@ -121,6 +121,26 @@ def test_full_pose_ik_reaches_position_and_orientation(rng):
     assert kinematics.rotation_distance(got[:, 3:], target[ok, 3:]).max() < 2e-3
 
 
+def test_full_pose_ik_never_calls_a_half_turn_converged(rng):
+    """The small-angle rotation error 0.5 sum(r_i x t_i) is sin(angle) times the axis: zero at a
+    half turn as at none. Seeded at a configuration whose EE is at the target position but turned
+    by 180 degrees, IK once stopped at once and said converged (pick-and-place grasps with the
+    tool tilted 55 degrees from top-down came from it)."""
+    q0 = ur5.HOME + rng.uniform(-0.5, 0.5, (40, 6))
+    bases = random_poses(rng, 40)
+    pose = kinematics.ee_pose(q0, bases)
+    axes = rng.normal(size=(40, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    half_turn = np.concatenate([axes, np.zeros((40, 1))], -1)          # (axis, w = 0): 180 degrees
+    target = kinematics.canonical_quat(kinematics.compose_poses(
+        np.concatenate([np.zeros((40, 3)), pose[:, 3:]], -1),
+        np.concatenate([np.zeros((40, 3)), half_turn], -1))[:, 3:])
+    q, ok = kinematics.solve_ik(pose[:, :3], bases, q0=q0, target_quat=target, iters=400)
+    got = kinematics.ee_pose(q, bases)
+    assert np.all(kinematics.rotation_distance(got[ok, 3:], target[ok]) < 2e-3)
+    assert not np.any(ok & (kinematics.rotation_distance(got[:, 3:], target) > 1.0))
+
+
 @pytest.mark.parametrize("bad", [np.zeros(5), np.zeros((3, 7))])
 def test_capsule_fk_rejects_wrong_joint_counts(bad):
     with pytest.raises(ValueError, match=r"q \(\.\.\., 6\)"):

@@ -41,7 +41,8 @@ PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "baseline-ed-bc",
             "no-search", "scripted")
 """``scripted``: no learned planner, the planner phases are straight joint moves too (the
 stand-in for tests; it knows nothing of the other arms)."""
-FAILURES = ("collision", "outside", "timeout", "error", "start in collision")
+FAILURES = ("collision", "outside", "timeout", "error", "start in collision", "missed grasp")
+"""``missed grasp``: the fingers closed with the object not between them (:meth:`Scene.between_fingers`)."""
 
 
 class PickPlaceError(DgmapError):
@@ -216,10 +217,15 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
                         before = c.index
                         event = c.advance(world.q[c.arm], bool(at[c.arm]) and c.planned, world.steps)
                         if event == "attach":
+                            if not scene.between_fingers(c.arm, c.arm):
+                                failure = "missed grasp"
+                                break
                             scene.attach(c.arm, c.arm)
                         elif event == "detach":
                             scene.detach(c.arm)
                         changed |= c.index != before
+                    if failure is not None:
+                        break
                     scene.openings = np.array([c.opening() for c in cycles])
                     scene.set_arms(world.q)
                     scene.simulate()

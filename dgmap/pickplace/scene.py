@@ -111,6 +111,27 @@ class Scene:
         pb.changeConstraint(cid, maxForce=1000.0, physicsClientId=c)
         self.held[arm] = (obj, cid)
 
+    def between_fingers(self, arm: int, obj: int, tolerance: float = 0.01) -> bool:
+        """Does object ``obj`` lie between arm ``arm``'s fingers: is the grasp point (on the
+        tool axis, :data:`~dgmap.pickplace.assets.GRASP_FROM_FLANGE` past the flange, between the
+        fingers 1 cm above their tips) inside one of the object's parts, within ``tolerance``?
+        Checked before an object is attached, so a grasp that closes beside the object (an arm
+        that stopped short, an object knocked over) is not carried to the tote."""
+        c = self.client
+        flange = np.concatenate(pb.getBasePositionAndOrientation(self.grippers[arm], physicsClientId=c))
+        point = kinematics.transform_points(flange, np.array([[0.0, 0.0, assets.GRASP_FROM_FLANGE]]))[0]
+        local = kinematics.transform_points(kinematics.invert_pose(self.object_pose(obj)), point[None])[0]
+        for shape, size, zc in self.placements[obj].spec.parts(centre_of_mass=True):
+            x, y, z = local[0], local[1], local[2] - zc
+            inside_z = abs(z) <= size[2] / 2 + tolerance
+            if shape == "cylinder":
+                inside_xy = np.hypot(x, y) <= size[0] / 2 + tolerance
+            else:
+                inside_xy = abs(x) <= size[0] / 2 + tolerance and abs(y) <= size[1] / 2 + tolerance
+            if inside_xy and inside_z:
+                return True
+        return False
+
     def detach(self, arm: int) -> None:
         obj, cid = self.held.pop(arm)
         pb.removeConstraint(cid, physicsClientId=self.client)

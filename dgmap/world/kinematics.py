@@ -257,8 +257,12 @@ def solve_ik(target_pos: np.ndarray, base_pose: np.ndarray, q0: np.ndarray | Non
         err = err_pos
         jac = jacobian(frames)[..., :dim, :]
         if target_rot is not None:
-            err_rot = _rotation_error(frames[..., ur5.EE_LINK, :3, :3], target_rot)
-            conv &= np.linalg.norm(err_rot, axis=-1) < tol_rot
+            rot = frames[..., ur5.EE_LINK, :3, :3]
+            err_rot = _rotation_error(rot, target_rot)
+            # The small-angle error vanishes at a half turn too (sin 180 = 0): also ask that the
+            # angle itself is small, trace(R^T T) = 1 + 2 cos(angle).
+            conv &= (np.linalg.norm(err_rot, axis=-1) < tol_rot) & \
+                (np.einsum("...ij,...ij->...", rot, target_rot) > 1.0 + 2.0 * np.cos(tol_rot))
             err = np.concatenate([err_pos, err_rot], -1)
         done = conv
         if done.all():
