@@ -1,4 +1,4 @@
-"""Will `make reproduce PROFILE=cpu` fit in 150 minutes on this machine? A one-minute answer.
+"""Will `make reproduce PROFILE=cpu` fit its budgets on this machine? A one-minute answer.
 
     python tools/pace.py [--steps 60]
 
@@ -42,15 +42,15 @@ STAGES = {
                                 f"{_TRAIN_STEPS} steps (the cpu profile's two models) at {REFERENCE_PACE} "
                                 "steps/s, plus that run's 6.2 min of evaluations"),
     "03 walkthrough": (0.4, "measured"),
-    "04 benchmark": (40.9, "that run's 44.6 min, less 3.7 for cloning the baselines 8000 steps, not 12,000"),
-    # measured 2026-12-20 on the new world's cpu data, where training ran at about 2.4 steps/s
-    # (docs/baselines.md): 38.6 min of DAgger, and the clones 14.7 min, not 8.1 (more data)
-    "04 + DAgger, longer clones": ((38.6 + 14.7 - 8.1) * 2.4 / REFERENCE_PACE,
-                                   "both baselines' 4 DAgger rounds (ED 22.1, LD 16.5 min) and the clones' "
-                                   "6.0 + 8.7, measured at about 2.4 steps/s"),
-    "04 + the clones' runs": ((6.2 + 4.5) * 2.4 / REFERENCE_PACE,
-                              "baseline-ed-bc and -ld-bc on the 612 tasks, 6.2 + 4.5 min measured "
-                              "on 2 workers (docs/baselines.md)"),
+    # Notebook 04_baselines: the clones (6.0 + 8.7 min measured at about 2.4 steps/s on the new
+    # world's cpu data) and the DAgger rounds of the cpu profile (ED 3, LD 2: 13.0 + 3.9 min measured
+    # on 2026-12-20 where this script read 3.17 steps/s; docs/baselines.md).
+    "04 baselines": ((6.0 + 8.7) * 2.4 / REFERENCE_PACE + (13.0 + 3.9) * 3.17 / REFERENCE_PACE,
+                     "the clones 6.0 + 8.7 min at about 2.4 steps/s, DAgger ED 13.0 + LD 3.9 min at 3.17"),
+    "04 benchmark": (40.9 - 8.1 + (6.2 + 4.5) * 2.4 / REFERENCE_PACE,
+                     "that run's 44.6 min, less 3.7 for cloning 8000 steps not 12,000, less the "
+                     "clones' 8.1 (now in 04 baselines), plus the clones' runs on the 612 tasks "
+                     "(6.2 + 4.5 min measured on 2 workers at about 2.4 steps/s)"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
     "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
@@ -58,7 +58,16 @@ STAGES = {
                           "-5.5 now that the three planners share each trial's draw "
                           "(python bench/pickplace_draws.py)"),
 }
-BUDGET = 150.0
+LATER = {
+    # stages with budgets of their own, after 01-07
+    "08 DiffusionQL": (25.0 * 1.52 / REFERENCE_PACE,
+                       "25.0 min measured on the clone of the run at a480456 (b51f3be, 2026-12-17), "
+                       "where the training ran at about 1.52 steps/s"),
+}
+LATER_BUDGETS = {"08 DiffusionQL": 45.0}
+BUDGET = 165.0
+"""Minutes for stages 01-07 on a 2-core machine (150, then 165 once the DAgger baselines and
+Table 4's controls joined them)."""
 MARGIN = 0.8
 """Start only below this share of the budget: the pace drifts by a quarter within minutes."""
 
@@ -88,6 +97,10 @@ def main(argv=None) -> float:
     else:
         verdict = f"does not fit (over by {total - BUDGET:.0f} min)"
     print(f"  {'estimate, 01-07':<24} {total:6.1f} min: {verdict} the {BUDGET:.0f}-minute budget")
+    for stage, (minutes, source) in LATER.items():
+        fits = "fits" if minutes * scale <= MARGIN * LATER_BUDGETS[stage] else "is near or over"
+        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({source}): {fits} its "
+              f"{LATER_BUDGETS[stage]:.0f}-minute budget")
     print(f"  break-even pace: {REFERENCE_PACE * sum(m for m, _ in STAGES.values()) / BUDGET:.2f} steps/s")
     return total
 
