@@ -227,7 +227,7 @@ def _cmd_conflicts(args) -> int:
 def _cmd_pickplace(args) -> int:
     from dgmap.pickplace import run
 
-    config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps)
+    config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps, scene=args.scene)
     results = run.run_pickplace(args.planner, args.trials, args.out, args.workers, args.backend,
                                 args.checkpoints, args.profile, config=config,
                                 progress=not args.quiet, trials_dir=args.trial_draws)
@@ -388,6 +388,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which models: <model>_<profile>.*")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=_positive_int, default=3000, help="control steps per trial")
+    from dgmap.pickplace.run import SCENES
+
+    p.add_argument("--scene", choices=list(SCENES), default="paper",
+                   help="the layout: paper (Ha et al.'s) or staggered (the arms' approaches cross)")
     p.add_argument("--trial-draws", default=None,
                    help="a folder where each trial's draw (objects, grasps, IK) is kept for the other "
                         "planners' runs of the same seed (notebook 07's trial_draws/)")

@@ -34,7 +34,8 @@ out_dir = "runs/smoke/07_pick_and_place"
 checkpoints_dir = ""       # "": the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 trials = None              # None: the profile's
-planners = None            # None: the profile's (DG-MAP, Baseline-ED, Baseline-LD)
+planners = None            # None: the profile's (DG-MAP, the baselines, the no-search and scripted controls)
+scenes = None              # None: the profile's (paper: Ha et al.'s layout; staggered: approaches that cross)
 workers = None
 seed = 0
 recordings = 2             # Rerun recordings of the first trials of each planner
@@ -44,6 +45,7 @@ manifest = None            # None: the profile's (cpu, paper: the kit's data_man
 import json
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 
 from dgmap import manifest as mf
@@ -56,6 +58,7 @@ pp = prof.pickplace
 trials = trials or pp.trials
 planners = list(planners or pp.planners)
 workers = workers or pp.workers
+scenes = list(scenes or pp.scenes)
 ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
 models = checkpoints_profile or prof.models
 out = Path(out_dir)
@@ -74,43 +77,38 @@ display(Markdown("| object | stand-in | YCB extents (m) | note |\n|---|---|---|-
 # them); a run resumes where it stopped.
 
 # %%
-config = run.PickPlaceConfig(seed=seed)
-results = {}
-for name in planners:
-    results[name] = run.run_pickplace(name, trials, out / name, workers, checkpoints=ckpt,
-                                      profile=models, config=config, trials_dir=out / "trial_draws")
+results = {scene: {} for scene in scenes}
+for scene in scenes:
+    config = run.PickPlaceConfig(seed=seed, scene=scene)
+    here = out if scene == "paper" else out / scene
+    for name in planners:
+        results[scene][name] = run.run_pickplace(name, trials, here / name, workers, checkpoints=ckpt,
+                                                 profile=models, config=config,
+                                                 trials_dir=here / "trial_draws")
 
 # %% [markdown]
 # ## Table 4
+#
+# On the paper's layout first (its numbers beside ours), then on the layout that needs
+# coordination. The two controls tell luck from coordination: `scripted` (straight joint moves,
+# blind to the other arms) and `no-search` (each arm's first single-model sample, no search).
 
 # %%
-PAPER = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED (DAgger)", 0.714, 6018),
-         "baseline-ld": ("Baseline-LD (DAgger)", 0.375, 4479),
-         "no-search": ("control: no search", None, None), "scripted": ("control: scripted", None, None)}
 rows = {}
-lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | "
-         "Failures: collision / outside / timeout / error / start in collision | Paper: success | Paper: steps |",
-         "|---|---|---|---|---|---|---|"]
-for name, path in results.items():
-    recs = [r for r in benchmark.read_results(path) if r["k"] < trials]
-    s = rows[name] = run.summarise(recs)
-    label, p_success, p_steps = PAPER.get(name, (name, None, None))
-    f = s["failures"]
-    steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
-    lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
-                 f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
-                 f"{f['collision']} / {f['outside']} / {f['timeout']} / {f['error']} / {f['start in collision']} | "
-                 f"{'' if p_success is None else f'{p_success:.3f}'} | {p_steps or ''} |")
-table = "**Table 4: four-arm pick-and-place**\n\n" + "\n".join(lines) + "\n"
-(out / "table4.md").write_text(table)
-(out / "table4.json").write_text(json.dumps(rows, indent=1))
 record_in = prof.manifest(manifest)
-if record_in:
-    for name, path in results.items():
-        mf.record(record_in, f"run-pickplace-{name}-{profile}", "run", path)
-    mf.record(record_in, f"run-table4-{profile}", "run", out / "table4.md")
-display(Markdown(table))
-drawn = rows[planners[0]]["objects_drawn"]   # the same draws for every planner
+for scene in scenes:
+    table, rows[scene] = run.table4(results[scene], trials, scene)
+    here = out if scene == "paper" else out / scene
+    stem = "table4" if scene == "paper" else f"table4-{scene}"
+    (out / f"{stem}.md").write_text(table)
+    (out / f"{stem}.json").write_text(json.dumps(rows[scene], indent=1))
+    if record_in:
+        suffix = "" if scene == "paper" else f"-{scene}"
+        for name, path in results[scene].items():
+            mf.record(record_in, f"run-pickplace{suffix}-{name}-{profile}", "run", path)
+        mf.record(record_in, f"run-{stem}-{profile}", "run", out / f"{stem}.md")
+    display(Markdown(table))
+drawn = rows[scenes[0]][planners[0]]["objects_drawn"]   # the same draws for every planner and scene
 print(f"objects drawn over {trials} trials x 4 arms:", drawn,
       "| never drawn:", [o for o, k in drawn.items() if not k] or "none")
 
@@ -121,23 +119,25 @@ print(f"objects drawn over {trials} trials x 4 arms:", drawn,
 # timeline, each arm's phase starts as text logs.
 
 # %%
-for name, path in results.items():
+for name, path in results[scenes[0]].items():
     recs = sorted(benchmark.read_results(path), key=lambda r: r["k"])[:recordings]
     for r in recs:
-        rrd = run.save_recording(out / name / "trials" / f"{r['trial']}.npz",
+        rrd = run.save_recording(Path(path).parent / "trials" / f"{r['trial']}.npz",
                                  out / f"{name}_{r['trial']}.rrd")
         print(name, r["trial"], "success" if r["success"] else r["failure"], rrd)
 
 # %% [markdown]
 # ## A trial in the mesh world
 #
-# DG-MAP's first trial as a filmstrip (PyBullet's TinyRenderer): the real UR5s, the tote and the
-# objects where the physics put them, from the start to the trial's last step.
+# DG-MAP's first trial of each layout as a filmstrip (PyBullet's TinyRenderer): the real UR5s, the
+# tote and the objects where the physics put them, from the start to the trial's last step.
 
 # %%
-first = "dgmap" if "dgmap" in results else next(iter(results))
-r = min(benchmark.read_results(results[first]), key=lambda r: r["k"])
-frames, at = run.filmstrip(out / first / "trials" / f"{r['trial']}.npz", 4)
-fig = render.show_frames(frames, [f"{first}, {r['trial']}: step {t}" for t in at])
-fig.savefig(out / "filmstrip.png", dpi=110, bbox_inches="tight")
-plt.show()
+for scene in scenes:
+    first = "dgmap" if "dgmap" in results[scene] else next(iter(results[scene]))
+    path = results[scene][first]
+    r = min(benchmark.read_results(path), key=lambda r: r["k"])
+    frames, at = run.filmstrip(Path(path).parent / "trials" / f"{r['trial']}.npz", 4)
+    fig = render.show_frames(frames, [f"{first}, {r['trial']}: step {t}" for t in at])
+    fig.savefig(out / f"filmstrip-{scene}.png", dpi=110, bbox_inches="tight")
+    plt.show()

@@ -169,3 +169,50 @@ def test_a_trial_that_starts_in_collision_fails_as_such_without_planning(tmp_pat
     rec = run.run_trial(run.ScriptedPlanner(), bad, run.PickPlaceConfig(), tmp_path)
     assert rec["failure"] == "start in collision" and not rec["success"]
     assert rec["steps"] == 0 and rec["calls"] == 0 and rec["collision"] is not None
+
+
+def test_the_staggered_scene_needs_coordination_and_the_paper_scene_does_not(tmp_path):
+    """The layout of Table 4's second variant: the scripted control (straight joint moves, blind
+    to the other arms) collides there, two arms of one side during their approach (a planner
+    phase), while the same draw in the paper's layout bins everything; and all four arms at
+    their grasp poses at once are clear (a planner can solve it by waiting)."""
+    from dgmap.world import collision
+
+    paper = run.make_trial(0, 3)
+    staggered = run.make_trial(0, 3, scene="staggered")
+    assert staggered.id != paper.id and [p.name for p in staggered.placements] == [p.name for p in paper.placements]
+    rec = run.run_trial(run.ScriptedPlanner(), staggered, run.PickPlaceConfig(scene="staggered"), tmp_path)
+    assert rec["failure"] == "collision" and rec["collision"]["kind"] == "arm"
+    pair = {rec["collision"]["i"], rec["collision"]["j"]}
+    assert pair in ({0, 2}, {1, 3})                      # the two arms of one side
+    assert any(rec["phases"][i] == "approach" for i in pair)
+    grasps = np.stack([{p.label: p for p in c.phases}["grasp"].q for c in staggered.cycles])
+    assert collision.first_collision(collision.arm_segments(grasps, run.base_poses())[:, None]) is None
+    assert run.run_trial(run.ScriptedPlanner(), paper, run.PickPlaceConfig(), tmp_path / "p")["success"]
+    with pytest.raises(run.PickPlaceError, match="unknown scene 'diagonal'"):
+        run.PickPlaceConfig(scene="diagonal")
+
+
+def test_a_grasp_is_attached_only_with_the_object_between_the_fingers(tmp_path):
+    """Scene.between_fingers: the grasp point (on the tool axis between the fingertips) inside
+    the object; the same gripper 5 cm to the side, or 3 cm above the object's top, is refused."""
+    from dgmap.pickplace.scene import Placement, Scene
+
+    place = Placement("sugar_box", (1.0, 0.0), 0.0)
+    with Scene(run.base_poses(), [place, Placement("cube", (0.0, -1.0), 0.0),
+                                  Placement("cube", (0.0, 1.0), 0.0), Placement("cube", (-1.0, 0.0), 0.0)],
+               tmp_path) as scene:
+        top = place.spec.height
+        down = [1.0, 0.0, 0.0, 0.0]                      # tool z pointing down
+        import pybullet as pb
+
+        def put(x, y, grasp_z):
+            pb.resetBasePositionAndOrientation(scene.grippers[0], [x, y, grasp_z + assets.GRASP_FROM_FLANGE],
+                                               down, physicsClientId=scene.client)
+
+        put(1.0, 0.0, top - 0.01)
+        assert scene.between_fingers(0, 0)
+        put(1.05, 0.0, top - 0.01)
+        assert not scene.between_fingers(0, 0)
+        put(1.0, 0.0, top + 0.03)
+        assert not scene.between_fingers(0, 0)

@@ -149,6 +149,8 @@ class PickPlaceProfile:
     planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
     """DG-MAP, the paper's baselines and two controls on the same draws: no search (each arm's
     first single-model sample) and scripted (straight joint moves, blind to the other arms)."""
+    scenes: tuple[str, ...] = ("paper", "staggered")
+    """The layouts (:data:`dgmap.pickplace.run.SCENES`): Ha et al.'s, and one whose approaches cross."""
     workers: int = 1
 
 

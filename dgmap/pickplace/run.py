@@ -37,6 +37,19 @@ from dgmap.world.tasks import Task
 ARM_XY = ((0.6, 0.6), (0.6, -0.6), (-0.6, 0.6), (-0.6, -0.6))
 OBJECT_XY = ((1.0, 0.0), (0.0, -1.0), (0.0, 1.0), (-1.0, 0.0))
 DUMP_XY = ((0.2, 0.2), (0.2, -0.2), (-0.2, 0.2), (-0.2, -0.2))
+SCENES = {
+    # Ha et al.'s layout, the paper's: each arm's object on its own side, its dump point over its
+    # own quarter of the tote; no arm's straight path crosses another's.
+    "paper": (OBJECT_XY, DUMP_XY),
+    # Coordination needed: the two arms of each side reach past each other for their objects,
+    # one far and one near (arm 0, at x = +0.6, picks at (-0.1, 0.95); arm 2, at x = -0.6, at
+    # (0.1, 0.55); the same at y < 0), so their approaches (a planner phase) cross while their
+    # grasps do not touch (all four arms at their approach, pregrasp, grasp and lift poses at once
+    # are collision-free in trials 0-9 of seed 0); the dump points are the paper's.
+    "staggered": (((-0.1, 0.95), (-0.1, -0.95), (0.1, 0.55), (0.1, -0.55)), DUMP_XY),
+}
+"""Pick-and-place layouts by name (``dgmap pickplace --scene``): per arm its object's place and
+its dump point over the tote."""
 PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "baseline-ed-bc", "baseline-ld-bc",
             "no-search", "scripted")
 """``scripted``: no learned planner, the planner phases are straight joint moves too (the
@@ -70,6 +83,11 @@ class PickPlaceConfig:
     rot_tolerance: float = 0.5
     settle_steps: int = 240
     """Physics steps (1 s) after the last cycle, before the objects are judged."""
+    scene: str = "paper"
+    """The layout (:data:`SCENES`): ``paper`` (Ha et al.'s) or ``staggered`` (approaches that cross)."""
+
+    def __post_init__(self):
+        _scene(self.scene)
 
     def world(self) -> WorldConfig:
         return WorldConfig(pos_tolerance=self.pos_tolerance, rot_tolerance=self.rot_tolerance,
@@ -84,23 +102,30 @@ class Trial:
     cycles: list[Cycle] = field(default_factory=list)
 
 
-def trial_id(seed: int, k: int) -> str:
-    """The name of trial ``k`` of ``seed`` (its files' stem)."""
-    return f"pickplace-s{seed}-{k:05d}"
+def trial_id(seed: int, k: int, scene: str = "paper") -> str:
+    """The name of trial ``k`` of ``seed`` in ``scene`` (its files' stem)."""
+    return f"pickplace-s{seed}-{k:05d}" if scene == "paper" else f"pickplace-{scene}-s{seed}-{k:05d}"
 
 
-def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
-    """Trial ``k`` of ``seed``: objects, yaws and start configurations drawn from
-    ``SeedSequence([seed, 4, k])``, redrawn (same stream) until every arm has a grasp and a dump
-    pose that work."""
+def _scene(scene: str) -> tuple:
+    if scene not in SCENES:
+        raise PickPlaceError(f"unknown scene {scene!r}: expected one of {', '.join(SCENES)}")
+    return SCENES[scene]
+
+
+def make_trial(seed: int, k: int, step: float = 0.02, scene: str = "paper") -> Trial:
+    """Trial ``k`` of ``seed`` in ``scene`` (:data:`SCENES`): objects, yaws and start
+    configurations drawn from ``SeedSequence([seed, 4, k])`` (the same draws in every scene),
+    redrawn (same stream) until every arm has a grasp and a dump pose that work."""
+    object_xy, dump_xy = _scene(scene)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 4, k]))
     bases = base_poses()
     names = sorted(assets.OBJECTS)
     for _ in range(100):
         placements = [Placement(str(rng.choice(names)), xy, float(rng.uniform(0, np.pi)))
-                      for xy in OBJECT_XY]
+                      for xy in object_xy]
         try:
-            cycles = [Cycle(i, *cycle_phases(bases[i], p, DUMP_XY[i], step))
+            cycles = [Cycle(i, *cycle_phases(bases[i], p, dump_xy[i], step))
                       for i, p in enumerate(placements)]
         except GraspError:
             continue
@@ -113,22 +138,22 @@ def make_trial(seed: int, k: int, step: float = 0.02) -> Trial:
         segs = collision.arm_segments(start, bases)
         if (ee[:, 2] > 0.2).all() and collision.first_collision(segs[:, None]) is None:
             break
-    return Trial(trial_id(seed, k), start, placements, cycles)
+    return Trial(trial_id(seed, k, scene), start, placements, cycles)
 
 
-def shared_trial(seed: int, k: int, folder: str | Path | None) -> Trial:
+def shared_trial(seed: int, k: int, folder: str | Path | None, scene: str = "paper") -> Trial:
     """:func:`make_trial`, made once per ``folder`` for every planner that runs trial ``k``
     (``folder``/``<id>.pkl``, written atomically before the trial runs: a trial mutates its
     cycles). Drawing a trial's grasps and IK costs 2-20 s (mean 6.6 over trials 3-12 of seed 0:
     ``python bench/pickplace_draws.py``), as much as a DG-MAP trial itself; the three planners of notebook 07 share the draws.
     ``folder`` None: made here, not kept."""
     if folder is None:
-        return make_trial(seed, k)
-    path = Path(folder) / f"{trial_id(seed, k)}.pkl"
+        return make_trial(seed, k, scene=scene)
+    path = Path(folder) / f"{trial_id(seed, k, scene)}.pkl"
     if path.exists():
         with open(path, "rb") as f:
             return pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
-    trial = make_trial(seed, k)
+    trial = make_trial(seed, k, scene=scene)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
@@ -286,7 +311,7 @@ def _planner(spec: dict):
 def run_one(spec: dict, k: int, trials_dir: str | None = None) -> dict:
     """Trial ``k`` of a run: its arrays into ``out/trials/<id>.npz``, its record returned."""
     config = PickPlaceConfig(**spec["config"])
-    trial = shared_trial(config.seed, k, trials_dir)
+    trial = shared_trial(config.seed, k, trials_dir, config.scene)
     out = Path(spec["out"])
     rec = run_trial(_planner(spec), trial, config, out / "assets")
     arrays = rec.pop("arrays")
@@ -350,6 +375,37 @@ def summarise(records: list[dict]) -> dict:
             "failures": {f: sum(r["failure"] == f for r in records) for f in FAILURES},
             "objects_binned": sum(r["binned"] for r in records),
             "objects_drawn": object_counts(records)}
+
+
+PAPER_TABLE4 = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED (DAgger)", 0.714, 6018),
+                "baseline-ld": ("Baseline-LD (DAgger)", 0.375, 4479),
+                "no-search": ("control: no search", None, None),
+                "scripted": ("control: scripted", None, None)}
+"""Table 4's rows: our label, and the paper's success and mean steps (its layout only)."""
+
+
+def table4(results: dict[str, str | Path], trials: int, scene: str = "paper") -> tuple[str, dict]:
+    """Table 4 of the runs ``results`` (planner -> run folder or results file), their first
+    ``trials`` trials, in Markdown (the paper's numbers beside ours on its own layout only),
+    and each planner's :func:`summarise`."""
+    from dgmap.experiments.benchmark import read_results
+
+    rows, lines = {}, [
+        "| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | "
+        "Failures: " + " / ".join(FAILURES) + " | Paper: success | Paper: steps |",
+        "|---|---|---|---|---|---|---|"]
+    for name, path in results.items():
+        s = rows[name] = summarise([r for r in read_results(path) if r["k"] < trials])
+        label, p_success, p_steps = PAPER_TABLE4.get(name, (name, None, None))
+        if scene != "paper":
+            p_success = p_steps = None
+        steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
+        lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
+                     f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
+                     + " / ".join(str(s["failures"][f]) for f in FAILURES) + " | "
+                     f"{'' if p_success is None else f'{p_success:.3f}'} | {p_steps or ''} |")
+    title = "four-arm pick-and-place" + ("" if scene == "paper" else f", the {scene} layout")
+    return f"**Table 4: {title}**\n\n" + "\n".join(lines) + "\n", rows
 
 
 def object_counts(records: list[dict]) -> dict[str, int]:
