@@ -297,7 +297,7 @@ def test_benchmark_options_parse_as_json_or_as_text():
 @pytest.mark.parametrize("planner, option, named", [
     ("dgmap", "samples=-3", "samples"), ("dgmap", "samples=2.5", "samples=2.5"),
     ("dgmap", "hold_plan=1", "hold_plan=1"), ("dgmap", "sampler=ddpx", "ddpx"),
-    ("dgmap", "timeout=0", "timeout"), ("no-search", "denoise_steps=0", "denoise_steps"),
+    ("dgmap", "timeout=-1", "timeout"), ("no-search", "denoise_steps=0", "denoise_steps"),
     ("dgmap-ql", "max_nodes=0", "max_nodes"), ("birrt-centralized", "max_iters=-1", "max_iters"),
     ("birrt-centralized", "samples=3", "samples"), ("baseline-ed", "samples=3", "samples")])
 def test_a_bad_planner_option_is_refused_by_name(planner, option, named):

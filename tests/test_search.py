@@ -184,3 +184,15 @@ def test_the_reference_pybullet_checker_finds_the_same_first_collisions(rng):
         c.close()
     assert sets["compiled"] == sets["pybullet"]
     assert any(h is not None for h in sets["compiled"]) and any(h is None for h in sets["compiled"])
+
+
+def test_a_search_with_no_time_left_is_a_valid_setting_and_a_negative_one_is_not():
+    """The deadlock breaker's second search gets the call's time left, which can be 0 (a
+    pick-and-place trial once ended in "timeout must be positive, got 0.0")."""
+    from dgmap.planner.search import SearchConfig
+
+    assert SearchConfig(timeout=0.0).timeout == 0.0
+    with pytest.raises(ValueError, match="timeout must be at least 0"):
+        SearchConfig(timeout=-1.0)
+    with pytest.raises(ValueError, match="both be off"):
+        SearchConfig(rebranch=False, repair=False)

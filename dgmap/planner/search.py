@@ -47,8 +47,8 @@ class SearchConfig:
     margin: float = 0.0
 
     def __post_init__(self):
-        if not self.timeout > 0:
-            raise ValueError(f"timeout must be positive, got {self.timeout}")
+        if not self.timeout >= 0:   # 0: the deadlock breaker's second search with no time left
+            raise ValueError(f"timeout must be at least 0, got {self.timeout}")
         if self.max_nodes < 1:
             raise ValueError(f"max_nodes must be at least 1, got {self.max_nodes}")
         if self.margin < 0:
