@@ -228,8 +228,9 @@ def _cmd_pickplace(args) -> int:
     from dgmap.pickplace import run
 
     config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps, scene=args.scene)
+    options = dict(parse_option(item) for item in args.option or [])
     results = run.run_pickplace(args.planner, args.trials, args.out, args.workers, args.backend,
-                                args.checkpoints, args.profile, config=config,
+                                args.checkpoints, args.profile, options=options, config=config,
                                 progress=not args.quiet, trials_dir=args.trial_draws)
     from dgmap.experiments.benchmark import read_results
 
@@ -390,6 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-steps", type=_positive_int, default=3000, help="control steps per trial")
     from dgmap.pickplace.run import SCENES
 
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="planner setting as for dgmap benchmark, e.g. timeout=5 (notebook 07's cpu profile)")
     p.add_argument("--scene", choices=list(SCENES), default="paper",
                    help="the layout: paper (Ha et al.'s) or staggered (the arms' approaches cross)")
     p.add_argument("--trial-draws", default=None,

@@ -82,8 +82,9 @@ for scene in scenes:
     config = run.PickPlaceConfig(seed=seed, scene=scene)
     here = out if scene == "paper" else out / scene
     for name in planners:
+        options = dict(pp.dgmap_options) if name.startswith("dgmap") else None
         results[scene][name] = run.run_pickplace(name, trials, here / name, workers, checkpoints=ckpt,
-                                                 profile=models, config=config,
+                                                 profile=models, options=options, config=config,
                                                  trials_dir=here / "trial_draws")
 
 # %% [markdown]

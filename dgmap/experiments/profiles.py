@@ -151,6 +151,8 @@ class PickPlaceProfile:
     first single-model sample) and scripted (straight joint moves, blind to the other arms)."""
     scenes: tuple[str, ...] = ("paper", "staggered")
     """The layouts (:data:`dgmap.pickplace.run.SCENES`): Ha et al.'s, and one whose approaches cross."""
+    dgmap_options: tuple[tuple[str, object], ...] = ()
+    """Planner options of the DG-MAP planners here (as ``dgmap benchmark --option``)."""
     workers: int = 1
 
 
@@ -243,7 +245,7 @@ SMOKE = Profile(
     ablations=AblationProfile(arms=(4,), tasks=1,
                               settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
-    pickplace=PickPlaceProfile(trials=1),
+    pickplace=PickPlaceProfile(trials=1, dgmap_options=(("timeout", 5.0),)),
     ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
                    for _ in range(2))),
     ships=False,
@@ -282,7 +284,10 @@ CPU = Profile(
                               costly=("DDPM-100", "the paper as written"), costly_tasks=3),
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
-    pickplace=PickPlaceProfile(trials=50, workers=2),
+    # DG-MAP's calls here are capped at 5 s, not the paper's 60: in the staggered layout some calls
+    # search to the limit (median call 0.2 s), and at 60 s one trial's 3000 steps can take hours
+    # (docs/pickplace.md). The paper layout's run of 2026-12-20 (50/50) was at 60 s.
+    pickplace=PickPlaceProfile(trials=50, workers=2, dgmap_options=(("timeout", 5.0),)),
     # A fine-tune of the cpu models: the critic alone, then 150 joint steps (each
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
     # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs
