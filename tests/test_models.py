@@ -58,6 +58,9 @@ def _fit(policy, obs, act, steps, lr=1e-3, seed=0):
 
 
 def test_loss_falls_when_overfitting_a_tiny_dataset():
+    # the network's initial weights from a seed of their own, not from whatever the worker ran
+    # before this file (an unseeded init once left the ratio at 0.509 in one suite and not another)
+    torch.manual_seed(0)
     obs, act, _ = _toy(64)
     policy = DiffusionPolicy(ModelConfig(down_dims=SMALL), max_joint_step=0.02)
     policy.fit_normaliser(obs)

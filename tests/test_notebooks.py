@@ -73,6 +73,14 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     assert "QL models" in table5 and "n/a" not in row3  # both models' 3-arm episodes ran
     assert "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
     assert "| 3 |" in (runs / "08_diffusion_ql" / "paired.md").read_text()
+    assert "control: scripted" in table4 and "control: no search" in table4
+    images = {p.stem: sum("image/png" in o.get("data", {}) for c in json.loads((runs / p.name).read_text())["cells"]
+                          for o in c.get("outputs", [])) for p in NOTEBOOKS}
+    assert all(images.values()), images          # every executed notebook shows a figure
+    assert images["01_collect_data"] >= 3         # the layout, then the mesh world at start and goal
+    for frames in ("03_planner_walkthrough/conflict_render.png", "04_benchmark/episode_frames.png",
+                   "07_pick_and_place/filmstrip-paper.png"):
+        assert (runs / frames).stat().st_size > 10_000, frames   # rendered frames of the mesh world
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 
