@@ -202,6 +202,18 @@ def _independent_plans(task, cfg, rng, stats) -> tuple[np.ndarray, int | None]:
     return q, (None if hit is None else hit.step)
 
 
+def independent_plans(task, rng, cfg: CollectConfig | None = None) -> tuple[np.ndarray, int | None] | None:
+    """The arms' own single-arm expert plans (BiRRT, each arm alone) executed side by side in
+    time, the test the dual-arm data uses to find conflicting tasks: the states ``(N, T + 1, 6)``
+    and the index of their first colliding state (None: they do not collide); None where some
+    arm's own plan is not found."""
+    cfg = cfg or CollectConfig(kind="dual")
+    try:
+        return _independent_plans(task, cfg, rng, {"plan_seconds": 0.0, "plan_iterations": 0})
+    except _Reject:
+        return None
+
+
 def conflict_lead(q: np.ndarray, hit: int, cfg: CollectConfig, rng) -> np.ndarray:
     """The lead-in of a conflict episode: the independent plans' actions up to a random gap
     of ``conflict_gap`` steps before their first colliding state ``hit``, ``(L, N, 6)``."""

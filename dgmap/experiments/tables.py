@@ -337,9 +337,8 @@ def plot_latency(records: list[dict], planner: str = "dgmap", ax=None):
 
 def render(results, out: str | Path) -> list[Path]:
     """tables.md, tables.tex, summary.json, success_vs_arms.png, latency_vs_arms.png in ``out``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    # no matplotlib.use("Agg") here: in a notebook it switched the kernel's backend, and every
+    # figure after it (notebook 04's) showed nothing; headless, matplotlib picks Agg by itself
     import matplotlib.pyplot as plt
 
     from dgmap.io import atomic_write_text
