@@ -36,6 +36,19 @@ def _cmd_tasks(args) -> int:
 
     out = Path(args.out)
     made = skipped = 0
+    if args.suite == "conflict":
+        from dgmap.experiments import suites
+
+        draw = suites.conflict_tasks(args.arms, args.difficulty, args.count, args.seed, args.split)
+        for task in draw.kept:
+            tasks.save_task(task, out)
+        if not args.quiet:
+            print(f"{len(draw.kept)} conflict tasks in {out}: kept {len(draw.kept)} of {draw.drawn} "
+                  f"drawn ({draw.share:.2f}; {draw.no_conflict} without a conflict, "
+                  f"{draw.no_plan} without an expert plan)")
+        if len(draw.kept) < args.count:
+            raise DgmapError(f"only {len(draw.kept)} of {args.count} conflict tasks in {draw.drawn} draws")
+        return 0
     bar = tqdm(tasks.generate_tasks(args.arms, args.difficulty, args.count, args.seed, args.split),
                total=args.count, desc=f"{args.arms} arms, {args.difficulty}", unit="task",
                disable=args.quiet)
@@ -274,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", choices=tasks.SPLITS, default="test",
                    help="seed namespace: train, val and test never share a task")
     p.add_argument("--out", required=True, help="folder for the task files (one JSON each)")
+    p.add_argument("--suite", choices=["benchmark", "conflict"], default="benchmark",
+                   help="conflict: only the draws whose arms' own expert plans collide side by side")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tasks)
 

@@ -344,3 +344,24 @@ def test_a_folder_with_subfolders_loads_with_unique_ids(tmp_path, rng):
         _ha_frames_file(tmp_path / sub, "0", rng, n=2)
     loaded = tasks.load_tasks(tmp_path)
     assert [t.id for t in loaded] == ["4-0", "6-0"]
+
+
+def test_the_conflict_suite_keeps_test_tasks_whose_own_expert_plans_collide():
+    """`dgmap tasks --suite conflict`: a kept task is the test task of the same id, its arms'
+    single-arm expert plans collide side by side, and every draw before it was refused for a
+    reason (no conflict, or no expert plan); the draw does not depend on anything but the seed."""
+    from dgmap.data import collect
+    from dgmap.experiments import suites
+
+    draw = suites.conflict_tasks(3, "medium", 1, seed=0)
+    (task,) = draw.kept
+    assert draw.drawn == draw.no_conflict + draw.no_plan + 1 and 0 < draw.share < 1
+    index = int(task.id.rsplit("-", 1)[1])
+    same = list(tasks.generate_tasks(3, "medium", index + 1, seed=0, split="test"))[-1]
+    assert same.id == task.id and np.array_equal(same.start_config, task.start_config)
+    q, hit = collect.independent_plans(task, np.random.default_rng([0, 3, index, 1]))
+    assert hit is not None and 0 < hit < q.shape[1]
+    again = suites.conflict_tasks(3, "medium", 1, seed=0)
+    assert again.kept[0].id == task.id and again.drawn == draw.drawn
+    with pytest.raises(TaskError, match="at least 2 arms"):
+        suites.conflict_tasks(1, "easy", 1)
