@@ -325,3 +325,22 @@ def test_the_cli_finds_the_shipped_models_from_any_folder_and_refuses_an_option_
     err = [line for line in done.stderr.splitlines() if not line.startswith("pybullet build time")]
     assert done.returncode == 2 and len(err) == 1 and "samples" in err[0], done.stderr[-2000:]
     assert "no such checkpoint" not in err[0] and not (tmp_path / "run" / "results.jsonl").exists()
+
+
+def test_repair_with_the_single_arm_model_is_the_control_without_the_second_model(task_dir, ckpts, tmp_path):
+    """`--option repair_model=single`: Repair's new ego plans come from the single-arm model on
+    the ego's own observation (the dual-arm model is not even loaded); everything else as DG-MAP."""
+    from dgmap.planner import PlannerConfig, run_episode
+    from dgmap.world.env import WorldConfig
+
+    from dgmap.experiments import suites
+
+    made = benchmark.make_planner("dgmap", None, "cpu", {"repair_model": "single", "max_nodes": 200})
+    assert made.dual is None and made.config.repair_model == "single" and made.config.search.repair
+    drawn = []
+    made.sample = lambda policy, obs, _orig=made.sample: drawn.append(policy) or _orig(policy, obs)
+    task = suites.conflict_tasks(3, "medium", 1).kept[0]     # the shipped models meet a conflict here
+    repairs = sum(c.repairs for c in run_episode(made, task, WorldConfig(max_steps=60)).calls)
+    assert repairs > 0 and drawn and all(p is made.single for p in drawn)
+    with pytest.raises(ValueError, match="repair_model"):
+        PlannerConfig(repair_model="triple")

@@ -144,8 +144,8 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
         s_opts["rebranch"] = False
     base = planner.REFERENCE if kind == "reference" else planner.PlannerConfig()
     cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
-    dual = None if not cfg.search.repair else load_checkpoint(paths["dual"], "dual",
-                                                              layout=single.config.layout).eval()
+    dual = None if not cfg.search.repair or cfg.repair_model == "single" else load_checkpoint(
+        paths["dual"], "dual", layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
 
 

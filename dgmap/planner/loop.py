@@ -76,9 +76,15 @@ class PlannerConfig:
     """With critics (the DiffusionQL models, :mod:`dgmap.models.ql`): samples drawn per arm and
     per Repair request, of which the critic's best ``samples`` (by min(Q1, Q2)) become the
     candidates; 0: no critic, the samples are the candidates (the paper draws 50 and keeps 10)."""
+    repair_model: str = "dual"
+    """Where Repair's B new plans of the ego come from: 'dual' (the paper: the dual-arm model on
+    the pair's observation) or 'single' (the control that switches the paper's second model off:
+    the single-arm model on the ego's own observation, everything else unchanged)."""
     seed: int = 0
 
     def __post_init__(self):
+        if self.repair_model not in ("dual", "single"):
+            raise ValueError(f"unknown repair_model {self.repair_model!r}: expected 'dual' or 'single'")
         if self.ql_pool and self.ql_pool < self.samples:
             raise ValueError(f"ql_pool must be 0 or at least samples ({self.samples}), got {self.ql_pool}")
         if self.samples < 1 or self.denoise_steps < 1:
@@ -357,9 +363,11 @@ class DGMAP:
         conditioned on the pair's observation (None without a dual-arm model or Repair); an
         arm in ``fixed`` gets none."""
         cfg = self.config
-        if self.dual is None or not cfg.search.repair:
+        if not cfg.search.repair or (self.dual is None and cfg.repair_model == "dual"):
             return None
-        layout, horizon = self.dual.config.layout, self.single.config.horizon
+        model = "single" if cfg.repair_model == "single" else "dual"
+        policy = self.single if model == "single" else self.dual
+        layout, horizon = policy.config.layout, self.single.config.horizon
 
         def repair(requests, node):
             if any(ego in fixed for ego, _ in requests):
@@ -370,15 +378,18 @@ class DGMAP:
                     out[k] = new
                 return out
             t = time.perf_counter()
-            pairs = world.observe_pairs(requests, layout)
+            if model == "single":   # the ego's own observation: the other arm unseen
+                pairs = world.observe(layout)[[ego for ego, _ in requests]]
+            else:
+                pairs = world.observe_pairs(requests, layout)
             self._times["observe_repair"] += time.perf_counter() - t
             n = cfg.ql_pool or cfg.samples
             if cfg.per_arm:
-                plans = np.stack([self.sample(self.dual, np.repeat(p[None], n, axis=0)) for p in pairs])
+                plans = np.stack([self.sample(policy, np.repeat(p[None], n, axis=0)) for p in pairs])
             else:
-                plans = self.sample(self.dual, np.repeat(pairs, n, axis=0))
+                plans = self.sample(policy, np.repeat(pairs, n, axis=0))
                 plans = plans.reshape(len(requests), n, horizon, 6)
-            return list(self.best_by_critic("dual", pairs, plans))
+            return list(self.best_by_critic(model, pairs, plans))
 
         return repair
 
