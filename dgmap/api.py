@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,15 +93,8 @@ def task_of(task=None, *, base_poses=None, start_config=None, target_poses=None,
     raw["ur5_count"] = len(raw["base_poses"])
     if goal_config is not None:
         raw["goal_config"] = np.asarray(goal_config, dtype=float).tolist()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        task = tasks_mod.parse_task(raw, task_id)
-    for w in caught:
-        found = re.search(r"start is in collision under dgmap's capsule model \((.*)\)", str(w.message))
-        if found:   # arrays given here are the caller's own: an error, not a foreign file's warning
-            raise TaskError(f"start is in collision ({found.group(1)})", path=task_id, field="start_config")
-        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return task
+    # arrays given here are the caller's own: a start in collision is an error, not a warning
+    return tasks_mod.parse_task(raw, task_id, strict_start=True)
 
 
 def plan(task=None, *, base_poses=None, start_config=None, target_poses=None, goal_config=None,
@@ -125,11 +116,6 @@ def plan(task=None, *, base_poses=None, start_config=None, target_poses=None, go
     t0 = time.perf_counter()
     ep = run_episode(made, the_task, world)
     wall = time.perf_counter() - t0
-    first = None
-    if recheck and ep.steps:
-        from dgmap.world import sim
-
-        with sim.PyBulletChecker(the_task.base_poses, model="meshes") as checker:
-            first = checker.first_collision_step(ep.trajectory, world.margin)
+    first = benchmark.recheck_episode(the_task, ep, world.margin) if recheck else None
     record = benchmark.episode_record(name, the_task, ep, wall, ep.error, first)
     return PlanResult(the_task, ep.trajectory, json.loads(json.dumps(record)), ep)

@@ -258,13 +258,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
         return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
-    recheck = None
-    if spec.get("recheck", True) and ep.steps:
-        from dgmap.world import sim
-
-        # The independent re-check: PyBullet on the real UR5's meshes, state by state.
-        with sim.PyBulletChecker(task.base_poses, model="meshes") as checker:
-            recheck = checker.first_collision_step(ep.trajectory, world.margin)
+    recheck = recheck_episode(task, ep, world.margin) if spec.get("recheck", True) else None
     out = Path(spec["out"]) / "trajectories"
     out.mkdir(parents=True, exist_ok=True)
     calls = {f"call_{k}": np.array([getattr(c, k) for c in ep.calls]) for k in
@@ -274,6 +268,17 @@ def run_one(spec: dict, task_path: str) -> dict:
                         targets=task.target_eff_poses, **calls)
     os.replace(tmp, out / f"{task.id}.npz")
     return episode_record(spec["planner"], task, ep, wall, ep.error, recheck)
+
+
+def recheck_episode(task, ep, margin: float = 0.0) -> int | None:
+    """The independent re-check of an executed episode: PyBullet on the real UR5's meshes, state
+    by state; the first colliding state, or None (also for an episode that made no step)."""
+    if not ep.steps:
+        return None
+    from dgmap.world import sim
+
+    with sim.PyBulletChecker(task.base_poses, model="meshes") as checker:
+        return checker.first_collision_step(ep.trajectory, margin)
 
 
 def episode_record(planner: str, task, ep, wall: float, error: str | None, recheck: int | None = None) -> dict:

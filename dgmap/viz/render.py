@@ -23,7 +23,7 @@ import numpy as np
 import pybullet as pb
 
 from dgmap.viz.plots import arm_colour
-from dgmap.world import kinematics, ur5_mesh
+from dgmap.world import kinematics, sim, ur5_mesh
 
 FLOOR_RGBA = (0.88, 0.88, 0.86, 1.0)
 TARGET_RADIUS = 0.025
@@ -58,7 +58,7 @@ def _image(client: int, target: list, distance: float, yaw: float, pitch: float,
     return np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)[..., :3]
 
 
-class Renderer:
+class Renderer(sim.DirectClient):
     """A scene of arms at ``base_poses`` (Ha et al.'s ``base_link`` poses) kept open to render
     many configurations (a filmstrip, an episode) without rebuilding it. ``client`` is the
     PyBullet client: put more visual bodies into it (the pick-and-place tote and objects)."""
@@ -109,17 +109,6 @@ class Renderer:
         self.pose(q)
         return _image(self.client, self.look_at, self.distance, self.yaw, self.pitch,
                       self.width, self.height)
-
-    def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def frame(base_poses: np.ndarray, q: np.ndarray, targets: np.ndarray | None = None, **view) -> np.ndarray:

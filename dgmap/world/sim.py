@@ -27,7 +27,31 @@ def dh_base_pose(base_pose: np.ndarray) -> np.ndarray:
     return kinematics.matrix_to_pose(kinematics.base_matrix(np.asarray(base_pose, dtype=np.float64)))
 
 
-class BulletScene:
+class DirectClient:
+    """The lifetime of one PyBullet DIRECT client (``self.client``): closed by :meth:`close`, at
+    the end of a ``with`` block, or when the object goes."""
+
+    client: int | None = None
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: pybullet may be gone already
+            pass
+
+
+class BulletScene(DirectClient):
     """A PyBullet DIRECT client holding a floor plane and N UR5 arms at ``base_poses`` (N, 7).
 
     ``model`` is one of :data:`MODELS`. Both load with the kit's link numbering: PyBullet link
@@ -80,23 +104,6 @@ class BulletScene:
         return np.array([[s[0] for s in pb.getJointStates(a, range(ur5.N_JOINTS),
                                                          physicsClientId=self.client)]
                          for a in self.arms])
-
-    def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
-    def __del__(self):
-        try:
-            self.close()
-        except Exception:  # interpreter shutdown: pybullet may be gone already
-            pass
 
 
 class PyBulletChecker(BulletScene):

@@ -262,12 +262,13 @@ def _from_earlier_frames(base: np.ndarray, goal: np.ndarray | None,
     return base, kinematics.ee_pose(goal, base)
 
 
-def parse_task(raw: dict, path: str = "<task>") -> Task:
+def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None) -> Task:
     """Validate a task dictionary (ours, Ha et al.'s or DG-MAP's spelling) into a :class:`Task`.
 
     Every problem raises :class:`TaskError` naming ``path`` and the field. A start in collision
-    is an error for our own files (they carry ``sampler``); a foreign file loads with a warning
-    and ``start_in_collision=True``, since its authors' collision model is not ours.
+    is an error for our own files (they carry ``sampler``) and with ``strict_start`` (a caller's
+    own arrays, :func:`dgmap.api.plan`); a foreign file loads with a warning and
+    ``start_in_collision=True``, since its authors' collision model is not ours.
     """
     if not isinstance(raw, dict):
         raise TaskError("not a JSON object", path=path)
@@ -303,7 +304,7 @@ def parse_task(raw: dict, path: str = "<task>") -> Task:
     hit = collision.first_collision(collision.arm_segments(start, base)[:, None])
     if hit is not None:
         what = f"arm {hit.i} in {hit.kind} collision" + (f" with arm {hit.j}" if hit.kind == "arm" else "")
-        if sampler:
+        if sampler if strict_start is None else strict_start:
             raise TaskError(f"start is in collision ({what})", path=path, field="start_config")
         warnings.warn(f"{path}: start is in collision under dgmap's capsule model ({what}); "
                       "loaded with start_in_collision=True", stacklevel=2)
