@@ -291,3 +291,20 @@ def test_the_hold_plan_is_never_the_roots_choice_even_where_it_is_the_cheapest_p
     assert np.all(cands.actions[0][hold] == 0)
     assert cands.unary[0][hold] < cands.unary[0][0]
     assert root == (0,)
+
+
+def test_two_scripted_arms_whose_segments_cross_take_turns_instead_of_both_holding():
+    """Pick-and-place's fixed arms (a scripted phase): the search may make one wait. Without the
+    wait as a candidate, two facing arms whose scripted segments meet at step 4 could only run
+    into each other or both hold, call after call (the deadlock of the staggered layout)."""
+    planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1))
+    world = _world((0.0, 1.4), (1,))
+    actions, steps, record = planner.plan(world, fixed={0: GO, 1: GO})
+    assert record.collision_free and steps == T and record.held == ""
+    moved = [i for i in range(2) if np.array_equal(actions[i], GO)]
+    assert len(moved) == 1 and not actions[1 - moved[0]].any()     # one goes, the other waits
+    roll = world.rollout(np.swapaxes(actions[:, :steps], 0, 1))
+    assert roll.collision is None and np.allclose(world.q[moved[0]], LEAN)
+    # the waiting arm may wait again (the deadlock breaker does not bar a scripted arm's wait)
+    actions, steps, record = planner.plan(world, fixed={moved[0]: np.zeros((T, 6)), 1 - moved[0]: GO})
+    assert record.collision_free and not actions[1 - moved[0]].any()

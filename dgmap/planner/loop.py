@@ -196,6 +196,8 @@ class _Root:
     """Per arm, the index of its zero plan (arms without one are absent until one is made)."""
     escaped: tuple[int, ...]
     """The arms whose one kept candidate is their solo escape."""
+    waits: dict[int, int]
+    """Per fixed arm (a scripted phase), the index of its zero plan: the search may make it wait."""
 
 
 class DGMAP:
@@ -232,9 +234,9 @@ class DGMAP:
     def plan(self, world: World, fixed: dict[int, np.ndarray] | None = None
              ) -> tuple[np.ndarray, int, CallRecord]:
         """One replanning call from the world's current state. ``fixed``: arms whose next
-        segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it is their only
-        candidate, so the search plans the other arms around it and never Repairs it (when it
-        collides at its first action, such an arm still holds, like any other)."""
+        segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it and waiting (a zero
+        plan) are their only candidates, so the search plans the other arms around it, may make
+        it wait for another (Rebranch) and never Repairs it."""
         t0 = time.perf_counter()
         self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0, "escape": 0.0}
         fixed = {} if fixed is None else fixed
@@ -249,7 +251,9 @@ class DGMAP:
             result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
             if result.safe_steps == 0:
-                plan, held, in_collision = _hold_first_step(cands, result.plan, root.hold)
+                holds = {**root.hold, **root.waits}
+                plan, held, in_collision = _hold_first_step(cands, result.plan, holds)
+                root.hold.update({i: b for i, b in holds.items() if i not in root.waits})
         finally:
             cands.close()
         steps = result.safe_steps or 1
@@ -300,10 +304,17 @@ class DGMAP:
         segment alone; prune the samples that hit the arm itself or the floor; give an arm none
         of whose samples is kept its solo escape (:meth:`_escape`); choose the root's plans."""
         cfg = self.config
-        plans, hold, pruned, escaped = [], {}, {}, []
+        plans, hold, pruned, escaped, waits = [], {}, {}, [], {}
         for i in range(cands.n_arms):
             if i in fixed:
-                plans.append(cands.add(i, np.asarray(fixed[i], dtype=np.float64)[None])[0])
+                # its segment, and waiting: the search may hold a scripted arm (Rebranch) so that
+                # another passes, but never changes its path. Not a hold plan of the breaker's:
+                # a scripted arm that waited may wait again (two scripted arms whose segments
+                # cross would otherwise both hold at every call, or take turns into a collision)
+                idx = cands.add(i, np.stack([np.asarray(fixed[i], dtype=np.float64),
+                                             np.zeros((cands.horizon, 6))]))
+                plans.append(idx[0])
+                waits[i] = idx[1]
                 pruned[i] = set()
                 continue
             samples_i = acts[i]
@@ -336,7 +347,7 @@ class DGMAP:
             # leads away from it); the search reaches it through Rebranch when an arm has to
             # give way. No sample kept: hold.
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
-        return _Root(tuple(plans), pruned, hold, tuple(escaped))
+        return _Root(tuple(plans), pruned, hold, tuple(escaped), waits)
 
     def _escape(self, world: World, i: int) -> np.ndarray | None:
         """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
