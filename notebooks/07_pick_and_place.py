@@ -35,7 +35,7 @@ checkpoints_dir = ""       # "": the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 trials = None              # None: the profile's
 planners = None            # None: the profile's (DG-MAP, the baselines, the no-search and scripted controls)
-scenes = None              # None: the profile's (paper: Ha et al.'s layout); ["paper", "staggered"]: also the layout whose approaches cross
+scenes = None              # None: the profile's (both): "paper" (Ha et al.'s layout), "staggered" (the approaches cross)
 workers = None
 seed = 0
 recordings = 2             # Rerun recordings of the first trials of each planner
@@ -90,9 +90,14 @@ for scene in scenes:
 # %% [markdown]
 # ## Table 4
 #
-# On the paper's layout first (its numbers beside ours), then on the layout that needs
-# coordination. The two controls tell luck from coordination: `scripted` (straight joint moves,
-# blind to the other arms) and `no-search` (each arm's first single-model sample, no search).
+# On the paper's layout first (Ha et al.'s, the paper's numbers beside ours), then on the
+# kit's `staggered` layout, which is not the paper's: there the two arms of each side reach past
+# each other to a far and a near object, so their approaches (a planner phase) cross. The two
+# controls tell luck from coordination: `scripted` (straight joint moves, blind to the other
+# arms) and `no-search` (each arm's first single-model sample, no search). On the paper's layout
+# both bin almost every trial, so its table shows reaching and grasping, not coordination; on
+# the staggered one the scripted control collides in most trials, and what a planner bins
+# beyond it is coordination.
 
 # %%
 rows = {}

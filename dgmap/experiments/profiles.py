@@ -149,11 +149,10 @@ class PickPlaceProfile:
     planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
     """DG-MAP, the paper's baselines and two controls on the same draws: no search (each arm's
     first single-model sample) and scripted (straight joint moves, blind to the other arms)."""
-    scenes: tuple[str, ...] = ("paper",)
-    """The layouts (:data:`dgmap.pickplace.run.SCENES`) notebook 07 runs: Ha et al.'s; add
-    ``staggered`` (the approaches cross) by its ``scenes`` parameter. Not yet a default: there
-    DG-MAP's calls can deadlock for the whole trial (docs/pickplace.md), and a trial of 3000
-    steps then takes more than the stage's budget."""
+    scenes: tuple[str, ...] = ("paper", "staggered")
+    """The layouts (:data:`dgmap.pickplace.run.SCENES`) notebook 07 runs: Ha et al.'s, and
+    ``staggered``, where the arms of a side cross on their approach (the scripted control
+    collides there; docs/pickplace.md)."""
     dgmap_options: tuple[tuple[str, object], ...] = ()
     """Planner options of the DG-MAP planners here (as ``dgmap benchmark --option``)."""
     workers: int = 1
