@@ -34,7 +34,7 @@ class Scripted:
         return self.plans.reshape(-1, T, 6)
 
 
-def _world(xs, flip):
+def row_world(xs, flip):
     """Arms at home in a row along x, the arms in ``flip`` turned to face -x; targets at home."""
     n = len(xs)
     bases = np.zeros((n, 7))
@@ -49,7 +49,7 @@ def _world(xs, flip):
 def _plan(plans, xs, flip, **config):
     """One planning call on scripted candidates; the world after executing what it returned."""
     planner = DGMAP(Scripted(plans), None, PlannerConfig(samples=len(plans[0]), **config))
-    world = _world(xs, flip)
+    world = row_world(xs, flip)
     actions, steps, record = planner.plan(world)
     roll = world.rollout(np.swapaxes(actions[:, :steps], 0, 1))
     return planner, actions, steps, record, roll
@@ -196,7 +196,7 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     from dgmap.planner import loop
 
     planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1, deadlock_breaker=breaker))
-    world = _world((0.0, 1.4), (1,))
+    world = row_world((0.0, 1.4), (1,))
     lean = np.broadcast_to(LEAN, (2, 6))
     world.targets[:] = kinematics.ee_pose(lean, world.base_poses)  # both arms short of it
     actions, steps, _ = planner.plan(world)
@@ -223,7 +223,7 @@ def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_r
 
     planner = DGMAP(Scripted([[GO], [GO]]), None,
                     PlannerConfig(samples=1, search=SearchConfig(timeout=1.0)))
-    world = _world((0.0, 1.4), (1,))
+    world = row_world((0.0, 1.4), (1,))
     world.targets[:] = kinematics.ee_pose(np.broadcast_to(LEAN, (2, 6)), world.base_poses)
     actions, _, _ = planner.plan(world)          # one arm holds short of its target
     world.rollout(np.swapaxes(actions, 0, 1))
@@ -246,7 +246,7 @@ def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_r
 def test_an_arm_whose_every_sample_hits_itself_escapes_along_a_solo_birrt(escape):
     from dgmap.world import collision
 
-    world = _world((0.0,), ())
+    world = row_world((0.0,), ())
     world.goal_config[:] = LEAN                       # short of its target, which is LEAN's pose
     world.targets[:] = kinematics.ee_pose(world.goal_config, world.base_poses)
     planner = DGMAP(Scripted([[SELF, SELF]]), None, PlannerConfig(samples=2, escape=escape))
@@ -263,7 +263,7 @@ def test_an_arm_whose_every_sample_hits_itself_escapes_along_a_solo_birrt(escape
 def test_the_solo_escapes_time_is_a_part_of_its_own_in_the_calls_split_not_the_searchs(monkeypatch):
     import time
 
-    world = _world((0.0,), ())
+    world = row_world((0.0,), ())
     world.goal_config[:] = LEAN
     world.targets[:] = kinematics.ee_pose(world.goal_config, world.base_poses)
     from dgmap.planner import loop
@@ -284,7 +284,7 @@ def test_the_hold_plan_is_never_the_roots_choice_even_where_it_is_the_cheapest_p
     # an arm at its target: standing still costs least, yet the root takes its sample (the
     # search reaches the hold plan by Rebranch, when the arm must give way)
     planner = DGMAP(Scripted([[GO]]), None, PlannerConfig(samples=1, hold_plan=True))
-    world = _world((0.0,), ())
+    world = row_world((0.0,), ())
     planner.plan(world)
     cands, root = planner.last.candidates, planner.last.root
     hold = 1                                   # the sample, then the hold plan
@@ -298,7 +298,7 @@ def test_two_scripted_arms_whose_segments_cross_take_turns_instead_of_both_holdi
     wait as a candidate, two facing arms whose scripted segments meet at step 4 could only run
     into each other or both hold, call after call (the deadlock of the staggered layout)."""
     planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1))
-    world = _world((0.0, 1.4), (1,))
+    world = row_world((0.0, 1.4), (1,))
     actions, steps, record = planner.plan(world, fixed={0: GO, 1: GO})
     assert record.collision_free and steps == T and record.held == ""
     moved = [i for i in range(2) if np.array_equal(actions[i], GO)]

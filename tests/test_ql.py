@@ -21,7 +21,9 @@ def give_way(tmp_path_factory):
     cfg = CollectConfig(kind="dual", seed=3, dual_free_keep=0.0, dual_variants=(0.0, 0.0, 0.0, 1.0),
                         shard_size=4)
     path = collect.collect(cfg, 16, tmp_path_factory.mktemp("ql") / "dual", progress=False)
-    return dataset.load_dataset(path)
+    data = dataset.load_dataset(path)
+    data.source = path
+    return data
 
 
 BASE = np.array([0.0, 0, 0, 0, 0, 0, 1])
@@ -117,3 +119,23 @@ def test_the_planner_keeps_the_critics_best_samples():
         DGMAP(single, None, PlannerConfig(samples=2), critics={"single": _Scores()})
     with pytest.raises(ValueError, match="critics"):
         DGMAP(single, None, PlannerConfig(samples=2, ql_pool=5))
+
+
+def test_a_control_critic_trains_on_the_qls_own_rows_without_clearances(give_way, tmp_path):
+    """ql.train_critic: the critic of a QL run alone (the control of docs/ql.md), on the rows
+    train_ql would build from the same settings, written with its history."""
+    from dgmap.models.train import save_checkpoint
+
+    torch.manual_seed(0)
+    actor = DiffusionPolicy(MODEL, 0.02)
+    save_checkpoint(tmp_path / "actor.safetensors", actor)
+    cfg = ql.QLConfig(windows=300, critic_steps=20, steps=5, batch_size=32,
+                      critic=ql.CriticConfig(hidden=(32, 32), geometry=False, head=False))
+    h = ql.train_critic(give_way.source, tmp_path / "actor.safetensors", tmp_path / "c.safetensors",
+                        cfg, progress=False)
+    _, rows, held_out = ql.critic_sets(give_way.source, MODEL, cfg)
+    assert h["critic_rows"] == len(rows) and h["colliding_share"] == float((rows.kind == 2).mean())
+    assert len(h["critic_loss"]) == 25
+    assert h["ranking_after"]["colliding"] == int((held_out.kind == 2).sum())
+    critic = ql.load_critic(tmp_path / "c.safetensors", actor)
+    assert not critic.config.geometry and (tmp_path / "c.safetensors.history.json").exists()

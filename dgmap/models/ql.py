@@ -535,17 +535,9 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     actor = load_checkpoint(init)
     actor.train()
     mc = actor.config
-    data = ds.load_dataset(data_path, require=("obs", "action", "expert", "reward"))
-    train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
-    windows = Windows(data, mc, train_streams)
-    if len(val_streams) == 0:
-        raise DgmapError(f"{data_path}: too few demonstrations for a held-out critic set")
-    val_windows = Windows(data, mc, val_streams)
     say = print if progress else (lambda *a, **k: None)
     t0 = time.perf_counter()
-    train_set = critic_data(data, windows, config.windows, config, world, progress=progress is True)
-    val_set = critic_data(data, val_windows, max(200, config.windows // 10),
-                          replace(config, seed=config.seed + 1), world)
+    windows, train_set, val_set = critic_sets(data_path, mc, config, world, progress is True)
     say(f"critic data: {len(train_set)} rows ({(train_set.kind == 2).mean():.0%} colliding), "
         f"{time.perf_counter() - t0:.0f} s; held out {len(val_set)}")
     dev = next(actor.parameters()).device
@@ -607,6 +599,57 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     save_checkpoint(out, ema.module, data_path=data_path, half=True,
                     extra={"ql": config.to_dict(), "init": str(init)})
     save_critic(critic_path(out), critic)
+    Path(f"{out}.history.json").write_text(json.dumps(history))
+    return history
+
+
+def critic_sets(data_path: str | Path, model_config, config: QLConfig,
+                world: WorldConfig = WorldConfig(), progress: bool = False):
+    """The training windows and the critic's rows of a QL run: (windows, training rows, held-out
+    rows), the held-out ones from demonstrations the training never sees."""
+    data = ds.load_dataset(data_path, require=("obs", "action", "expert", "reward"))
+    train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
+    windows = Windows(data, model_config, train_streams)
+    if len(val_streams) == 0:
+        raise DgmapError(f"{data_path}: too few demonstrations for a held-out critic set")
+    val_windows = Windows(data, model_config, val_streams)
+    train_set = critic_data(data, windows, config.windows, config, world, progress=progress)
+    val_set = critic_data(data, val_windows, max(200, config.windows // 10),
+                          replace(config, seed=config.seed + 1), world)
+    return windows, train_set, val_set
+
+
+def train_critic(data_path: str | Path, actor_path: str | Path, out: str | Path,
+                 config: QLConfig = QLConfig(), progress=True,
+                 world: WorldConfig = WorldConfig()) -> dict:
+    """A critic alone, trained as :func:`train_ql` trains its critic (the same rows, batches,
+    learning rate and ``critic_steps + steps`` TD updates; its loss does not depend on the actor),
+    for the actor at ``actor_path``; written to ``out`` with ``out``.history.json. With
+    ``config.critic.geometry`` off this is the control critic of docs/ql.md: the same network
+    without the clearance features, to tell what TD learning adds to what the geometry says."""
+    from dgmap.models.train import load_checkpoint
+
+    torch.manual_seed(config.seed)
+    actor = load_checkpoint(actor_path)
+    t0 = time.perf_counter()
+    _, train_set, val_set = critic_sets(data_path, actor.config, config, world, progress is True)
+    critic = SegmentCritic(actor, config.critic)
+    fit = CriticFit(critic, train_set, config.critic_lr, config.tau, config.batch_size, config.seed)
+    history = {"config": config.to_dict(), "actor": str(actor_path), "critic_rows": len(train_set),
+               "colliding_share": float((train_set.kind == 2).mean()),
+               "ranking_before": ranking(critic, val_set), "critic_loss": []}
+    total = config.critic_steps + config.steps
+    steps = range(total)
+    if progress is True:
+        from tqdm import tqdm
+
+        steps = tqdm(steps, desc=f"critic of {actor.config.model}", unit="step")
+    for _ in steps:
+        history["critic_loss"].append(fit.step())
+    critic.eval()
+    history["ranking_after"] = ranking(critic, val_set)
+    history["seconds"] = time.perf_counter() - t0
+    save_critic(out, critic)
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
 

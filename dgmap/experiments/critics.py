@@ -1,0 +1,241 @@
+"""The QL critics judged where the planner uses them: one state at a time (docs/ql.md).
+
+The QL planner draws a pool of samples per arm (and per Repair request) and keeps the critic's
+best B of them. A critic that ranks well over pooled rows of many states may still pick badly
+within one state, so this module asks the planner's own question. In DG-MAP-QL episodes, at
+every call, each arm's state gets a fresh pool of the QL actor's samples (the planner's pool
+size, sampler and steps, from a generator of its own, so the episode is the planner's), and
+each sample is labelled: it **collides** when FindFirstCollision finds a contact of it against
+the other arms' root plans of that call, itself or the floor. Per state, the share of colliding
+samples among
+
+* the critic's best B (by min(Q1, Q2), what the planner keeps),
+* B drawn at random (its exact expectation: the pool's colliding share),
+* the cheapest B by the appendix cost (the unary cost the root ranks samples by),
+
+for every critic given (the QL critic, and a control critic trained the same way without the
+clearance features, :func:`dgmap.models.ql.train_critic`). The dual-arm critic is judged on the
+calls whose root has an arm-arm conflict, for both arms of it: the first Repair requests of that
+call, the dual-arm QL actor conditioned on the pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dgmap.planner import loop
+from dgmap.planner.search import Candidates
+from dgmap.world.collision import NO_HIT
+
+
+@dataclass
+class StateSet:
+    """Pools of one model's samples at the states met, with their labels and rankings."""
+
+    labels: list = field(default_factory=list)
+    """Per state, ``(P,)`` bool: the sample collides."""
+    costs: list = field(default_factory=list)
+    """Per state, ``(P,)``: the appendix cost of the sample."""
+    scores: dict = field(default_factory=dict)
+    """Per critic name, per state, ``(P,)`` min(Q1, Q2)."""
+    arms: list = field(default_factory=list)
+    task: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """Its fields as arrays under ``<prefix>_<field>`` (none when no state was met)."""
+        if not len(self):
+            return {}
+        out = {f"{prefix}_labels": np.array(self.labels, dtype=bool).reshape(len(self), -1),
+               f"{prefix}_costs": np.array(self.costs).reshape(len(self), -1),
+               f"{prefix}_arms": np.array(self.arms, dtype=int), f"{prefix}_task": np.array(self.task)}
+        for name, s in self.scores.items():
+            out[f"{prefix}_score_{name}"] = np.array(s).reshape(len(self), -1)
+        return out
+
+
+def label_pool(world, root_actions: list[np.ndarray], ego: int, pool: np.ndarray, margin: float,
+               checker: str = "compiled") -> tuple[np.ndarray, np.ndarray]:
+    """For the samples ``pool`` ``(P, T_p, 6)`` of arm ``ego`` at the world's current state:
+    whether each collides (itself, the floor, or any other arm's ``root_actions[j]``
+    ``(T_p, 6)``, the search's checker at ``margin``) and its appendix cost. ``(P,)`` each."""
+    horizon = pool.shape[1]
+    cands = Candidates(world.q, world.base_poses, world.targets, horizon,
+                       world.config.max_joint_step, margin, checker)
+    try:
+        root = [cands.add(j, np.asarray(root_actions[j], dtype=np.float64)[None])[0]
+                for j in range(world.n_arms)]
+        idx = list(cands.add(ego, np.asarray(pool, dtype=np.float64)))
+        hits = np.array([cands.checker.solo(ego, b) is not None or any(
+            cands.checker.pair(ego, b, j, root[j]) != NO_HIT
+            for j in range(world.n_arms) if j != ego) for b in idx])
+        costs = np.array([cands.unary[ego][b] for b in idx])
+    finally:
+        cands.close()
+    return hits, costs
+
+
+class Recorder:
+    """``on_call`` of :func:`dgmap.planner.run_episode` for a DG-MAP-QL planner: records the
+    pools of every call. ``critics``: ``{"single": {name: critic}, "dual": {name: critic}}``."""
+
+    def __init__(self, critics: dict[str, dict], seed: int = 0):
+        self.critics = critics
+        self.generator = torch.Generator().manual_seed(seed)
+        self.sets = {"single": StateSet(), "dual": StateSet()}
+        self.task = ""
+
+    def start(self, task_id: str, seed: int) -> None:
+        self.task = task_id
+        self.generator.manual_seed(int(seed))
+
+    def _pool(self, policy, obs: np.ndarray, config) -> np.ndarray:
+        n = config.ql_pool or config.samples
+        return loop.sample_segments(policy, np.repeat(obs, n, axis=0), config, self.generator)
+
+    def _add(self, kind: str, world, planner, root_actions, ego: int, obs: np.ndarray,
+             pool: np.ndarray) -> None:
+        hits, costs = label_pool(world, root_actions, ego, pool, planner.config.search.margin,
+                                 planner.config.checker)
+        s = self.sets[kind]
+        s.labels.append(hits)
+        s.costs.append(costs)
+        s.arms.append(world.n_arms)
+        s.task.append(self.task)
+        rows = np.repeat(obs[None], len(pool), axis=0)
+        for name, critic in self.critics.get(kind, {}).items():
+            s.scores.setdefault(name, []).append(critic.score(rows, pool))
+
+    def __call__(self, world, planner, record) -> None:
+        last = planner.last
+        if last is None:
+            return
+        cfg = planner.config
+        root_actions = [last.candidates.actions[i][b] for i, b in enumerate(last.root)]
+        obs = world.observe(planner.single.config.layout)
+        pools = self._pool(planner.single, obs, cfg).reshape(world.n_arms, -1, planner.single.config.horizon, 6)
+        for i in range(world.n_arms):
+            self._add("single", world, planner, root_actions, i, obs[i], pools[i])
+        hit = last.root_hit
+        if planner.dual is not None and hit is not None and hit.kind == "arm":
+            pairs = [(hit.i, hit.j), (hit.j, hit.i)]
+            pobs = world.observe_pairs(pairs, planner.dual.config.layout)
+            for (ego, _), o in zip(pairs, pobs):
+                self._add("dual", world, planner, root_actions, ego, o,
+                          self._pool(planner.dual, o[None], cfg))
+
+
+def collect_states(planner, task_files: list[Path], critics: dict[str, dict], out: str | Path,
+                   world_config=None, seed: int = 0, progress: bool = True) -> dict[str, np.ndarray]:
+    """Run DG-MAP-QL ``planner`` on each task of ``task_files`` and record every call's pools
+    (:class:`Recorder`) into ``out/<task id>.npz`` (written atomically; a task already there
+    is not run again, so an interrupted run resumes). Each task's pools are seeded from the
+    task: its states do not depend on the other tasks. Returns the arrays of all tasks joined
+    (:meth:`StateSet.arrays`, prefixes 'single' and 'dual')."""
+    import os
+    import zlib
+
+    from dgmap.world import tasks as tasks_mod
+    from dgmap.world.config import WorldConfig
+
+    world_config = world_config or WorldConfig()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = list(task_files)
+    if progress:
+        from tqdm import tqdm
+
+        files = tqdm(files, desc="critic states", unit="task")
+    parts = []
+    for path in files:
+        task = tasks_mod.load_task(path)
+        done = out / f"{task.id}.npz"
+        if not done.exists():
+            rec = Recorder(critics, seed)
+            rec.start(task.id, zlib.crc32(task.id.encode()) ^ seed)
+            loop.run_episode(planner, task, world_config, on_call=rec)
+            arrays = rec.sets["single"].arrays("single") | rec.sets["dual"].arrays("dual")
+            tmp = out / f".{task.id}.tmp.npz"
+            np.savez_compressed(tmp, **arrays)
+            os.replace(tmp, done)
+        with np.load(done) as z:
+            parts.append(dict(z))
+    return join(parts)
+
+
+def join(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The arrays of several tasks as one set; a task without states of a kind adds none."""
+    keys = sorted({k for p in parts for k in p})
+    out = {}
+    for k in keys:
+        have = [p[k] for p in parts if k in p and len(p[k])]
+        out[k] = np.concatenate(have) if have else np.zeros((0,))
+    return out
+
+
+def _bootstrap(values: np.ndarray, rng: np.random.Generator, draws: int = 2000) -> tuple[float, float]:
+    if len(values) == 0:
+        return (float("nan"), float("nan"))
+    means = values[rng.integers(0, len(values), (draws, len(values)))].mean(axis=1)
+    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
+
+
+def selection_shares(labels: np.ndarray, costs: np.ndarray, scores: dict[str, np.ndarray],
+                     keep: int) -> dict[str, np.ndarray]:
+    """Per state, the colliding share of the ``keep`` samples each rule keeps: ``critic:<name>``
+    (the highest scores), ``random`` (the exact expectation, the pool's share), ``cheapest``
+    (the lowest costs; ties by sample order)."""
+    def share(order):
+        return np.take_along_axis(labels, order[:, :keep], axis=1).mean(axis=1)
+
+    out = {f"critic:{n}": share(np.argsort(-s, axis=1, kind="stable")) for n, s in scores.items()}
+    out["random"] = labels.mean(axis=1)
+    out["cheapest"] = share(np.argsort(costs, axis=1, kind="stable"))
+    return out
+
+
+def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0) -> list[dict]:
+    """The rows of the per-state table for one model's states (``prefix`` 'single' or 'dual')
+    in ``arrays`` (:meth:`StateSet.arrays`): each selection rule's mean colliding share with a
+    bootstrap 95% interval over states, on all states and on the states whose pool has a
+    colliding sample (the only ones where a choice can matter), and, against random, the states
+    where the rule keeps fewer colliding samples and where it keeps more."""
+    if f"{prefix}_labels" not in arrays:
+        return []
+    labels, costs = arrays[f"{prefix}_labels"], arrays[f"{prefix}_costs"]
+    scores = {k[len(prefix) + 7:]: v for k, v in arrays.items() if k.startswith(f"{prefix}_score_")}
+    shares = selection_shares(labels, costs, scores, keep)
+    mixed = labels.any(axis=1)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for rule, s in shares.items():
+        row = {"rule": rule, "states": int(len(s)), "mixed_states": int(mixed.sum()),
+               "mean": float(s.mean()) if len(s) else float("nan"), "ci": _bootstrap(s, rng),
+               "mean_mixed": float(s[mixed].mean()) if mixed.any() else float("nan"),
+               "ci_mixed": _bootstrap(s[mixed], rng)}
+        if rule != "random":
+            row["better_than_random"] = int((s < shares["random"] - 1e-12).sum())
+            row["worse_than_random"] = int((s > shares["random"] + 1e-12).sum())
+        rows.append(row)
+    return rows
+
+
+def markdown(rows_by_model: dict[str, list[dict]], keep: int, pool: int) -> str:
+    """The per-state table, one block per model."""
+    lines = [f"| states | rule (keeps {keep} of {pool}) | colliding share, all states | "
+             f"states with a colliding sample | colliding share there | fewer / more than random |",
+             "|---|---|---|---|---|---|"]
+    for model, rows in rows_by_model.items():
+        for r in rows:
+            vs = (f"{r['better_than_random']} / {r['worse_than_random']}" if "better_than_random" in r
+                  else "-")
+            lines.append(f"| {model} ({r['states']}) | {r['rule']} | {r['mean']:.3f} "
+                         f"[{r['ci'][0]:.3f}, {r['ci'][1]:.3f}] | {r['mixed_states']} | "
+                         f"{r['mean_mixed']:.3f} [{r['ci_mixed'][0]:.3f}, {r['ci_mixed'][1]:.3f}] | {vs} |")
+    return "\n".join(lines) + "\n"
