@@ -37,7 +37,7 @@ def test_notebook_is_committed_clean_with_a_parameters_cell(path):
 
 
 def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
-    """The chain 01-08 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
+    """The chain 01-09 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
     notebook), into a temporary runs/ and data/ folder."""
     root = Path(__file__).resolve().parents[1]
     runs, data = tmp_path / "runs", tmp_path / "data"
@@ -74,6 +74,9 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     assert "0.908" in (runs / "08_diffusion_ql" / "table5_pickplace.md").read_text()
     assert "| 3 |" in (runs / "08_diffusion_ql" / "paired.md").read_text()
     assert "control: scripted" in table4 and "control: no search" in table4
+    suite = (runs / "09_beyond_the_paper" / "suite.md").read_text()
+    assert all(name in suite for name in profiles.SMOKE.beyond.settings)
+    assert (runs / "07_pick_and_place" / "table4-staggered.md").exists()
     images = {p.stem: sum("image/png" in o.get("data", {}) for c in json.loads((runs / p.name).read_text())["cells"]
                           for o in c.get("outputs", [])) for p in NOTEBOOKS}
     assert all(images.values()), images          # every executed notebook shows a figure
@@ -95,7 +98,8 @@ def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
         return [p.stem for p in NOTEBOOKS if f"papermill notebooks/{p.name}" in out]
 
     assert planned() == []
-    later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place", "08_diffusion_ql"]
+    later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place", "08_diffusion_ql",
+             "09_beyond_the_paper"]
     for stage in later:
         (runs / ".done" / stage).unlink()
     assert planned() == later

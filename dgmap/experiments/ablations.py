@@ -49,6 +49,10 @@ SETTINGS = {
                                               "denoise_steps": 100, "execute": "t_star"}),
     # New settings go last: a setting's run folder is named by its index here.
     "solo escape off": Setting("dgmap", {"escape": False}),
+    # notebook 09's controls (dgmap.experiments.beyond)
+    "Repair with the single-arm model": Setting("dgmap", {"repair_model": "single"}),
+    "no search": Setting("no-search"),
+    "centralized BiRRT": Setting("birrt-centralized"),
 }
 
 
@@ -61,18 +65,22 @@ def check(names) -> list[str]:
 
 
 def run(task_dir: str | Path, out: str | Path, names, workers: int, checkpoints: str | Path,
-        models: str, max_steps: int, task_dirs: dict[str, str | Path] | None = None) -> dict[str, Path]:
+        models: str, max_steps: int, task_dirs: dict[str, str | Path] | None = None,
+        extra_options: dict | None = None) -> dict[str, Path]:
     """Run the settings ``names`` on every task in ``task_dir`` (or, for a setting named in
     ``task_dirs``, in its own folder: the profile's costly settings run on the first few tasks);
-    ``{name: results file}``."""
+    ``{name: results file}``. ``extra_options``: planner settings added to every DG-MAP setting
+    (a setting's own options win)."""
     out = Path(out)
     task_dirs = task_dirs or {}
     results = {}
     for name in check(names):
         s = SETTINGS[name]
+        options = ({**(extra_options or {}), **s.options} if s.planner.startswith("dgmap")
+                   else s.options)
         results[name] = benchmark.run_benchmark(
             task_dirs.get(name, task_dir), s.planner, out / f"setting{list(SETTINGS).index(name)}", workers,
-            checkpoints=checkpoints, profile=models, options=s.options,
+            checkpoints=checkpoints, profile=models, options=options,
             world={"max_steps": max_steps, **s.world})
     return results
 

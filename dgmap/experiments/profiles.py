@@ -159,6 +159,27 @@ class PickPlaceProfile:
 
 
 @dataclass(frozen=True)
+class BeyondProfile:
+    """Notebook 09 (beyond the paper): the conflict-dense suite and its one-change-at-a-time rows
+    (:mod:`dgmap.experiments.beyond`)."""
+
+    arms: tuple[int, ...] = (4, 6, 8)
+    per_arms: int = 10
+    """Conflict-suite tasks per arm count (medium bucket)."""
+    settings: tuple[str, ...] = ("default (B=5, DDIM-4)", "Repair with the single-arm model",
+                                 "no search", "Rebranch only", "Repair only", "hold plans off",
+                                 "deadlock breaker off", "solo escape off", "t* as Algorithm 1",
+                                 "the paper as written", "centralized BiRRT")
+    costly: tuple[str, ...] = ("the paper as written",)
+    """Settings run on only the first ``costly_tasks`` tasks per arm count."""
+    costly_tasks: int | None = 3
+    options: tuple[tuple[str, object], ...] = (("timeout", 10.0),)
+    """Planner settings of every DG-MAP row here: the per-call cap (the single-arm Repair can
+    search a call to its cap, and the paper's 60 s then takes the stage past its budget)."""
+    workers: int = 2
+
+
+@dataclass(frozen=True)
 class Profile:
     """Every stage's settings under one name."""
 
@@ -171,6 +192,7 @@ class Profile:
     ablations: AblationProfile
     pickplace: PickPlaceProfile
     ql: QLProfile
+    beyond: BeyondProfile
     ships: bool
     """The run makes the kit's own artifacts: notebooks 01-07 record them in data_manifest.json,
     02 trains into checkpoints/ and 04 behaviour-clones the baselines there before the benchmark.
@@ -250,6 +272,9 @@ SMOKE = Profile(
     pickplace=PickPlaceProfile(trials=1, dgmap_options=(("timeout", 5.0),)),
     ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
                    for _ in range(2))),
+    beyond=BeyondProfile(arms=(3,), per_arms=1, settings=("default (B=5, DDIM-4)",
+                         "Repair with the single-arm model", "no search"), costly=(),
+                         options=(("timeout", 5.0),), workers=1),
     ships=False,
     models="cpu",
 )
@@ -300,6 +325,7 @@ CPU = Profile(
     # drift less (docs/ql.md, "The Q term against reaching").
     ql=QLProfile(QLConfig(steps=150, eta=0.01), QLConfig(steps=150, eta=0.01, focus=1000.0, focus_span=2),
                  tasks_per_cell=8, pickplace_trials=20),
+    beyond=BeyondProfile(),
     ships=True,
     models="cpu",
 )
@@ -326,6 +352,7 @@ PAPER = Profile(
     # joint steps may drift further; check the QL actor's reaching before a benchmark.
     ql=QLProfile(*(QLConfig(windows=200_000, critic_steps=20_000, steps=5000, batch_size=1024,
                             q_batch=256, eta=0.01) for _ in range(2))),
+    beyond=BeyondProfile(arms=(3, 4, 5, 6, 7, 8), per_arms=200, costly_tasks=50, workers=32),
     ships=True,
     models="paper",
 )

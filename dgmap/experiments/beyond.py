@@ -1,0 +1,157 @@
+"""Beyond the paper (notebook 09): every part of the method measured on the conflict-dense suite.
+
+The suite (:func:`dgmap.experiments.suites.conflict_tasks`) keeps the test draws whose arms' own
+expert plans collide side by side, so nearly every episode needs the search. Each setting of
+:data:`SUITE_SETTINGS` is one change from the default (an :mod:`ablations` setting, run as its
+own benchmark), compared with the default **episode by episode** on the same tasks: the
+discordant pairs (tasks only one of the two solved) and the exact test on them
+(:func:`dgmap.experiments.stats.exact_paired`), which resolves differences that unpaired
+intervals on this many tasks cannot.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from dgmap.experiments import ablations, suites
+from dgmap.experiments.stats import exact_paired, wilson
+from dgmap.world import tasks as tasks_mod
+
+REFERENCE = "default (B=5, DDIM-4)"
+SUITE_SETTINGS = (REFERENCE, "Repair with the single-arm model", "no search", "Rebranch only",
+                  "Repair only", "hold plans off", "deadlock breaker off", "solo escape off",
+                  "t* as Algorithm 1", "the paper as written", "centralized BiRRT")
+"""The rows of notebook 09's table, the dual-arm model's control first: Repair's new plans from
+the single-arm model on the ego's own observation (the paper's second model switched off)."""
+
+
+def make_suite(folder: str | Path, arms, per_arms: int, bucket: str = "medium", seed: int = 0,
+               progress: bool = False) -> dict[int, dict]:
+    """The conflict suite's first ``per_arms`` tasks per arm count of ``arms`` into ``folder``
+    (the same seed gives the same files), and beside it ``<folder>_draw.json``: per arm count,
+    the tasks kept of those drawn and why the others were not. A draw already recorded for as
+    many tasks is not drawn again."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    record = folder.parent / f"{folder.name}_draw.json"
+    draws = {int(k): v for k, v in json.loads(record.read_text()).items()} if record.exists() else {}
+    for n in arms:
+        if draws.get(n, {}).get("kept") == per_arms:
+            continue
+        draw = suites.conflict_tasks(n, bucket, per_arms, seed)
+        for task in draw.kept:
+            tasks_mod.save_task(task, folder)
+        draws[n] = {"kept": len(draw.kept), "drawn": draw.drawn, "no_conflict": draw.no_conflict,
+                    "no_plan": draw.no_plan, "share": round(draw.share, 4), "bucket": bucket}
+        tmp = record.with_name(f".{record.name}.tmp")
+        tmp.write_text(json.dumps(draws, indent=1, sort_keys=True))
+        os.replace(tmp, record)
+        if progress:
+            print(f"{n} arms: kept {len(draw.kept)} of {draw.drawn} draws ({draw.share:.2f})")
+    return {n: draws[n] for n in arms}
+
+
+def met_conflict(record: dict) -> bool:
+    """Whether an episode's search met a conflict: a root expanded or a Repair made."""
+    return record.get("expanded", 0) > 0 or record.get("repairs", 0) > 0
+
+
+def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
+                arms=None) -> list[dict]:
+    """One row per setting of ``results`` (``{setting: episode records}``), on the tasks it ran
+    (``arms``: only those arm counts): successes with the Wilson 95% interval, the share of
+    episodes whose search met a conflict, Repairs per episode, and against ``reference`` on the
+    tasks both ran: the tasks only the reference solved, those only this setting solved, and
+    the exact test's p-value."""
+    def keep(recs):
+        return {r["task_id"]: r for r in recs if arms is None or r["arms"] in arms}
+
+    ref = keep(results[reference]) if reference in results else {}
+    rows = []
+    for name, records in results.items():
+        recs = keep(records)
+        ok = sum(bool(r["success"]) for r in recs.values())
+        lo, hi = wilson(ok, len(recs))
+        row = {"setting": name, "episodes": len(recs), "success": ok,
+               "rate": ok / len(recs) if recs else float("nan"), "wilson": [round(lo, 3), round(hi, 3)],
+               "conflict_share": (float(np.mean([met_conflict(r) for r in recs.values()]))
+                                  if recs else float("nan")),
+               "repairs_per_episode": (float(np.mean([r.get("repairs", 0) for r in recs.values()]))
+                                       if recs else float("nan")),
+               "median_s_per_call": (float(np.median(calls)) if (calls := [
+                   r["plan_seconds_median"] for r in recs.values()
+                   if r.get("plan_seconds_median") is not None]) else None)}
+        if name != reference and ref:
+            both = sorted(set(recs) & set(ref))
+            only_ref = sum(bool(ref[t]["success"]) and not recs[t]["success"] for t in both)
+            only_this = sum(bool(recs[t]["success"]) and not ref[t]["success"] for t in both)
+            row |= {"paired_tasks": len(both), "only_default": only_ref, "only_this": only_this,
+                    "p": exact_paired(only_ref, only_this),
+                    "default_on_these": sum(bool(ref[t]["success"]) for t in both)}
+        rows.append(row)
+    return rows
+
+
+def table(rows: list[dict], alpha: float = 0.05) -> str:
+    """Markdown: a row per setting, its paired comparison with the default, and whether it
+    differs at ``alpha``."""
+    lines = ["| setting | success [Wilson 95%] | conflict in the search | Repairs / episode | "
+             "median s / call | vs default: only default / only this (of tasks) | exact p | differs |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        call = f"{r['median_s_per_call']:.3f}" if r["median_s_per_call"] is not None else "-"
+        if "p" in r:
+            vs = f"{r['only_default']} / {r['only_this']} (of {r['paired_tasks']})"
+            p, differs = f"{r['p']:.3g}", "yes" if r["p"] < alpha else "no"
+        else:
+            vs, p, differs = "(the reference)", "-", "-"
+        lines.append(f"| {r['setting']} | {r['success']}/{r['episodes']} = {r['rate']:.3f} "
+                     f"[{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}] | {r['conflict_share']:.2f} | "
+                     f"{r['repairs_per_episode']:.1f} | {call} | {vs} | {p} | {differs} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict]):
+    """Success with its Wilson interval per setting, the default's rate as a line; the figure."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    x = np.arange(len(rows))
+    rate = np.array([r["rate"] for r in rows])
+    err = np.array([[r["rate"] - r["wilson"][0], r["wilson"][1] - r["rate"]] for r in rows]).T
+    colours = ["tab:red" if r.get("p", 1.0) < 0.05 else "tab:blue" for r in rows]
+    ax.bar(x, rate, yerr=err, color=colours, capsize=3)
+    if rows and "p" not in rows[0]:
+        ax.axhline(rows[0]["rate"], color="k", lw=0.8, ls="--", label=rows[0]["setting"])
+        ax.legend(loc="lower left")
+    ax.set_xticks(x, [r["setting"] for r in rows], rotation=35, ha="right")
+    ax.set_ylabel("success on the conflict suite")
+    ax.set_ylim(0, 1.05)
+    ax.set_title("red: differs from the default in the paired exact test (p < 0.05)")
+    fig.tight_layout()
+    return fig
+
+
+def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=None,
+        costly=(), costly_tasks=None, arms=None) -> dict[str, Path]:
+    """The settings ``names`` on the suite in ``task_dir`` (:func:`ablations.run`); the ``costly``
+    ones on its first ``costly_tasks`` tasks per arm count (copies in ``out/costly_tasks``).
+    ``options``: planner settings added to every DG-MAP setting (the suite's per-call cap)."""
+    task_dirs = {}
+    if costly and costly_tasks:
+        sub = Path(out) / "costly_tasks"
+        sub.mkdir(parents=True, exist_ok=True)
+        by_arms: dict[int, list[Path]] = {}
+        for path in sorted(Path(task_dir).glob("*.json")):
+            by_arms.setdefault(tasks_mod.load_task(path).n_arms, []).append(path)
+        for paths in by_arms.values():
+            for path in paths[:costly_tasks]:
+                if not (sub / path.name).exists():
+                    (sub / path.name).write_bytes(path.read_bytes())
+        task_dirs = {name: sub for name in costly}
+    return ablations.run(task_dir, out, names, workers, checkpoints, models, max_steps, task_dirs,
+                         extra_options=options)

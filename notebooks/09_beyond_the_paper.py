@@ -1,0 +1,116 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: dgmap (.venv)
+#     language: python
+#     name: dgmap
+# ---
+
+# %% [markdown]
+# # 09 · Beyond the paper: where every part of the method is asked to work
+#
+# On the paper's benchmark only a few percent of DG-MAP's episodes meet a conflict in the search,
+# so the parts that resolve conflicts (Rebranch, Repair and its dual-arm model, the hold plans,
+# the deadlock breaker) are rarely asked to, and the ablations of notebook 05 mostly tie. This
+# notebook builds a **conflict-dense suite**: Ha et al.'s generator and buckets, the test set's
+# own draws, keeping a task only when the arms' own single-arm expert plans, executed side by
+# side in time, collide. There it runs one change at a time from the default, first the control
+# of the paper's central claim: **Repair with the single-arm model** (Repair's new plans for the
+# ego from the single-arm model on the ego's own observation, the dual-arm model switched off,
+# everything else unchanged). Then no search, Rebranch only, Repair only, the kit's additions
+# off one by one, t* as Algorithm 1, the paper as written, and centralized BiRRT.
+#
+# Each row is compared with the default **episode by episode** on the same tasks: the tasks only
+# one of the two solved (the discordant pairs) and the exact test on them. The paper has no such
+# table, so there is no paper column.
+
+# %% tags=["parameters"]
+profile = "smoke"          # smoke (a task, three rows) | cpu (3 x 10 tasks, 11 rows) | paper
+data_dir = "data/smoke"    # the suite's task files go to data_dir/tasks/conflict
+out_dir = "runs/smoke/09_beyond_the_paper"
+checkpoints_dir = ""       # "": the shipped checkpoints/ folder
+checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
+seed = 0
+workers = None
+settings = None            # None: the profile's; or names of dgmap.experiments.ablations.SETTINGS
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
+
+# %%
+import json
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+from IPython.display import Markdown, display
+
+from dgmap import manifest as mf
+from dgmap.experiments import ablations, benchmark, beyond, profiles
+
+out = Path(out_dir)
+out.mkdir(parents=True, exist_ok=True)
+ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoints()
+prof = profiles.get(profile)
+bp = prof.beyond
+workers = workers or bp.workers
+chosen = ablations.check(settings or bp.settings)
+options = dict(bp.options)
+print(f"{bp.per_arms} conflict tasks at each of {bp.arms} arms; settings {chosen}; "
+      f"every DG-MAP row with {options}")
+
+# %% [markdown]
+# ## The suite
+#
+# Per arm count, the share of the test set's draws whose arms' own expert plans collide side by
+# side (the rest: no conflict, or no expert plan found for an arm).
+
+# %%
+task_dir = Path(data_dir) / "tasks" / "conflict"
+draws = beyond.make_suite(task_dir, bp.arms, bp.per_arms, seed=seed, progress=True)
+display(Markdown("| arms | kept | drawn | share kept | no conflict | no expert plan |\n|---|---|---|---|---|---|\n"
+                 + "\n".join(f"| {n} | {d['kept']} | {d['drawn']} | {d['share']:.2f} | {d['no_conflict']} | "
+                             f"{d['no_plan']} |" for n, d in draws.items())))
+
+# %% [markdown]
+# ## One change at a time, episode by episode against the default
+#
+# `conflict in the search`: the share of episodes whose search expanded a colliding root or made
+# a Repair. `only default / only this`: the tasks that only the default, or only this row,
+# solved; `exact p`: the two-sided exact test on those pairs (McNemar's); `differs` at 0.05.
+
+# %%
+runs = beyond.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
+                  prof.benchmark.max_steps, options=options, costly=bp.costly,
+                  costly_tasks=bp.costly_tasks)
+results = {name: benchmark.read_results(path) for name, path in runs.items()}
+rows = beyond.paired_rows(results)
+table = beyond.table(rows)
+(out / "suite.md").write_text(table)
+(out / "suite.json").write_text(json.dumps({"draws": draws, "options": options, "rows": rows}, indent=1))
+record_in = prof.manifest(manifest)
+if record_in:
+    mf.record(record_in, f"run-suite-{profile}", "run", out / "suite.md")
+    mf.record(record_in, f"tasks-conflict-{profile}", "tasks", task_dir)
+display(Markdown(table))
+if bp.costly and bp.costly_tasks:
+    print(f"{list(bp.costly)}: on the first {bp.costly_tasks} tasks per arm count, paired on those")
+
+# %%
+fig = beyond.plot(rows)
+fig.savefig(out / "suite.png", dpi=110, bbox_inches="tight")
+plt.show()
+
+# %% [markdown]
+# Per arm count (success of each row):
+
+# %%
+per_arms = {n: {r["setting"]: r for r in beyond.paired_rows(results, arms=(n,))} for n in bp.arms}
+display(Markdown("| setting | " + " | ".join(f"{n} arms" for n in bp.arms) + " |\n|---|"
+                 + "---|" * len(bp.arms) + "\n" + "\n".join(
+                     f"| {name} | " + " | ".join(f"{per_arms[n][name]['success']}/{per_arms[n][name]['episodes']}"
+                                                  for n in bp.arms) + " |" for name in results)))

@@ -1,0 +1,45 @@
+"""Notebook 09's table: the conflict suite's rows paired with the default episode by episode."""
+
+import pytest
+
+from dgmap.experiments import ablations, beyond, profiles
+from dgmap.experiments.stats import exact_paired
+
+
+def test_the_exact_paired_test_weighs_only_the_discordant_pairs():
+    assert exact_paired(0, 0) == 1.0
+    assert exact_paired(5, 0) == pytest.approx(2 / 32)         # five of five one way
+    assert exact_paired(6, 0) == pytest.approx(2 / 64) and exact_paired(0, 6) == exact_paired(6, 0)
+    assert exact_paired(3, 3) == 1.0
+    assert exact_paired(10, 1) == pytest.approx(2 * 12 / 2 ** 11)
+
+
+def _rec(task, ok, arms=4, expanded=0, repairs=0):
+    return {"task_id": task, "success": ok, "arms": arms, "expanded": expanded, "repairs": repairs,
+            "plan_seconds_median": 0.1}
+
+
+def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
+    ref = [_rec(f"t{k}", True, expanded=1, repairs=2) for k in range(8)]
+    worse = [_rec(f"t{k}", k >= 6, expanded=1) for k in range(8)]        # fails six the default solves
+    sub = [_rec("t0", True), _rec("t1", False, arms=6)]                   # a costly row: two tasks
+    rows = {r["setting"]: r for r in beyond.paired_rows(
+        {beyond.REFERENCE: ref, "worse": worse, "costly": sub})}
+    assert rows[beyond.REFERENCE]["success"] == 8 and "p" not in rows[beyond.REFERENCE]
+    assert rows[beyond.REFERENCE]["conflict_share"] == 1.0 and rows[beyond.REFERENCE]["repairs_per_episode"] == 2
+    w = rows["worse"]
+    assert (w["only_default"], w["only_this"], w["paired_tasks"]) == (6, 0, 8)
+    assert w["p"] == pytest.approx(2 / 64) and w["wilson"][1] < 0.7
+    c = rows["costly"]
+    assert c["paired_tasks"] == 2 and c["default_on_these"] == 2 and c["only_default"] == 1
+    by4 = {r["setting"]: r for r in beyond.paired_rows({beyond.REFERENCE: ref, "costly": sub}, arms=(4,))}
+    assert by4["costly"]["episodes"] == 1
+    text = beyond.table(list(rows.values()))
+    assert "| worse | 2/8" in text and "| yes |" in text and "(the reference)" in text
+
+
+def test_every_profiles_suite_rows_are_settings_the_default_first():
+    for prof in (profiles.SMOKE, profiles.CPU, profiles.PAPER):
+        assert ablations.check(prof.beyond.settings)[0] == beyond.REFERENCE
+        assert set(prof.beyond.costly) <= set(prof.beyond.settings)
+    assert set(beyond.SUITE_SETTINGS) <= set(ablations.SETTINGS)
