@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from dgmap.experiments.stats import exact_paired
 from dgmap.planner import loop
 from dgmap.planner.search import Candidates
 from dgmap.world.collision import NO_HIT
@@ -205,7 +206,8 @@ def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0) 
     in ``arrays`` (:meth:`StateSet.arrays`): each selection rule's mean colliding share with a
     bootstrap 95% interval over states, on all states and on the states whose pool has a
     colliding sample (the only ones where a choice can matter), and, against random, the states
-    where the rule keeps fewer colliding samples and where it keeps more."""
+    where the rule keeps fewer colliding samples and where it keeps more, with the exact sign
+    test on those two counts."""
     if f"{prefix}_labels" not in arrays:
         return []
     labels, costs = arrays[f"{prefix}_labels"], arrays[f"{prefix}_costs"]
@@ -222,6 +224,7 @@ def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0) 
         if rule != "random":
             row["better_than_random"] = int((s < shares["random"] - 1e-12).sum())
             row["worse_than_random"] = int((s > shares["random"] + 1e-12).sum())
+            row["p"] = exact_paired(row["better_than_random"], row["worse_than_random"])
         rows.append(row)
     return rows
 
@@ -229,12 +232,12 @@ def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0) 
 def markdown(rows_by_model: dict[str, list[dict]], keep: int, pool: int) -> str:
     """The per-state table, one block per model."""
     lines = [f"| states | rule (keeps {keep} of {pool}) | colliding share, all states | "
-             f"states with a colliding sample | colliding share there | fewer / more than random |",
-             "|---|---|---|---|---|---|"]
+             f"states with a colliding sample | colliding share there | fewer / more than random | "
+             f"exact p |", "|---|---|---|---|---|---|---|"]
     for model, rows in rows_by_model.items():
         for r in rows:
-            vs = (f"{r['better_than_random']} / {r['worse_than_random']}" if "better_than_random" in r
-                  else "-")
+            vs = (f"{r['better_than_random']} / {r['worse_than_random']} | {r['p']:.2g}"
+                  if "better_than_random" in r else "- | -")
             lines.append(f"| {model} ({r['states']}) | {r['rule']} | {r['mean']:.3f} "
                          f"[{r['ci'][0]:.3f}, {r['ci'][1]:.3f}] | {r['mixed_states']} | "
                          f"{r['mean_mixed']:.3f} [{r['ci_mixed'][0]:.3f}, {r['ci_mixed'][1]:.3f}] | {vs} |")
