@@ -76,6 +76,15 @@ def test_20_tasks_fill_every_cell(n, bucket):
         _check_task(task, n, bucket)
 
 
+@pytest.mark.parametrize("n", [10, 12, 16])
+@pytest.mark.parametrize("bucket", ["easy", "medium", "hard"])
+def test_teams_beyond_the_paper_fill_every_cell_with_their_own_step_scale(n, bucket):
+    made = list(tasks.generate_tasks(n, bucket, 3, seed=7))
+    for task in made:
+        _check_task(task, n, bucket)
+        assert task.sampler["step_scale"] == tasks.STEP_SCALES[(n, bucket)] > 1.0
+
+
 def test_task_sets_are_reproducible_and_nest():
     a = list(tasks.generate_tasks(3, "hard", 3, seed=1))
     b = list(tasks.generate_tasks(3, "hard", 5, seed=1))

@@ -71,6 +71,12 @@ STEP_SCALES: dict[tuple[int, str], float] = {
     (6, "easy"): 2.5, (6, "medium"): 2.0, (6, "hard"): 2.0,
     (7, "easy"): 3.0, (7, "medium"): 2.0, (7, "hard"): 2.0,
     (8, "easy"): 3.0, (8, "medium"): 2.5, (8, "hard"): 2.5,
+    # Beyond the paper's 8 arms (notebook 09), by the same rule from 200 layouts per scale over
+    # 2..8 (tools/calibrate_teams.py, 2026-12-20); acceptance 6-56%: at s = 1 a 16-arm medium
+    # layout was not found in 20000 draws.
+    (10, "easy"): 4.0, (10, "medium"): 3.0, (10, "hard"): 2.5,
+    (12, "easy"): 5.0, (12, "medium"): 2.5, (12, "hard"): 3.0,
+    (16, "easy"): 6.0, (16, "medium"): 4.0, (16, "hard"): 4.0,
 }
 
 
