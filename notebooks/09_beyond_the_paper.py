@@ -114,3 +114,41 @@ display(Markdown("| setting | " + " | ".join(f"{n} arms" for n in bp.arms) + " |
                  + "---|" * len(bp.arms) + "\n" + "\n".join(
                      f"| {name} | " + " | ".join(f"{per_arms[n][name]['success']}/{per_arms[n][name]['episodes']}"
                                                   for n in bp.arms) + " |" for name in results)))
+
+# %% [markdown]
+# ## Teams of 10, 12 and 16 arms
+#
+# The paper stops at 8 arms. Layouts for larger teams come from the same random walk, its step
+# scale calibrated per arm count and bucket by the rule of the 3-8 arm ones
+# (`tools/calibrate_teams.py`); every bucket is filled. DG-MAP with the shipped cpu models (trained
+# on 3-8 arm data: these teams are beyond its training too), the decentralised policy without
+# search, and centralized BiRRT in the joint space of all arms (on the first tasks of each cell).
+
+# %%
+team_runs = beyond.run_teams(data_dir, out / "teams", bp.team_arms, bp.team_tasks_per_cell,
+                             bp.team_birrt_per_cell, workers, ckpt, checkpoints_profile or prof.models,
+                             prof.benchmark.max_steps, seed)
+team_results = {p: benchmark.read_results(path) for p, path in team_runs.items()}
+team_rows = beyond.team_rows(team_results, bp.team_arms)
+team_table = beyond.team_table(team_rows)
+(out / "teams.md").write_text(team_table)
+(out / "teams.json").write_text(json.dumps(team_rows, indent=1))
+if record_in:
+    mf.record(record_in, f"run-teams-{profile}", "run", out / "teams.md")
+display(Markdown(team_table))
+
+# %% [markdown]
+# ## Latency per call against the arm count
+#
+# The median seconds per replanning call of each DG-MAP episode: the 3-8 arm benchmark of
+# notebook 04 (when its run is in `benchmark_dir`) and the teams above. `python bench/planning.py
+# --arms 3 4 5 6 7 8 10 12 16` times the same on recorded states, side by side with the released
+# code's way.
+
+# %%
+bench_dir = Path(out_dir).parent / "04_benchmark" / "dgmap" / "results.jsonl"
+earlier = benchmark.read_results(bench_dir) if bench_dir.exists() else []
+fig = beyond.latency_plot(earlier + team_results["dgmap"],
+                          f"DG-MAP ({'3-8 arms: notebook 04; ' if earlier else ''}teams: above)")
+fig.savefig(out / "latency_arms.png", dpi=110, bbox_inches="tight")
+plt.show()

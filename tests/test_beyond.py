@@ -43,3 +43,15 @@ def test_every_profiles_suite_rows_are_settings_the_default_first():
         assert ablations.check(prof.beyond.settings)[0] == beyond.REFERENCE
         assert set(prof.beyond.costly) <= set(prof.beyond.settings)
     assert set(beyond.SUITE_SETTINGS) <= set(ablations.SETTINGS)
+
+
+def test_team_rows_pair_the_other_planners_with_dgmap_per_arm_count():
+    dg = [_rec("a", True, arms=10), _rec("b", True, arms=10), _rec("c", False, arms=16)]
+    rrt = [_rec("a", False, arms=10), _rec("c", True, arms=16)]
+    rows = beyond.team_rows({"dgmap": dg, "birrt-centralized": rrt}, (10, 16))
+    by = {(r["planner"], r["arms"]): r for r in rows}
+    assert by["dgmap", 10]["success"] == 2 and by["dgmap", 16]["rate"] == 0.0
+    assert (by["birrt-centralized", 10]["only_dgmap"], by["birrt-centralized", 10]["dgmap_on_these"]) == (1, 1)
+    assert by["birrt-centralized", 16]["only_this"] == 1
+    text = beyond.team_table(rows)
+    assert "| dgmap | 2/2" in text and "(DG-MAP 1 on these)" in text

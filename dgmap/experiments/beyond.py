@@ -155,3 +155,87 @@ def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=N
         task_dirs = {name: sub for name in costly}
     return ablations.run(task_dir, out, names, workers, checkpoints, models, max_steps, task_dirs,
                          extra_options=options)
+
+
+# -- teams beyond the paper's 8 arms ----------------------------------------------------------
+
+TEAM_PLANNERS = ("dgmap", "no-search", "birrt-centralized")
+"""DG-MAP, the decentralised policy with no search, and centralized BiRRT (on a subset)."""
+
+
+def run_teams(data_dir, out, arms, per_cell: int, birrt_per_cell: int, workers: int, checkpoints,
+              models: str, max_steps: int, seed: int = 0, planners=TEAM_PLANNERS) -> dict[str, Path]:
+    """Teams of ``arms`` (10, 12, 16): ``per_cell`` test tasks per (arm count, bucket) in
+    ``data_dir/teams`` (BiRRT on the first ``birrt_per_cell`` of them, in ``data_dir/teams-birrt``),
+    each planner a benchmark run of its own in ``out/<planner>``; ``{planner: results file}``."""
+    from dgmap.experiments import benchmark
+
+    tasks = benchmark.make_task_set(Path(data_dir) / "teams", arms, per_cell, seed)
+    birrt = benchmark.make_task_set(Path(data_dir) / "teams-birrt", arms, birrt_per_cell, seed)
+    return {p: benchmark.run_benchmark(birrt if p == "birrt-centralized" else tasks, p, Path(out) / p,
+                                       workers, checkpoints=checkpoints, profile=models,
+                                       world={"max_steps": max_steps})
+            for p in planners}
+
+
+def team_rows(results: dict[str, list[dict]], arms) -> list[dict]:
+    """Per planner and arm count: successes with the Wilson 95% interval, the median over
+    episodes of their median seconds per call; DG-MAP's tasks paired with each other planner's
+    where both ran (only DG-MAP / only the other)."""
+    rows = []
+    ref = {r["task_id"]: r for r in results.get("dgmap", [])}
+    for name, records in results.items():
+        for n in arms:
+            sub = [r for r in records if r["arms"] == n]
+            ok = sum(bool(r["success"]) for r in sub)
+            lo, hi = wilson(ok, len(sub))
+            calls = [r["plan_seconds_median"] for r in sub if r.get("plan_seconds_median") is not None]
+            row = {"planner": name, "arms": n, "success": ok, "episodes": len(sub),
+                   "rate": ok / len(sub) if sub else float("nan"), "wilson": [round(lo, 3), round(hi, 3)],
+                   "median_s_per_call": float(np.median(calls)) if calls else None}
+            if name != "dgmap" and ref:
+                both = [r for r in sub if r["task_id"] in ref]
+                row["only_dgmap"] = sum(bool(ref[r["task_id"]]["success"]) and not r["success"] for r in both)
+                row["only_this"] = sum(bool(r["success"]) and not ref[r["task_id"]]["success"] for r in both)
+                row["dgmap_on_these"] = sum(bool(ref[r["task_id"]]["success"]) for r in both)
+            rows.append(row)
+    return rows
+
+
+def team_table(rows: list[dict]) -> str:
+    arms = list(dict.fromkeys(r["arms"] for r in rows))
+    lines = ["| planner | " + " | ".join(f"{n} arms" for n in arms) + " |",
+             "|---|" + "---|" * len(arms)]
+    for name in dict.fromkeys(r["planner"] for r in rows):
+        cells = []
+        for n in arms:
+            r = next(r for r in rows if r["planner"] == name and r["arms"] == n)
+            cell = f"{r['success']}/{r['episodes']} [{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}]"
+            if "dgmap_on_these" in r and r["episodes"]:
+                cell += f" (DG-MAP {r['dgmap_on_these']} on these)"
+            cells.append(cell)
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def latency_plot(records: list[dict], title: str = "DG-MAP"):
+    """Median seconds per replanning call against the arm count, one point per episode and the
+    median per arm count; the figure."""
+    import matplotlib.pyplot as plt
+
+    by = {}
+    for r in records:
+        if r.get("plan_seconds_median") is not None:
+            by.setdefault(r["arms"], []).append(r["plan_seconds_median"])
+    arms = sorted(by)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for n in arms:
+        ax.scatter([n] * len(by[n]), by[n], s=8, alpha=0.3, color="tab:blue")
+    ax.plot(arms, [np.median(by[n]) for n in arms], "o-", color="tab:red", label="median over episodes")
+    ax.set_xlabel("arms")
+    ax.set_ylabel("median seconds per replanning call")
+    ax.set_xticks(arms)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    return fig

@@ -177,6 +177,10 @@ class BeyondProfile:
     """Planner settings of every DG-MAP row here: the per-call cap (the single-arm Repair can
     search a call to its cap, and the paper's 60 s then takes the stage past its budget)."""
     workers: int = 2
+    team_arms: tuple[int, ...] = (10, 12, 16)
+    """Teams beyond the paper's 8 arms: DG-MAP, no search and centralized BiRRT on them."""
+    team_tasks_per_cell: int = 5
+    team_birrt_per_cell: int = 1
 
 
 @dataclass(frozen=True)
@@ -274,7 +278,8 @@ SMOKE = Profile(
                    for _ in range(2))),
     beyond=BeyondProfile(arms=(3,), per_arms=1, settings=("default (B=5, DDIM-4)",
                          "Repair with the single-arm model", "no search"), costly=(),
-                         options=(("timeout", 5.0),), workers=1),
+                         options=(("timeout", 5.0),), workers=1, team_arms=(10,),
+                         team_tasks_per_cell=1, team_birrt_per_cell=1),
     ships=False,
     models="cpu",
 )
@@ -352,7 +357,8 @@ PAPER = Profile(
     # joint steps may drift further; check the QL actor's reaching before a benchmark.
     ql=QLProfile(*(QLConfig(windows=200_000, critic_steps=20_000, steps=5000, batch_size=1024,
                             q_batch=256, eta=0.01) for _ in range(2))),
-    beyond=BeyondProfile(arms=(3, 4, 5, 6, 7, 8), per_arms=200, costly_tasks=50, workers=32),
+    beyond=BeyondProfile(arms=(3, 4, 5, 6, 7, 8), per_arms=200, costly_tasks=50, workers=32,
+                         team_tasks_per_cell=100, team_birrt_per_cell=10),
     ships=True,
     models="paper",
 )
