@@ -6,6 +6,8 @@ states, in one run, with each call's split into its parts.
     python bench/planning.py                 # 3..8 arms, 3 states each, plus 6 episodes each way
     python bench/planning.py --episodes 0    # latency only
     python bench/planning.py --plot docs/figures/latency.png --json latency.json
+    python bench/planning.py --arms 8 16 --episodes 0 --no-earlier --kit denoise_steps=2
+                                             # the 16-arm call against the 8-arm one, a lossy option
 
 Planning states are recorded by running DG-MAP on hard test-namespace tasks and keeping the
 world (its 2-frame history) at one of its first replanning calls. Every planner sees each state
@@ -108,6 +110,25 @@ def plot(rows: list[dict], path: str) -> None:
     fig.savefig(path, dpi=110)
 
 
+def _kit_options(pairs: list[str]) -> dict:
+    """``KEY=VALUE`` strings as PlannerConfig fields (ints, floats and words as they read)."""
+    fields = {f.name for f in dataclasses.fields(PlannerConfig)}
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in fields:
+            raise SystemExit(f"--kit {pair!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        for kind in (int, float):
+            try:
+                out[key] = kind(value)
+                break
+            except ValueError:
+                continue
+        else:
+            out[key] = value
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoints", default="checkpoints")
@@ -121,13 +142,15 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--plot", help="write the latency figure here (PNG)")
     ap.add_argument("--json", help="write the measured rows here")
+    ap.add_argument("--kit", action="append", default=[], metavar="KEY=VALUE",
+                    help="a PlannerConfig field of the kit's column, e.g. denoise_steps=2 (repeatable)")
     args = ap.parse_args()
     threads = int(args.threads)
     torch.set_num_threads(threads)
     d = Path(args.checkpoints)
     single = load_checkpoint(d / f"single_{args.profile}.safetensors", "single").eval()
     dual = load_checkpoint(d / f"dual_{args.profile}.safetensors", "dual").eval()
-    kit_config = dataclasses.replace(PlannerConfig(), threads=threads)
+    kit_config = dataclasses.replace(PlannerConfig(), threads=threads, **_kit_options(args.kit))
     planners = {"kit": DGMAP(single, dual, kit_config)}
     if not args.no_earlier:
         planners["earlier"] = DGMAP(single, dual, dataclasses.replace(kit_config, **EARLIER))
@@ -141,7 +164,8 @@ def main() -> None:
           f"DDPM-{REFERENCE.denoise_steps}, eager network, arm by arm, PyBullet pair by pair")
     print(f"split in ms: {'/'.join(PARTS)}")
     head = f"{'arms':>4} " + " ".join(f"{name + ' s/call':>15} {'split':>17}" for name in planners)
-    print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else ""))
+    print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else "")
+          + (f" {'kit vs 8 arms':>13}" if 8 in args.arms and max(args.arms) > 8 else ""))
     rows = []
     for n in args.arms:
         states = record_states(planners["kit"], n, args.states, args.seed + n)
@@ -152,6 +176,9 @@ def main() -> None:
         row += f" {got['reference'][0] / got['kit'][0]:>6.1f}x"
         if "earlier" in planners:
             row += f" {got['earlier'][0] / got['kit'][0]:>9.1f}x"
+        eight = next((r for r in rows if r["arms"] == 8), None)
+        if eight is not None and n > 8:
+            row += f" {got['kit'][0] / eight['planners']['kit']['seconds']:>12.2f}x"
         print(row, flush=True)
     if args.plot:
         plot(rows, args.plot)

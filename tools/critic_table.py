@@ -7,7 +7,7 @@ vs cheapest, for the QL critics and their control critics without clearance feat
 Trains each control critic first when it is not in ``--controls`` (``ql.train_critic`` with
 ``CriticConfig(geometry=False, head=False)``, the profile's QL settings, on ``--data``'s
 datasets: the rows the QL critic was trained on), then runs DG-MAP-QL (the shipped cpu models)
-on the first ``--per-arms`` tasks of each arm count of each folder, recording every call's pools
+on the first ``--per-arms`` tasks of each arm count of each folder (its buckets in turn), recording every call's pools
 (:mod:`dgmap.experiments.critics`; resumable), and writes ``table.md`` and ``table.json`` per
 folder. The figures of docs/ql.md.
 """
@@ -42,10 +42,19 @@ def control_critics(planner, profile: str, data: Path, folder: Path) -> dict:
 
 
 def first_per_arms(folder: Path, k: int) -> list[Path]:
-    by_arms = defaultdict(list)
+    """The first ``k`` tasks of each arm count, taken in turn from its buckets (the files of a
+    benchmark set sort easy first)."""
+    cells = defaultdict(list)
     for path in sorted(Path(folder).glob("*.json")):
-        by_arms[tasks_mod.load_task(path).n_arms].append(path)
-    return [p for n in sorted(by_arms) for p in by_arms[n][:k]]
+        task = tasks_mod.load_task(path)
+        cells[task.n_arms, task.bucket].append(path)
+    out = []
+    for n in sorted({n for n, _ in cells}):
+        lists = [cells[key] for key in sorted(cells) if key[0] == n]
+        turns = [p for row in zip(*[lst + [None] * (max(map(len, lists)) - len(lst)) for lst in lists])
+                 for p in row if p is not None]
+        out += turns[:k]
+    return out
 
 
 def main() -> None:

@@ -316,9 +316,10 @@ CPU = Profile(
                               costly=("DDPM-100", "the paper as written"), costly_tasks=3),
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
-    # DG-MAP's calls here are capped at 5 s, not the paper's 60: in the staggered layout some calls
-    # search to the limit (median call 0.2 s), and at 60 s one trial's 3000 steps can take hours
-    # (docs/pickplace.md). The paper layout's run of 2026-12-20 (50/50) was at 60 s.
+    # DG-MAP's calls here are capped at 5 s, not the paper's 60: before a scripted arm could wait,
+    # calls in the staggered layout searched to the cap for thousands of steps (docs/pickplace.md);
+    # with the wait, both layouts' 50 trials binned everything at 5 s (2026-12-20). 60 s is not
+    # measured on the staggered layout; the paper layout's earlier run at 60 s also binned 50/50.
     pickplace=PickPlaceProfile(trials=50, workers=2, dgmap_options=(("timeout", 5.0),)),
     # A fine-tune of the cpu models: the critic alone, then 150 joint steps (each
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
