@@ -7,7 +7,8 @@ milliseconds per forward pass at 40 rows (the kit's 8-arm call) and 80 rows (the
 
 Rows: the eager module; the kit's engine (dgmap.models.engine) in its 2-D channels-last layout
 and in the 1-D one; torch.jit.trace + freeze of the eager module; bf16 autocast of it; with
-``--compile`` inductor; ONNX Runtime when it is installed (it is not a dependency of the kit).
+``--compile`` inductor; ONNX Runtime and OpenVINO (fp32) when they are installed (they are not
+dependencies of the kit).
 ``--busy K`` starts K processes that spin on a core each and times the engine at 1 and 2 threads.
 """
 
@@ -71,7 +72,30 @@ def ways(net, cond, x, k, compile_: bool) -> dict:
         out["ONNX Runtime"] = _onnx(net, x, ks, cond)
     except ImportError:
         pass
+    try:
+        out["OpenVINO fp32"] = _openvino(net, x, ks, cond)
+    except ImportError:
+        pass
     return out
+
+
+def _openvino(net, x, ks, cond):
+    """OpenVINO's CPU plugin on the module converted from torch (fp32, this process's threads);
+    ``pip install openvino`` (not a dependency of the kit). Its error against the eager module
+    is printed once."""
+    import numpy as np
+    import openvino as ov
+
+    model = ov.convert_model(net, example_input=(x, ks, cond))
+    compiled = ov.compile_model(model, "CPU", {"INFERENCE_NUM_THREADS": torch.get_num_threads(),
+                                              "INFERENCE_PRECISION_HINT": "f32"})
+    request = compiled.create_infer_request()
+    feed = [x.numpy(), ks.numpy(), cond.numpy()]
+    with torch.no_grad():
+        want = net(x, ks, cond).numpy()
+    got = np.asarray(request.infer(feed)[0])
+    print(f"  OpenVINO fp32 at {x.shape[0]} rows: largest difference from eager {np.abs(got - want).max():.2e}")
+    return lambda: request.infer(feed)
 
 
 def _onnx(net, x, ks, cond):

@@ -79,6 +79,19 @@ def test_fast_sampling_equals_eager_sampling(sampler, steps):
     assert out["eager"].abs().max() > 1e-3
 
 
+@pytest.mark.parametrize("model", ["single", "dual"])
+def test_openvino_sampling_equals_eager_sampling(model):
+    pytest.importorskip("openvino")
+    policy = load_checkpoint(f"checkpoints/{model}_cpu.safetensors", model).eval()
+    obs = torch.randn(9, policy.config.cond_dim, generator=torch.Generator().manual_seed(1))
+    out = {engine: policy.sample(obs, sampler="ddim", steps=4, engine=engine,
+                                 generator=torch.Generator().manual_seed(2))
+           for engine in ("openvino", "eager")}
+    assert (out["openvino"] - out["eager"]).abs().max() < SAMPLE_TOLERANCE
+    assert out["eager"].abs().max() > 1e-3
+    assert policy.openvino() is policy.openvino()        # converted once per policy
+
+
 def test_an_unknown_engine_is_refused():
     policy = next(_policies())
     with pytest.raises(ValueError, match="unknown engine 'onnx'"):

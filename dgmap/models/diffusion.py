@@ -28,15 +28,16 @@ import torch
 from torch import nn
 
 from dgmap.world import observation
-from dgmap.models.engine import Denoiser
+from dgmap.models.engine import Denoiser, OpenVINONet
 from dgmap.models.unet import ConditionalUnet1D
 
 MODELS = ("single", "dual")
 SAMPLERS = ("ddpm", "ddim")
-ENGINES = ("fast", "eager")
+ENGINES = ("fast", "eager", "openvino")
 """How sampling evaluates the network: 'fast' (:class:`dgmap.models.engine.Denoiser`: FiLM
-terms once per call, Mish by one exponential) or 'eager' (the module as Diffusion Policy
-writes it, every term at every step; the reference configuration's)."""
+terms once per call, Mish by one exponential), 'eager' (the module as Diffusion Policy
+writes it, every term at every step; the reference configuration's) or 'openvino'
+(:class:`dgmap.models.engine.OpenVINONet`, OpenVINO's CPU plugin in fp32; optional package)."""
 
 
 @dataclass(frozen=True)
@@ -153,6 +154,14 @@ class DiffusionPolicy(nn.Module):
 
     # -- sampling ----------------------------------------------------------------------------
 
+    def openvino(self) -> OpenVINONet:
+        """This policy's network under OpenVINO (converted on first use, kept with the policy;
+        weights changed after that are not seen: call again after ``load_state_dict``)."""
+        if getattr(self, "_openvino_net", None) is None:
+            self._openvino_net = OpenVINONet(self.net, self.config.horizon, self.config.action_dim,
+                                             self.config.cond_dim)
+        return self._openvino_net
+
     @torch.no_grad()
     def sample(self, obs: torch.Tensor, sampler: str = "ddim", steps: int = 10,
                generator: torch.Generator | None = None, trace: list | None = None,
@@ -175,8 +184,14 @@ class DiffusionPolicy(nn.Module):
             scheduler = self.ddim_scheduler
             scheduler.set_timesteps(steps)
         denoiser = Denoiser(self.net, cond, scheduler.timesteps.to(obs.device)) if engine == "fast" else None
+        compiled = self.openvino() if engine == "openvino" else None
         for s, k in enumerate(scheduler.timesteps):
-            eps = denoiser(x, s) if denoiser is not None else self.net(x, k.to(obs.device), cond)
+            if denoiser is not None:
+                eps = denoiser(x, s)
+            elif compiled is not None:
+                eps = compiled(x, k, cond)
+            else:
+                eps = self.net(x, k.to(obs.device), cond)
             x = scheduler.step(eps, k, x, generator=generator).prev_sample
             if trace is not None:
                 trace.append((int(k), (x.clamp(-1, 1) * self.max_joint_step).clone()))

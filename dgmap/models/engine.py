@@ -28,6 +28,8 @@ Runtime) are in ``python bench/engines.py`` and docs/models.md, "The sampling en
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 import torch.nn.functional as F
 
@@ -164,3 +166,44 @@ def use_fast_mish(module: torch.nn.Module) -> torch.nn.Module:
         else:
             use_fast_mish(child)
     return module
+
+
+OPENVINO_HINT = "pip install openvino==2026.4.1"
+
+
+class OpenVINONet:
+    """The network run by OpenVINO's CPU plugin in fp32 (``engine='openvino'``): converted from
+    the torch module once (dynamic rows), compiled once per thread count. Outputs equal the eager
+    module within float32 rounding (``tests/test_engine.py``). OpenVINO is optional: without it
+    this raises ImportError naming the package."""
+
+    def __init__(self, net: ConditionalUnet1D, horizon: int, action_dim: int, cond_dim: int):
+        try:
+            import openvino as ov
+        except ImportError as e:  # pragma: no cover - depends on the environment
+            raise ImportError(f"engine 'openvino' needs the openvino package ({OPENVINO_HINT})") from e
+        self._ov = ov
+        x = torch.zeros(2, horizon, action_dim)
+        k = torch.zeros(2, dtype=torch.long)
+        c = torch.zeros(2, cond_dim)
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the converter's trace warns about torch.jit's future
+            self.model = ov.convert_model(net, example_input=(x, k, c), input=[
+                ([-1, horizon, action_dim], ov.Type.f32), ([-1], ov.Type.i64), ([-1, cond_dim], ov.Type.f32)])
+        self._requests: dict[int, object] = {}
+
+    def _request(self, threads: int):
+        if threads not in self._requests:
+            compiled = self._ov.compile_model(self.model, "CPU", {
+                "INFERENCE_NUM_THREADS": threads, "INFERENCE_PRECISION_HINT": "f32"})
+            self._requests[threads] = compiled.create_infer_request()
+        return self._requests[threads]
+
+    def __call__(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """The predicted noise ``(R, T, A)`` for ``x`` ``(R, T, A)`` at timestep ``k`` (a scalar
+        tensor) and normalised observations ``cond`` ``(R, cond_dim)``, with torch's thread count."""
+        rows = x.shape[0]
+        req = self._request(torch.get_num_threads())
+        out = req.infer([x.float().numpy(), k.reshape(1).expand(rows).to(torch.long).numpy(),
+                         cond.float().numpy()])[0]
+        return torch.from_numpy(out.copy()).to(x.dtype)
