@@ -29,6 +29,16 @@ def _int_at_least(low: int):
 _positive_int, _nonnegative_int = _int_at_least(1), _int_at_least(0)
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected more than 0 seconds, got {text}")
+    return value
+
+
 def _cmd_tasks(args) -> int:
     from tqdm import tqdm
 
@@ -195,7 +205,8 @@ def _cmd_benchmark(args) -> int:
     world = {"dynamics": args.dynamics} if args.dynamics else None
     results = benchmark.run_benchmark(args.tasks, args.planner, args.out, args.workers,
                                       args.backend, args.checkpoints, args.profile, options, world,
-                                      args.limit, not args.no_recheck, progress=not args.quiet)
+                                      args.limit, not args.no_recheck, progress=not args.quiet,
+                                      plan_budget=args.plan_budget)
     records = benchmark.read_results(results)
     if not args.quiet:
         ok = sum(r["success"] for r in records)
@@ -211,7 +222,7 @@ def _cmd_plan(args) -> int:
                       profile=args.profile, max_steps=args.max_steps, recheck=not args.no_recheck)
     paths = result.save(args.out)
     r = result.record
-    what = "success" if r["success"] else f"failed: {(r['collision'] or {}).get('kind') or r['error'] or 'step limit'}"
+    what = "success" if r["success"] else f"failed: {(r['collision'] or {}).get('kind') or r['error'] or ('planning budget' if r.get('plan_budget_spent') else 'step limit')}"
     print(f"{result.task.id}: {what} in {r['steps']} steps ({r['calls']} planning calls, "
           f"median {r['plan_seconds_median'] or 0:.3f} s); wrote " + ", ".join(str(p) for p in paths.values()))
     return 0 if r["success"] else 1
@@ -359,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planner setting, e.g. samples=5, denoise_steps=20, sampler=ddpm, timeout=10")
     p.add_argument("--dynamics", choices=["kinematic", "position_control"], default=None)
     p.add_argument("--limit", type=_positive_int, default=None, help="only the first N tasks")
+    p.add_argument("--plan-budget", type=_positive_float, default=None, metavar="SECONDS",
+                   help="seconds of planning per episode, after which it ends unsolved "
+                        "(notebook 09's rows; default: none)")
     p.add_argument("--no-recheck", action="store_true",
                    help="skip the PyBullet re-check of every executed trajectory")
     p.add_argument("--quiet", action="store_true")

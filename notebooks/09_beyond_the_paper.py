@@ -61,7 +61,7 @@ workers = workers or bp.workers
 chosen = ablations.check(settings or bp.settings)
 options = dict(bp.options)
 print(f"{bp.per_arms} conflict tasks at each of {bp.arms} arms; settings {chosen}; "
-      f"every DG-MAP row with {options}")
+      f"every DG-MAP row with {options}; {bp.episode_seconds} s of planning per episode")
 
 # %% [markdown]
 # ## The suite
@@ -82,11 +82,13 @@ display(Markdown("| arms | kept | drawn | share kept | no conflict | no expert p
 # `conflict in the search`: the share of episodes whose search expanded a colliding root or made
 # a Repair. `only default / only this`: the tasks that only the default, or only this row,
 # solved; `exact p`: the two-sided exact test on those pairs (McNemar's); `differs` at 0.05.
+# `out of planning time`: episodes ended unsolved when their calls' seconds passed the profile's
+# budget per episode (the same for every row; cpu: 120 s, the step limit in seconds).
 
 # %%
 runs = beyond.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
                   prof.benchmark.max_steps, options=options, costly=bp.costly,
-                  costly_tasks=bp.costly_tasks)
+                  costly_tasks=bp.costly_tasks, plan_budget=bp.episode_seconds)
 results = {name: benchmark.read_results(path) for name, path in runs.items()}
 rows = beyond.paired_rows(results)
 table = beyond.table(rows)

@@ -308,3 +308,22 @@ def test_two_scripted_arms_whose_segments_cross_take_turns_instead_of_both_holdi
     # the waiting arm may wait again (the deadlock breaker does not bar a scripted arm's wait)
     actions, steps, record = planner.plan(world, fixed={moved[0]: np.zeros((T, 6)), 1 - moved[0]: GO})
     assert record.collision_free and not actions[1 - moved[0]].any()
+
+
+def test_an_episode_ends_unsolved_when_its_planning_time_passes_the_budget():
+    """run_episode(plan_budget=S): the calls' own seconds, summed; the call that passes it is not
+    executed, and the episode says why it ended."""
+    from types import SimpleNamespace
+
+    class Slow:
+        def plan(self, world):
+            return np.zeros((world.n_arms, T, 6)), 1, SimpleNamespace(seconds=4.0)
+
+    task = row_world((0.0,), ()).task
+    task = tasks.Task("slow", task.base_poses, task.start_config, task.goal_config + 0.5,
+                      kinematics.ee_pose(task.goal_config + 0.5, task.base_poses), 0.0)
+    ep = run_episode(Slow(), task, WorldConfig(max_steps=50), plan_budget=10.0)
+    assert ep.budget_spent and not ep.success and len(ep.calls) == 3 and ep.steps == 2
+    assert not run_episode(Slow(), task, WorldConfig(max_steps=5)).budget_spent   # the step limit
+    with pytest.raises(ValueError, match="plan_budget"):
+        run_episode(Slow(), task, plan_budget=0)

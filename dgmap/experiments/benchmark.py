@@ -254,7 +254,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     world = WorldConfig(**spec["world"])
     t0 = time.perf_counter()
     try:
-        ep = run_episode(_planner_for(spec), task, world)
+        ep = run_episode(_planner_for(spec), task, world, plan_budget=spec.get("plan_budget"))
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
         return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
@@ -307,6 +307,7 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
         "escapes": int(total("escapes")),
         "collision_free_calls": int(sum(c.collision_free for c in calls)),
         "recheck_first_collision": recheck,
+        "plan_budget_spent": bool(ep is not None and ep.budget_spent),
         "wall_seconds": round(wall, 3), "error": error,
     }
 
@@ -358,9 +359,11 @@ def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[
 def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers: int = 1,
                   backend: str = "process", checkpoints: str | Path | None = None,
                   profile: str = "cpu", options: dict | None = None, world: dict | None = None,
-                  limit: int | None = None, recheck: bool = True, progress: bool = True) -> Path:
+                  limit: int | None = None, recheck: bool = True, progress: bool = True,
+                  plan_budget: float | None = None) -> Path:
     """Run ``planner`` on every task in ``tasks_dir`` (the first ``limit``); returns the
-    results file. Resumes a run already in ``out``."""
+    results file. Resumes a run already in ``out``. ``plan_budget``: seconds of planning per
+    episode (:func:`dgmap.planner.run_episode`); None: no limit but the step limit."""
     from tqdm import tqdm
 
     from dgmap.world.env import WorldConfig
@@ -378,6 +381,10 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     spec = {"planner": planner, "checkpoints": str(checkpoint_folder(checkpoints)), "profile": profile,
             "options": dict(options or {}), "world": world, "recheck": recheck,
             "out": str(out.resolve()), "tasks": str(Path(tasks_dir).resolve())}
+    if plan_budget is not None:   # absent otherwise: earlier runs' settings stay the same
+        if plan_budget <= 0:
+            raise BenchmarkError(f"plan_budget must be positive seconds, got {plan_budget}")
+        spec["plan_budget"] = float(plan_budget)
     made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here
     settings = {k: v for k, v in spec.items() if k not in ("out", "tasks")}
     # The planner's whole configuration, defaults included: a run resumes only with the same

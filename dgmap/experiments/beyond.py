@@ -55,6 +55,12 @@ def make_suite(folder: str | Path, arms, per_arms: int, bucket: str = "medium", 
     return {n: draws[n] for n in arms}
 
 
+def budget_share(records) -> float:
+    """The share of episodes that ended on the planning budget."""
+    records = list(records)
+    return float(np.mean([bool(r.get("plan_budget_spent")) for r in records])) if records else float("nan")
+
+
 def met_conflict(record: dict) -> bool:
     """Whether an episode's search met a conflict: a root expanded or a Repair made."""
     return record.get("expanded", 0) > 0 or record.get("repairs", 0) > 0
@@ -80,6 +86,7 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
                "rate": ok / len(recs) if recs else float("nan"), "wilson": [round(lo, 3), round(hi, 3)],
                "conflict_share": (float(np.mean([met_conflict(r) for r in recs.values()]))
                                   if recs else float("nan")),
+               "budget_spent": sum(bool(r.get("plan_budget_spent")) for r in recs.values()),
                "repairs_per_episode": (float(np.mean([r.get("repairs", 0) for r in recs.values()]))
                                        if recs else float("nan")),
                "median_s_per_call": (float(np.median(calls)) if (calls := [
@@ -100,8 +107,8 @@ def table(rows: list[dict], alpha: float = 0.05) -> str:
     """Markdown: a row per setting, its paired comparison with the default, and whether it
     differs at ``alpha``."""
     lines = ["| setting | success [Wilson 95%] | conflict in the search | Repairs / episode | "
-             "median s / call | vs default: only default / only this (of tasks) | exact p | differs |",
-             "|---|---|---|---|---|---|---|---|"]
+             "median s / call | out of planning time | vs default: only default / only this (of tasks) "
+             "| exact p | differs |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         call = f"{r['median_s_per_call']:.3f}" if r["median_s_per_call"] is not None else "-"
         if "p" in r:
@@ -111,7 +118,8 @@ def table(rows: list[dict], alpha: float = 0.05) -> str:
             vs, p, differs = "(the reference)", "-", "-"
         lines.append(f"| {r['setting']} | {r['success']}/{r['episodes']} = {r['rate']:.3f} "
                      f"[{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}] | {r['conflict_share']:.2f} | "
-                     f"{r['repairs_per_episode']:.1f} | {call} | {vs} | {p} | {differs} |")
+                     f"{r['repairs_per_episode']:.1f} | {call} | {r.get('budget_spent', 0)} | {vs} | "
+                     f"{p} | {differs} |")
     return "\n".join(lines) + "\n"
 
 
@@ -137,10 +145,11 @@ def plot(rows: list[dict]):
 
 
 def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=None,
-        costly=(), costly_tasks=None, arms=None) -> dict[str, Path]:
+        costly=(), costly_tasks=None, plan_budget=None) -> dict[str, Path]:
     """The settings ``names`` on the suite in ``task_dir`` (:func:`ablations.run`); the ``costly``
     ones on its first ``costly_tasks`` tasks per arm count (copies in ``out/costly_tasks``).
-    ``options``: planner settings added to every DG-MAP setting (the suite's per-call cap)."""
+    ``options``: planner settings added to every DG-MAP setting (the suite's per-call cap);
+    ``plan_budget``: seconds of planning per episode, for every row."""
     task_dirs = {}
     if costly and costly_tasks:
         sub = Path(out) / "costly_tasks"
@@ -154,7 +163,7 @@ def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=N
                     (sub / path.name).write_bytes(path.read_bytes())
         task_dirs = {name: sub for name in costly}
     return ablations.run(task_dir, out, names, workers, checkpoints, models, max_steps, task_dirs,
-                         extra_options=options)
+                         extra_options=options, plan_budget=plan_budget)
 
 
 # -- teams beyond the paper's 8 arms ----------------------------------------------------------

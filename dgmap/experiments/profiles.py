@@ -177,6 +177,10 @@ class BeyondProfile:
     """Planner settings of every DG-MAP row here: the per-call cap (the single-arm Repair can
     search a call to its cap, and the paper's 60 s then takes the stage past its budget)."""
     workers: int = 2
+    episode_seconds: float | None = 120.0
+    """Seconds of planning per episode of the suite's rows (a step limit in seconds, the same for
+    every row): with the single-arm Repair one episode searched call after call to the cap, and
+    one such episode could take an hour at 400 steps."""
     team_arms: tuple[int, ...] = (10, 12, 16)
     """Teams beyond the paper's 8 arms: DG-MAP, no search and centralized BiRRT on them."""
     team_tasks_per_cell: int = 5

@@ -534,6 +534,9 @@ class Episode:
     calls: list[CallRecord]
     trajectory: np.ndarray
     error: str | None = None
+    budget_spent: bool = False
+    """The episode ended because its planning time passed the ``plan_budget`` of
+    :func:`run_episode` (a step limit in seconds), not at a collision, success or the step limit."""
 
 
 def _execute(world: World, actions: np.ndarray):
@@ -549,11 +552,16 @@ def _execute(world: World, actions: np.ndarray):
 
 
 def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
-                on_call=None) -> Episode:
+                on_call=None, plan_budget: float | None = None) -> Episode:
     """Plan and execute until success, a collision or the step limit. A planner exception ends
     the episode as a failure that carries its message. ``on_call(world, planner, record)`` runs
-    after every planning call, before its steps are executed (notebooks log from it)."""
+    after every planning call, before its steps are executed (notebooks log from it).
+    ``plan_budget``: seconds of planning (the calls' own seconds, summed) after which the
+    episode ends unsolved (``Episode.budget_spent``), before that call's steps run."""
+    if plan_budget is not None and plan_budget <= 0:
+        raise ValueError(f"plan_budget must be positive seconds or None, got {plan_budget}")
     calls = []
+    spent = 0.0
     if hasattr(planner, "reset"):
         planner.reset(zlib.crc32(task.id.encode()))
     with World(task, world_config) as world:
@@ -569,6 +577,10 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                     calls.append(record)
                 if on_call is not None:
                     on_call(world, planner, record)
+                spent += getattr(record, "seconds", 0.0) if record is not None else 0.0
+                if plan_budget is not None and spent > plan_budget:
+                    return Episode(task.id, task.n_arms, False, None, world.steps, calls,
+                                   world.trajectory, budget_spent=True)
                 safe = min(safe, world_config.max_steps - world.steps)
                 roll = _execute(world, np.swapaxes(actions[:, :safe], 0, 1))
                 if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
