@@ -32,10 +32,14 @@ def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
     assert w["p"] == pytest.approx(2 / 64) and w["wilson"][1] < 0.7
     c = rows["costly"]
     assert c["paired_tasks"] == 2 and c["default_on_these"] == 2 and c["only_default"] == 1
+    rrt = [dict(_rec("t0", True, expanded=500), planner="birrt-centralized")]
+    rows["birrt"] = beyond.paired_rows({beyond.REFERENCE: ref, "birrt": rrt})[1]
+    assert rows["birrt"]["conflict_share"] is None       # no DG-MAP search, no conflict counters
     by4 = {r["setting"]: r for r in beyond.paired_rows({beyond.REFERENCE: ref, "costly": sub}, arms=(4,))}
     assert by4["costly"]["episodes"] == 1
     text = beyond.table(list(rows.values()))
     assert "| worse | 2/8" in text and "| yes |" in text and "(the reference)" in text
+    assert "| birrt | 1/1 = 1.000 [0.21, 1.00] | - | - |" in text
 
 
 def test_every_profiles_suite_rows_are_settings_the_default_first():

@@ -80,15 +80,17 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
     rows = []
     for name, records in results.items():
         recs = keep(records)
+        searched = all(str(r.get("planner", "dgmap")).startswith("dgmap") for r in recs.values())
         ok = sum(bool(r["success"]) for r in recs.values())
         lo, hi = wilson(ok, len(recs))
         row = {"setting": name, "episodes": len(recs), "success": ok,
                "rate": ok / len(recs) if recs else float("nan"), "wilson": [round(lo, 3), round(hi, 3)],
+               # the search's counters: a planner without DG-MAP's search has none
                "conflict_share": (float(np.mean([met_conflict(r) for r in recs.values()]))
-                                  if recs else float("nan")),
+                                  if recs and searched else None),
                "budget_spent": sum(bool(r.get("plan_budget_spent")) for r in recs.values()),
                "repairs_per_episode": (float(np.mean([r.get("repairs", 0) for r in recs.values()]))
-                                       if recs else float("nan")),
+                                       if recs and searched else None),
                "median_s_per_call": (float(np.median(calls)) if (calls := [
                    r["plan_seconds_median"] for r in recs.values()
                    if r.get("plan_seconds_median") is not None]) else None)}
@@ -116,10 +118,11 @@ def table(rows: list[dict], alpha: float = 0.05) -> str:
             p, differs = f"{r['p']:.3g}", "yes" if r["p"] < alpha else "no"
         else:
             vs, p, differs = "(the reference)", "-", "-"
+        conflict = "-" if r["conflict_share"] is None else f"{r['conflict_share']:.2f}"
+        repairs = "-" if r["repairs_per_episode"] is None else f"{r['repairs_per_episode']:.1f}"
         lines.append(f"| {r['setting']} | {r['success']}/{r['episodes']} = {r['rate']:.3f} "
-                     f"[{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}] | {r['conflict_share']:.2f} | "
-                     f"{r['repairs_per_episode']:.1f} | {call} | {r.get('budget_spent', 0)} | {vs} | "
-                     f"{p} | {differs} |")
+                     f"[{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}] | {conflict} | {repairs} | {call} | "
+                     f"{r.get('budget_spent', 0)} | {vs} | {p} | {differs} |")
     return "\n".join(lines) + "\n"
 
 
