@@ -63,8 +63,12 @@ LATER = {
     "08 DiffusionQL": (25.0 * 1.52 / REFERENCE_PACE,
                        "25.0 min measured on the clone of the run at a480456 (b51f3be, 2026-12-17), "
                        "where the training ran at about 1.52 steps/s"),
+    "09 beyond the paper": (34.4 * 3.17 / REFERENCE_PACE,
+                            "34.4 min measured on a clone at bad9a60 (2026-12-20) with a fresh-clone "
+                            "make test beside it for 17 min; the pace was not read that hour, this "
+                            "machine's of that morning was 3.17 steps/s"),
 }
-LATER_BUDGETS = {"08 DiffusionQL": 45.0}
+LATER_BUDGETS = {"08 DiffusionQL": 45.0, "09 beyond the paper": 60.0}
 BUDGET = 165.0
 """Minutes for stages 01-07 on a 2-core machine (150, then 165 once the DAgger baselines and
 Table 4's controls joined them)."""

@@ -335,6 +335,9 @@ CPU = Profile(
     # drift less (docs/ql.md, "The Q term against reaching").
     ql=QLProfile(QLConfig(steps=150, eta=0.01), QLConfig(steps=150, eta=0.01, focus=1000.0, focus_span=2),
                  tasks_per_cell=8, pickplace_trials=20),
+    # Notebook 09: 34.4 min on 2 workers on a clone at bad9a60, with a make test beside it for 17
+    # (docs/results.md, "Beyond the paper"); the single-arm Repair row is the longest (8 of its
+    # 30 episodes spend the 120-s planning budget).
     beyond=BeyondProfile(),
     ships=True,
     models="cpu",
