@@ -152,6 +152,7 @@ def main() -> None:
     dual = load_checkpoint(d / f"dual_{args.profile}.safetensors", "dual").eval()
     kit_config = dataclasses.replace(PlannerConfig(), threads=threads, **_kit_options(args.kit))
     planners = {"kit": DGMAP(single, dual, kit_config)}
+    recorder = DGMAP(single, dual, dataclasses.replace(PlannerConfig(), threads=threads))
     if not args.no_earlier:
         planners["earlier"] = DGMAP(single, dual, dataclasses.replace(kit_config, **EARLIER))
     planners["reference"] = DGMAP(single, dual, dataclasses.replace(REFERENCE, threads=threads))
@@ -168,7 +169,9 @@ def main() -> None:
           + (f" {'kit vs 8 arms':>13}" if 8 in args.arms and max(args.arms) > 8 else ""))
     rows = []
     for n in args.arms:
-        states = record_states(planners["kit"], n, args.states, args.seed + n)
+        # recorded by the default planner, whatever --kit sets: runs with different --kit
+        # options time the same states
+        states = record_states(recorder, n, args.states, args.seed + n)
         got = {name: measure(p, states) for name, p in planners.items()}
         rows.append({"arms": n, "states": len(states), "planners": {
             name: {"seconds": s, "parts": parts} for name, (s, parts) in got.items()}})
