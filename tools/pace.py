@@ -53,10 +53,10 @@ STAGES = {
                      "(6.2 + 4.5 min measured on 2 workers at about 2.4 steps/s)"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
-    "07 pick-and-place": (18.8, "50 trials per planner: DG-MAP's 100 took 17 min in that run (7.7 s per "
-                          "trial planning, the rest drawing the trial), the baselines' about as long; "
-                          "-5.5 now that the three planners share each trial's draw "
-                          "(python bench/pickplace_draws.py)"),
+    "07 pick-and-place": (20.9 * 3.17 / REFERENCE_PACE,
+                          "both layouts x five planners x 50 trials: 20.9 min measured on a clone at "
+                          "542b5bd (2026-12-20) on 1 worker beside two other jobs (the profile runs 2), "
+                          "this machine's pace that morning 3.17 steps/s"),
 }
 LATER = {
     # stages with budgets of their own, after 01-07
