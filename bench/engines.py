@@ -80,22 +80,17 @@ def ways(net, cond, x, k, compile_: bool) -> dict:
 
 
 def _openvino(net, x, ks, cond):
-    """OpenVINO's CPU plugin on the module converted from torch (fp32, this process's threads);
-    ``pip install openvino`` (not a dependency of the kit). Its error against the eager module
-    is printed once."""
+    """The kit's optional OpenVINO engine (:class:`dgmap.models.engine.OpenVINONet`, fp32, this
+    process's threads); ``pip install openvino``. Its error against the eager module is printed."""
     import numpy as np
-    import openvino as ov
 
-    model = ov.convert_model(net, example_input=(x, ks, cond))
-    compiled = ov.compile_model(model, "CPU", {"INFERENCE_NUM_THREADS": torch.get_num_threads(),
-                                              "INFERENCE_PRECISION_HINT": "f32"})
-    request = compiled.create_infer_request()
-    feed = [x.numpy(), ks.numpy(), cond.numpy()]
+    ov_net = engine.OpenVINONet(net, x.shape[1], x.shape[2], cond.shape[1])
+    k = ks[0]
     with torch.no_grad():
         want = net(x, ks, cond).numpy()
-    got = np.asarray(request.infer(feed)[0])
+    got = ov_net(x, k, cond).numpy()
     print(f"  OpenVINO fp32 at {x.shape[0]} rows: largest difference from eager {np.abs(got - want).max():.2e}")
-    return lambda: request.infer(feed)
+    return lambda: ov_net(x, k, cond)
 
 
 def _onnx(net, x, ks, cond):

@@ -111,21 +111,15 @@ def plot(rows: list[dict], path: str) -> None:
 
 
 def _kit_options(pairs: list[str]) -> dict:
-    """``KEY=VALUE`` strings as PlannerConfig fields (ints, floats and words as they read)."""
+    """``KEY=VALUE`` strings (read as ``dgmap benchmark --option`` reads them) as PlannerConfig
+    fields."""
+    from dgmap.cli import parse_option
+
     fields = {f.name for f in dataclasses.fields(PlannerConfig)}
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep or key not in fields:
-            raise SystemExit(f"--kit {pair!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
-        for kind in (int, float):
-            try:
-                out[key] = kind(value)
-                break
-            except ValueError:
-                continue
-        else:
-            out[key] = value
+    out = dict(parse_option(pair) for pair in pairs)
+    unknown = sorted(set(out) - fields)
+    if unknown:
+        raise SystemExit(f"--kit {unknown}: not PlannerConfig fields; expected some of {sorted(fields)}")
     return out
 
 

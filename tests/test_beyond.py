@@ -15,7 +15,7 @@ def test_the_exact_paired_test_weighs_only_the_discordant_pairs():
 
 
 def _rec(task, ok, arms=4, expanded=0, repairs=0):
-    return {"task_id": task, "success": ok, "arms": arms, "expanded": expanded, "repairs": repairs,
+    return {"task_id": task, "success": ok, "arms": arms, "expanded": expanded, "repairs": repairs, "steps": 100,
             "plan_seconds_median": 0.1}
 
 

@@ -18,6 +18,7 @@ import argparse
 import json
 from collections import defaultdict
 from dataclasses import replace
+from itertools import zip_longest
 from pathlib import Path
 
 from dgmap.experiments import benchmark, critics, profiles
@@ -50,10 +51,8 @@ def first_per_arms(folder: Path, k: int) -> list[Path]:
         cells[task.n_arms, task.bucket].append(path)
     out = []
     for n in sorted({n for n, _ in cells}):
-        lists = [cells[key] for key in sorted(cells) if key[0] == n]
-        turns = [p for row in zip(*[lst + [None] * (max(map(len, lists)) - len(lst)) for lst in lists])
-                 for p in row if p is not None]
-        out += turns[:k]
+        turns = zip_longest(*(cells[key] for key in sorted(cells) if key[0] == n))
+        out += [p for row in turns for p in row if p is not None][:k]
     return out
 
 

@@ -55,10 +55,14 @@ def make_suite(folder: str | Path, arms, per_arms: int, bucket: str = "medium", 
     return {n: draws[n] for n in arms}
 
 
-def budget_share(records) -> float:
-    """The share of episodes that ended on the planning budget."""
-    records = list(records)
-    return float(np.mean([bool(r.get("plan_budget_spent")) for r in records])) if records else float("nan")
+def discordant(ref: dict[str, dict], recs: dict[str, dict]) -> dict:
+    """On the tasks both ran (``{task id: record}`` each): how many, those only ``ref`` solved,
+    those only ``recs`` solved, and how many ``ref`` solved."""
+    both = set(recs) & set(ref)
+    return {"paired_tasks": len(both),
+            "only_ref": sum(bool(ref[t]["success"]) and not recs[t]["success"] for t in both),
+            "only_this": sum(bool(recs[t]["success"]) and not ref[t]["success"] for t in both),
+            "ref_on_these": sum(bool(ref[t]["success"]) for t in both)}
 
 
 def met_conflict(record: dict) -> bool:
@@ -95,12 +99,10 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
                    r["plan_seconds_median"] for r in recs.values()
                    if r.get("plan_seconds_median") is not None]) else None)}
         if name != reference and ref:
-            both = sorted(set(recs) & set(ref))
-            only_ref = sum(bool(ref[t]["success"]) and not recs[t]["success"] for t in both)
-            only_this = sum(bool(recs[t]["success"]) and not ref[t]["success"] for t in both)
-            row |= {"paired_tasks": len(both), "only_default": only_ref, "only_this": only_this,
-                    "p": exact_paired(only_ref, only_this),
-                    "default_on_these": sum(bool(ref[t]["success"]) for t in both)}
+            d = discordant(ref, recs)
+            row |= {"paired_tasks": d["paired_tasks"], "only_default": d["only_ref"],
+                    "only_this": d["only_this"], "p": exact_paired(d["only_ref"], d["only_this"]),
+                    "default_on_these": d["ref_on_these"]}
         rows.append(row)
     return rows
 
@@ -191,26 +193,20 @@ def run_teams(data_dir, out, arms, per_cell: int, birrt_per_cell: int, workers: 
 
 
 def team_rows(results: dict[str, list[dict]], arms) -> list[dict]:
-    """Per planner and arm count: successes with the Wilson 95% interval, the median over
-    episodes of their median seconds per call; DG-MAP's tasks paired with each other planner's
-    where both ran (only DG-MAP / only the other)."""
+    """Per planner and arm count (:func:`ablations.summarise`'s rows, with ``planner`` and
+    ``rate``): successes with the Wilson 95% interval, the median over episodes of their median
+    seconds per call; DG-MAP's tasks paired with each other planner's where both ran (only
+    DG-MAP / only the other)."""
     rows = []
     ref = {r["task_id"]: r for r in results.get("dgmap", [])}
-    for name, records in results.items():
-        for n in arms:
-            sub = [r for r in records if r["arms"] == n]
-            ok = sum(bool(r["success"]) for r in sub)
-            lo, hi = wilson(ok, len(sub))
-            calls = [r["plan_seconds_median"] for r in sub if r.get("plan_seconds_median") is not None]
-            row = {"planner": name, "arms": n, "success": ok, "episodes": len(sub),
-                   "rate": ok / len(sub) if sub else float("nan"), "wilson": [round(lo, 3), round(hi, 3)],
-                   "median_s_per_call": float(np.median(calls)) if calls else None}
-            if name != "dgmap" and ref:
-                both = [r for r in sub if r["task_id"] in ref]
-                row["only_dgmap"] = sum(bool(ref[r["task_id"]]["success"]) and not r["success"] for r in both)
-                row["only_this"] = sum(bool(r["success"]) and not ref[r["task_id"]]["success"] for r in both)
-                row["dgmap_on_these"] = sum(bool(ref[r["task_id"]]["success"]) for r in both)
-            rows.append(row)
+    for row in ablations.summarise(results, arms):
+        name, n = row["setting"], row["arms"]
+        row |= {"planner": name, "rate": row["success"] / row["episodes"] if row["episodes"] else float("nan")}
+        if name != "dgmap" and ref:
+            d = discordant(ref, {r["task_id"]: r for r in results[name] if r["arms"] == n})
+            row |= {"only_dgmap": d["only_ref"], "only_this": d["only_this"],
+                    "dgmap_on_these": d["ref_on_these"]}
+        rows.append(row)
     return rows
 
 

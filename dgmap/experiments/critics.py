@@ -61,25 +61,42 @@ class StateSet:
         return out
 
 
+class CallLabels:
+    """The checks of one call's state for labelling pools: the world's current state with every
+    arm's root plan ``root_actions[j]`` ``(T_p, 6)`` added once, at the search's checker and
+    ``margin``; :meth:`label` adds one arm's pool beside them. Close it (or use ``with``)."""
+
+    def __init__(self, world, root_actions: list[np.ndarray], margin: float, checker: str = "compiled"):
+        horizon = np.asarray(root_actions[0]).shape[0]
+        self.cands = Candidates(world.q, world.base_poses, world.targets, horizon,
+                                world.config.max_joint_step, margin, checker)
+        self.root = [self.cands.add(j, np.asarray(a, dtype=np.float64)[None])[0]
+                     for j, a in enumerate(root_actions)]
+
+    def label(self, ego: int, pool: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For the samples ``pool`` ``(P, T_p, 6)`` of arm ``ego``: whether each collides (itself,
+        the floor, or any other arm's root plan) and its appendix cost. ``(P,)`` each."""
+        checker, n = self.cands.checker, len(self.root)
+        idx = list(self.cands.add(ego, np.asarray(pool, dtype=np.float64)))
+        hits = np.array([checker.solo(ego, b) is not None or any(
+            checker.pair(ego, b, j, self.root[j]) != NO_HIT for j in range(n) if j != ego) for b in idx])
+        return hits, np.array([self.cands.unary[ego][b] for b in idx])
+
+    def close(self) -> None:
+        self.cands.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def label_pool(world, root_actions: list[np.ndarray], ego: int, pool: np.ndarray, margin: float,
                checker: str = "compiled") -> tuple[np.ndarray, np.ndarray]:
-    """For the samples ``pool`` ``(P, T_p, 6)`` of arm ``ego`` at the world's current state:
-    whether each collides (itself, the floor, or any other arm's ``root_actions[j]``
-    ``(T_p, 6)``, the search's checker at ``margin``) and its appendix cost. ``(P,)`` each."""
-    horizon = pool.shape[1]
-    cands = Candidates(world.q, world.base_poses, world.targets, horizon,
-                       world.config.max_joint_step, margin, checker)
-    try:
-        root = [cands.add(j, np.asarray(root_actions[j], dtype=np.float64)[None])[0]
-                for j in range(world.n_arms)]
-        idx = list(cands.add(ego, np.asarray(pool, dtype=np.float64)))
-        hits = np.array([cands.checker.solo(ego, b) is not None or any(
-            cands.checker.pair(ego, b, j, root[j]) != NO_HIT
-            for j in range(world.n_arms) if j != ego) for b in idx])
-        costs = np.array([cands.unary[ego][b] for b in idx])
-    finally:
-        cands.close()
-    return hits, costs
+    """:meth:`CallLabels.label` of one pool at the world's current state."""
+    with CallLabels(world, root_actions, margin, checker) as labels:
+        return labels.label(ego, pool)
 
 
 class Recorder:
@@ -100,10 +117,9 @@ class Recorder:
         n = config.ql_pool or config.samples
         return loop.sample_segments(policy, np.repeat(obs, n, axis=0), config, self.generator)
 
-    def _add(self, kind: str, world, planner, root_actions, ego: int, obs: np.ndarray,
+    def _add(self, kind: str, world, labels: CallLabels, ego: int, obs: np.ndarray,
              pool: np.ndarray) -> None:
-        hits, costs = label_pool(world, root_actions, ego, pool, planner.config.search.margin,
-                                 planner.config.checker)
+        hits, costs = labels.label(ego, pool)
         s = self.sets[kind]
         s.labels.append(hits)
         s.costs.append(costs)
@@ -121,15 +137,15 @@ class Recorder:
         root_actions = [last.candidates.actions[i][b] for i, b in enumerate(last.root)]
         obs = world.observe(planner.single.config.layout)
         pools = self._pool(planner.single, obs, cfg).reshape(world.n_arms, -1, planner.single.config.horizon, 6)
-        for i in range(world.n_arms):
-            self._add("single", world, planner, root_actions, i, obs[i], pools[i])
         hit = last.root_hit
-        if planner.dual is not None and hit is not None and hit.kind == "arm":
-            pairs = [(hit.i, hit.j), (hit.j, hit.i)]
-            pobs = world.observe_pairs(pairs, planner.dual.config.layout)
-            for (ego, _), o in zip(pairs, pobs):
-                self._add("dual", world, planner, root_actions, ego, o,
-                          self._pool(planner.dual, o[None], cfg))
+        with CallLabels(world, root_actions, cfg.search.margin, cfg.checker) as labels:
+            for i in range(world.n_arms):
+                self._add("single", world, labels, i, obs[i], pools[i])
+            if planner.dual is not None and hit is not None and hit.kind == "arm":
+                pairs = [(hit.i, hit.j), (hit.j, hit.i)]
+                pobs = world.observe_pairs(pairs, planner.dual.config.layout)
+                for (ego, _), o in zip(pairs, pobs):
+                    self._add("dual", world, labels, ego, o, self._pool(planner.dual, o[None], cfg))
 
 
 def collect_states(planner, task_files: list[Path], critics: dict[str, dict], out: str | Path,

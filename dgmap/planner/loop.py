@@ -577,7 +577,7 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                     calls.append(record)
                 if on_call is not None:
                     on_call(world, planner, record)
-                spent += getattr(record, "seconds", 0.0) if record is not None else 0.0
+                spent += getattr(record, "seconds", 0.0)   # a planner without records: 0
                 if plan_budget is not None and spent > plan_budget:
                     return Episode(task.id, task.n_arms, False, None, world.steps, calls,
                                    world.trajectory, budget_spent=True)
