@@ -8,11 +8,16 @@ states, in one run, with each call's split into its parts.
     python bench/planning.py --plot docs/figures/latency.png --json latency.json
     python bench/planning.py --arms 8 16 --episodes 0 --no-earlier --kit denoise_steps=2
                                              # the 16-arm call against the 8-arm one, a lossy option
+    python bench/planning.py --arms 8 16 --episodes 0 --no-earlier \
+        --column ddim3:denoise_steps=3 --column student:proposals=student
+                                             # candidates side by side on the same states
 
 Planning states are recorded by running DG-MAP on hard test-namespace tasks and keeping the
 world (its 2-frame history) at one of its first replanning calls. Every planner sees each state
-with the same seed. Columns: the kit; the kit's search settings with the earlier default's
-sampling (B = 10, DDIM-10, eager network: what the speed work started from); the reference.
+with the same seed, the planners taking turns state by state. Columns: the kit (and any
+``--column``: the kit with other PlannerConfig fields); the kit's search settings with the
+earlier default's sampling (B = 10, DDIM-10, eager network: what the speed work started
+from); the reference.
 The split (milliseconds, medians over the states): sample = the single-arm model's candidates,
 repair = the dual-arm model's Repair samples, check = self/floor checks and FindFirstCollision,
 search = bookkeeping (candidates' states and costs, nodes), observe = building observations.
@@ -40,12 +45,12 @@ import torch  # noqa: E402
 
 from dgmap.world import tasks  # noqa: E402
 from dgmap.world.env import World  # noqa: E402
-from dgmap.planner import DGMAP, REFERENCE, PlannerConfig, run_episode  # noqa: E402
+from dgmap.planner import REFERENCE, PlannerConfig, run_episode  # noqa: E402
+from dgmap.experiments.benchmark import make_planner  # noqa: E402
 from dgmap.experiments.stats import wilson  # noqa: E402
-from dgmap.models.train import load_checkpoint  # noqa: E402
 
 PARTS = ("sample", "repair", "check", "search", "observe")
-EARLIER = dict(samples=10, denoise_steps=10, engine="eager")
+EARLIER = dict(samples=10, denoise_steps=10, engine="eager", proposals="diffusion")
 """The default sampling this work started from (B = 10, DDIM-10, the eager network)."""
 
 
@@ -73,11 +78,17 @@ def time_call(planner, task, hist, seed: int) -> tuple[float, dict[str, float]]:
     return seconds, {p: getattr(record, f"{p}_seconds") for p in PARTS}
 
 
-def measure(planner, states) -> tuple[float, dict[str, float]]:
-    """Median seconds per call over ``states`` and the median of each part."""
-    calls = [time_call(planner, t, h, k) for k, (t, h) in enumerate(states)]
-    return (float(np.median([c[0] for c in calls])),
-            {p: float(np.median([c[1][p] for c in calls])) for p in PARTS})
+def measure(planners: dict, states) -> dict[str, tuple[float, dict[str, float]]]:
+    """Per planner: the median seconds per call over ``states`` and the median of each part.
+    The planners take turns state by state, so a drift of the machine's pace within the run
+    falls on all of them alike."""
+    calls = {name: [] for name in planners}
+    for k, (t, h) in enumerate(states):
+        for name, planner in planners.items():
+            calls[name].append(time_call(planner, t, h, k))
+    return {name: (float(np.median([c[0] for c in got])),
+                   {p: float(np.median([c[1][p] for c in got])) for p in PARTS})
+            for name, got in calls.items()}
 
 
 def split(parts: dict[str, float]) -> str:
@@ -123,9 +134,17 @@ def _kit_options(pairs: list[str]) -> dict:
     return out
 
 
+def parse_column(text: str) -> tuple[str, dict]:
+    """``NAME:KEY=VALUE,KEY=VALUE`` -> (NAME, PlannerConfig fields)."""
+    name, _, pairs = text.partition(":")
+    if not name or not pairs:
+        raise SystemExit(f"--column {text!r}: expected NAME:KEY=VALUE[,KEY=VALUE...]")
+    return name, _kit_options(pairs.split(","))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoints", default="checkpoints")
+    ap.add_argument("--checkpoints", help="folder of the models (default: the kit's shipped checkpoints/)")
     ap.add_argument("--profile", default="cpu")
     ap.add_argument("--states", type=int, default=3, help="recorded planning states per arm count")
     ap.add_argument("--arms", type=int, nargs="+", default=[3, 4, 5, 6, 7, 8])
@@ -138,44 +157,60 @@ def main() -> None:
     ap.add_argument("--json", help="write the measured rows here")
     ap.add_argument("--kit", action="append", default=[], metavar="KEY=VALUE",
                     help="a PlannerConfig field of the kit's column, e.g. denoise_steps=2 (repeatable)")
+    ap.add_argument("--column", action="append", default=[], metavar="NAME:KEY=VALUE[,...]",
+                    help="one more kit column with these PlannerConfig fields, timed on the same "
+                         "states in the same run, e.g. ddim3:denoise_steps=3 (repeatable)")
     args = ap.parse_args()
     threads = int(args.threads)
     torch.set_num_threads(threads)
-    d = Path(args.checkpoints)
-    single = load_checkpoint(d / f"single_{args.profile}.safetensors", "single").eval()
-    dual = load_checkpoint(d / f"dual_{args.profile}.safetensors", "dual").eval()
-    kit_config = dataclasses.replace(PlannerConfig(), threads=threads, **_kit_options(args.kit))
-    planners = {"kit": DGMAP(single, dual, kit_config)}
-    recorder = DGMAP(single, dual, dataclasses.replace(PlannerConfig(), threads=threads))
+    def make(name: str, **options):
+        return make_planner(name, args.checkpoints, args.profile, {"threads": threads, **options})
+
+    kit_options = _kit_options(args.kit)
+    planners = {"kit": make("dgmap", **kit_options)}
+    columns = dict(map(parse_column, args.column))
+    for name, options in columns.items():
+        if name in ("kit", "earlier", "reference"):
+            raise SystemExit(f"--column {name!r}: that name is taken")
+        planners[name] = make("dgmap", **{**kit_options, **options})
+    recorder = make("dgmap")
     if not args.no_earlier:
-        planners["earlier"] = DGMAP(single, dual, dataclasses.replace(kit_config, **EARLIER))
-    planners["reference"] = DGMAP(single, dual, dataclasses.replace(REFERENCE, threads=threads))
+        planners["earlier"] = make("dgmap", **{**kit_options, **EARLIER})
+    planners["reference"] = make("reference")
     k = planners["kit"].config
+    for name, options in columns.items():
+        print(f"{name}: the kit with {options}")
     print(f"{platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} with "
           f"{threads} thread(s) for every planner")
     earlier = "earlier: B = 10, DDIM-10, eager network; " if "earlier" in planners else ""
-    print(f"kit: B = {k.samples}, {k.sampler.upper()}-{k.denoise_steps}, {k.engine} network, all "
+    sampling = (f"the one-step student (Repair: {k.sampler.upper()}-{k.denoise_steps})"
+                if k.proposals == "student" else f"{k.sampler.upper()}-{k.denoise_steps}")
+    print(f"kit: B = {k.samples}, {sampling}, {k.engine} network, all "
           f"arms in one batch, compiled checks; {earlier}reference: B = {REFERENCE.samples}, "
           f"DDPM-{REFERENCE.denoise_steps}, eager network, arm by arm, PyBullet pair by pair")
     print(f"split in ms: {'/'.join(PARTS)}")
+    fast = [name for name in planners if name not in ("earlier", "reference")]
     head = f"{'arms':>4} " + " ".join(f"{name + ' s/call':>15} {'split':>17}" for name in planners)
-    print(head + f" {'ratio':>7}" + (f" {'vs earlier':>10}" if "earlier" in planners else "")
-          + (f" {'kit vs 8 arms':>13}" if 8 in args.arms and max(args.arms) > 8 else ""))
+    head += "".join(f" {'ref/' + name:>10}" for name in fast)
+    head += f" {'vs earlier':>10}" if "earlier" in planners else ""
+    if 8 in args.arms and max(args.arms) > 8:
+        head += "".join(f" {name + ' vs 8':>12}" for name in fast)
+    print(head)
     rows = []
     for n in args.arms:
         # recorded by the default planner, whatever --kit sets: runs with different --kit
         # options time the same states
         states = record_states(recorder, n, args.states, args.seed + n)
-        got = {name: measure(p, states) for name, p in planners.items()}
+        got = measure(planners, states)
         rows.append({"arms": n, "states": len(states), "planners": {
             name: {"seconds": s, "parts": parts} for name, (s, parts) in got.items()}})
         row = f"{n:>4} " + " ".join(f"{s:>15.3f} {split(parts):>17}" for s, parts in got.values())
-        row += f" {got['reference'][0] / got['kit'][0]:>6.1f}x"
+        row += "".join(f" {got['reference'][0] / got[name][0]:>9.1f}x" for name in fast)
         if "earlier" in planners:
             row += f" {got['earlier'][0] / got['kit'][0]:>9.1f}x"
         eight = next((r for r in rows if r["arms"] == 8), None)
         if eight is not None and n > 8:
-            row += f" {got['kit'][0] / eight['planners']['kit']['seconds']:>12.2f}x"
+            row += "".join(f" {got[name][0] / eight['planners'][name]['seconds']:>11.2f}x" for name in fast)
         print(row, flush=True)
     if args.plot:
         plot(rows, args.plot)

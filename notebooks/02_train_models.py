@@ -27,7 +27,9 @@
 # 3. denoising one candidate, step by step (matplotlib and Rerun);
 # 4. quality: the single-arm model alone reaching held-out targets in closed loop, and the
 #    dual-arm model against the single-arm one on the same conflict states;
-# 5. checkpoints.
+# 5. checkpoints;
+# 6. the single-arm model's one-step student, which proposes the planner's candidates in one
+#    network pass instead of four.
 
 # %% tags=["parameters"]
 profile = "smoke"          # smoke (seconds) | cpu (< 30 min per model on 2 cores) | paper (a GPU)
@@ -188,3 +190,40 @@ for m in histories:
         mf.record(record_in, f"checkpoint-{m}-{profile}", "checkpoint", path, model=m, profile=profile,
                   config=policies[m].config.to_dict(), dataset=str(data_paths[m]))
     print(f"{m}: {path} ({size:.1f} MB), from {fp32[m]}")
+
+# %% [markdown]
+# ## 6. The one-step student
+#
+# DDIM is a deterministic map from the chain's start noise to the actions. A student with the
+# teacher's network and weights learns that map of the checkpoint just written: for training
+# observations and fresh noise, the teacher's DDIM-4 actions are its target, and it gives them
+# in one pass from the same noise (knowledge distillation; `dgmap.models.distil`). The planner's
+# default draws its candidates from the student (`PlannerConfig.proposals`), so a call samples in
+# a quarter of the passes. The dashed lines: the teacher's own DDIM-1 and DDIM-2 from the same
+# noise, what fewer steps cost without a student.
+
+# %%
+from dgmap.models import distil
+
+student_path = benchmark.checkpoint_paths(ckpt_dir, profile)["single-1step"]
+student_fp32 = student_path.with_name(f"{student_path.stem}-fp32{student_path.suffix}")
+if train_models:
+    student_history = distil.distil(fp16["single"], data_paths["single"], student_fp32, prof.train.student)
+    fig = plots.plot_distillation(student_history)
+    fig.savefig(out / "student.png", dpi=110)
+    plt.show()
+    print(f"{student_history['config']['steps']} steps in {student_history['seconds'] / 60:.1f} min; "
+          f"held-out distance to the teacher {student_history['val'][-1][1]:.4f} "
+          f"(teacher's DDIM-2: {student_history['teacher_ddim']['2']:.4f})")
+student = train.load_checkpoint(student_fp32 if train_models else student_path, model="single")
+reach_student = evaluation.evaluate_single_arm(student, eval_tasks, seed=seed, samples=samples)
+lo, hi = reach_student["wilson95"]
+print(f"student, best of {samples}: success {reach_student['success']:.3f} [{lo:.3f}, {hi:.3f}] "
+      f"over {reach_student['tasks']} tasks (the teacher's: {reach['success']:.3f})")
+if train_models:
+    path = train.save_checkpoint(student_path, student, half=True, data_path=data_paths["single"])
+    if record_in:
+        mf.record(record_in, f"checkpoint-single-1step-{profile}", "checkpoint", path, model="single",
+                  profile=profile, config=student.config.to_dict(), dataset=str(data_paths["single"]),
+                  teacher=str(fp16["single"]))
+    print(f"student: {path} ({path.stat().st_size / 1e6:.1f} MB)")

@@ -39,6 +39,7 @@ checkpoints_profile = "cpu"  # which models: <model>_<checkpoints_profile>.* (02
 seed = 0
 samples = 10               # B (the kit's default is 5; see below)
 denoise_steps = 10         # DDIM steps (default 4)
+proposals = "diffusion"    # the single-arm diffusion model itself ("student": the kit's default, its one-step student)
 threads = 0                # torch threads while sampling (0: the planner's default; 1 beside a running benchmark)
 task_index = 8             # which 4-arm hard test task (index in the seed's sequence)
 conflict_call = 0          # which of the episode's calls whose root collides (0: the first)
@@ -64,7 +65,8 @@ ckpt = Path(checkpoints_dir) if checkpoints_dir else profiles.shipped_checkpoint
 # B = 10 and DDIM-10 here, not the kit's defaults (5 and 4): this task is one of the few hard
 # ones that B = 5 does not finish (with DDIM-5 it runs into the 400-step limit, conflicting at
 # every call from step 80 on), while 10 and 10 solve it, after 12 calls whose root collides.
-options = {"samples": samples, "denoise_steps": denoise_steps, **({"threads": threads} if threads else {})}
+options = {"samples": samples, "denoise_steps": denoise_steps, "proposals": proposals,
+           **({"threads": threads} if threads else {})}
 planner = benchmark.make_planner("dgmap", ckpt, checkpoints_profile, options)
 print(planner.config)
 

@@ -17,12 +17,15 @@
 # # 05 · Ablations
 #
 # On hard tasks at the profile's arm counts (cpu: 10 hard tasks each at 6 and 8 arms), one
-# setting changed at a time from the default DG-MAP (B = 5, DDIM-4, Rebranch and Repair,
+# setting changed at a time from the default DG-MAP (B = 5 candidates per arm from the single-arm
+# model's one-step student, the dual-arm model at DDIM-4 in Repair, Rebranch and Repair,
 # kinematic world):
 #
 # * B, the candidates per arm and per Repair: 5, 10, 20; and B = 10 with DDIM-10 together (the
 #   kit's default before the speed work);
-# * the sampler: DDIM with 5, 10 or 20 steps, DDPM with 100;
+# * the student: the single-arm diffusion model itself at DDIM-4 ("DDIM-4, no student", the
+#   default before the student); the sampler rows are the diffusion model's too: DDIM with 5, 10
+#   or 20 steps, DDPM with 100;
 # * what the kit adds to the paper's loop: hold plans off, the deadlock breaker off, the solo
 #   escape off, t* as Algorithm 1 returns it, and all of the paper as written (no hold, no
 #   breaker, no escape, B = 10, DDPM-100, that t*);

@@ -42,3 +42,15 @@ def test_bench_engines_every_way_predicts_the_same_noise_shape():
             out = torch.as_tensor(fn()[0] if name == "ONNX Runtime" else fn()).float()
             assert out.shape == eager.shape, name
             assert (out - eager).abs().max() < (0.2 if name == "bf16 autocast" else 1e-3), name
+
+
+def test_bench_planning_reads_its_extra_columns():
+    import pytest
+
+    mod = load("planning")
+    assert mod.parse_column("ddim3:denoise_steps=3,samples=4") == ("ddim3", {"denoise_steps": 3, "samples": 4})
+    assert mod.parse_column("s:proposals=student") == ("s", {"proposals": "student"})
+    with pytest.raises(SystemExit, match="NAME:KEY=VALUE"):
+        mod.parse_column("ddim3")
+    with pytest.raises(SystemExit, match="not PlannerConfig fields"):
+        mod.parse_column("x:beam=3")

@@ -21,6 +21,8 @@ def ckpts(tmp_path_factory):
     for model in ("single", "dual"):
         policy = DiffusionPolicy(ModelConfig(model, down_dims=(8, 16, 32)), max_joint_step=0.02)
         save_checkpoint(d / f"{model}_smoke.safetensors", policy)
+    student = DiffusionPolicy(ModelConfig("single", down_dims=(8, 16, 32), prediction="sample"), 0.02)
+    save_checkpoint(d / "single-1step_smoke.safetensors", student)
     for name in ("ld", "ed"):
         cfg = profiles.baseline("smoke", f"baseline-{name}")
         baselines.save_bc(d / f"baseline_{name}_smoke.pt", baselines.LSTMPolicy(cfg, 0.02))
@@ -150,7 +152,7 @@ def test_bad_benchmark_input_gets_one_named_error(task_dir, ckpts, tmp_path):
 
 
 def test_a_checkpoint_of_the_wrong_layout_is_refused(ckpts, tmp_path):
-    for model in ("single", "dual"):
+    for model in ("single", "dual", "single-1step"):
         (tmp_path / f"{model}_smoke.safetensors").write_bytes(
             (ckpts / f"{model}_smoke.safetensors").read_bytes())
     paper = DiffusionPolicy(ModelConfig("dual", layout="paper", down_dims=(8, 16, 32)), 0.02)

@@ -122,3 +122,20 @@ def test_the_planner_samples_with_its_own_thread_count_and_restores_the_callers(
     assert seen and set(seen) == {other}
     assert torch.get_num_threads() == before
     assert np.isfinite(planner.last.candidates.actions[0]).all()
+
+
+def test_the_denoiser_sees_weights_changed_after_its_first_call():
+    # the FiLM products and 2-D kernels are kept per network: a weight changed in place (an
+    # optimiser step, load_state_dict) or replaced must be seen by the next call
+    policy = next(_policies())
+    g = torch.Generator().manual_seed(3)
+    cond = policy.normalise_obs(torch.randn(4, policy.config.cond_dim, generator=g))
+    x, k = torch.randn(4, policy.config.horizon, 6, generator=g), torch.tensor([50])
+    Denoiser(policy.net, cond, k)(x, 0)
+    with torch.no_grad():
+        for p in policy.net.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=g))
+        policy.net.down[0][0].film[1].weight = torch.nn.Parameter(
+            policy.net.down[0][0].film[1].weight * 1.5)
+        eager = policy.net(x, k[0], cond)
+    assert (Denoiser(policy.net, cond, k)(x, 0) - eager).abs().max() < EPS_TOLERANCE

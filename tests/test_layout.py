@@ -12,6 +12,10 @@ BASE = ("errors", "io", "manifest", "runner")
 """Used by every layer."""
 NAMEDTUPLE_API = {"_replace", "_asdict", "_fields", "_make"}
 """Public by design, underscore and all."""
+THIRD_PARTY = {"_version"}
+"""Other packages' underscored names the kit reads on purpose, each with no public equivalent:
+torch.Tensor's in-place version counter (dgmap.models.engine keeps a network's prepared
+weights until a weight changes in place)."""
 
 
 def _rank(module: str) -> int:
@@ -82,7 +86,7 @@ def _defined_privates(tree: ast.AST) -> set[str]:
 
 def _private_reads(source: str, where: str, own: set[str]) -> list[str]:
     tree = ast.parse(source)
-    own = own | _defined_privates(tree) | NAMEDTUPLE_API
+    own = own | _defined_privates(tree) | NAMEDTUPLE_API | THIRD_PARTY
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("dgmap"):

@@ -29,22 +29,28 @@ class Setting:
     """WorldConfig fields changed from the benchmark's world."""
 
 
+DEFAULT = "default (B=5, one-step student)"
+"""The kit's default planner's row: every other row changes one thing from it."""
+_D = {"proposals": "diffusion"}
+"""The rows of the diffusion model's own sampling (B, DDIM steps, DDPM) sample the single-arm
+diffusion model itself, not its one-step student."""
+
 SETTINGS = {
-    "default (B=5, DDIM-4)": Setting("dgmap"),
+    DEFAULT: Setting("dgmap"),
     "B=10": Setting("dgmap", {"samples": 10}),
     "B=20": Setting("dgmap", {"samples": 20}),
-    "DDIM-10": Setting("dgmap", {"denoise_steps": 10}),
-    "DDIM-20": Setting("dgmap", {"denoise_steps": 20}),
-    "DDPM-100": Setting("dgmap", {"sampler": "ddpm", "denoise_steps": 100}),
+    "DDIM-10": Setting("dgmap", {**_D, "denoise_steps": 10}),
+    "DDIM-20": Setting("dgmap", {**_D, "denoise_steps": 20}),
+    "DDPM-100": Setting("dgmap", {**_D, "sampler": "ddpm", "denoise_steps": 100}),
     "Rebranch only": Setting("dgmap-rebranch"),
     "Repair only": Setting("dgmap-repair"),
     "position control": Setting("dgmap", world={"dynamics": "position_control"}),
-    "B=10, DDIM-10 (the default before)": Setting("dgmap", {"samples": 10, "denoise_steps": 10}),
+    "B=10, DDIM-10 (the default before)": Setting("dgmap", {**_D, "samples": 10, "denoise_steps": 10}),
     "hold plans off": Setting("dgmap", {"hold_plan": False}),
     "deadlock breaker off": Setting("dgmap", {"deadlock_breaker": False}),
     "t* as Algorithm 1": Setting("dgmap", {"execute": "t_star"}),
-    "DDIM-5": Setting("dgmap", {"denoise_steps": 5}),
-    "the paper as written": Setting("dgmap", {"hold_plan": False, "deadlock_breaker": False,
+    "DDIM-5": Setting("dgmap", {**_D, "denoise_steps": 5}),
+    "the paper as written": Setting("dgmap", {**_D, "hold_plan": False, "deadlock_breaker": False,
                                               "escape": False, "samples": 10, "sampler": "ddpm",
                                               "denoise_steps": 100, "execute": "t_star"}),
     # New settings go last: a setting's run folder is named by its index here.
@@ -53,6 +59,9 @@ SETTINGS = {
     "Repair with the single-arm model": Setting("dgmap", {"repair_model": "single"}),
     "no search": Setting("no-search"),
     "centralized BiRRT": Setting("birrt-centralized"),
+    # the student's control: its teacher, the single-arm diffusion model at DDIM-4 (the default
+    # before the student)
+    "DDIM-4, no student": Setting("dgmap", {**_D}),
 }
 
 

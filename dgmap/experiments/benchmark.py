@@ -47,6 +47,7 @@ def checkpoint_paths(checkpoints: str | Path | None, profile: str) -> dict[str, 
     found from any working folder) for the models of ``profile``."""
     d = checkpoint_folder(checkpoints)
     return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
+            "single-1step": d / f"single-1step_{profile}.safetensors",
             "single-ql": d / f"single-ql_{profile}.safetensors",
             "dual-ql": d / f"dual-ql_{profile}.safetensors",
             "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt",
@@ -129,7 +130,6 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     plan_names = {f.name for f in fields(planner.PlannerConfig)} - {"search"}
     if kind == "ql":
         return _diffusion_ql(paths, options)
-    single = load_checkpoint(paths["single"], "single").eval()
     unknown = set(options) - search_names - plan_names - {"max_iters"}
     if unknown:
         raise BenchmarkError(f"unknown planner options {sorted(unknown)}")
@@ -137,16 +137,25 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     s_opts = {k: v for k, v in options.items() if k in search_names}
     p_opts = {k: v for k, v in options.items() if k in plan_names}
     if kind == "no-search":
-        return planner.NoSearch(single, _configured(lambda: planner.PlannerConfig(**{**planner.NO_SEARCH, **p_opts})))
+        cfg = _configured(lambda: planner.PlannerConfig(**{**planner.NO_SEARCH, **p_opts}))
+        return planner.NoSearch(_single(paths, cfg), cfg)
     if kind == "rebranch":
         s_opts["repair"] = False
     if kind == "repair":
         s_opts["rebranch"] = False
     base = planner.REFERENCE if kind == "reference" else planner.PlannerConfig()
     cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
+    single = _single(paths, cfg)
     dual = None if not cfg.search.repair or cfg.repair_model == "single" else load_checkpoint(
         paths["dual"], "dual", layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
+
+
+def _single(paths: dict[str, Path], cfg):
+    """The single-arm model ``cfg.proposals`` names: the diffusion model or its one-step student."""
+    from dgmap.models.train import load_checkpoint
+
+    return load_checkpoint(paths["single-1step" if cfg.proposals == "student" else "single"], "single").eval()
 
 
 QL_POOL = 5
@@ -172,7 +181,10 @@ def _diffusion_ql(paths: dict[str, Path], options: dict):
     _check_options(options, (planner.PlannerConfig, search.SearchConfig))
     p_opts = {k: v for k, v in options.items() if k in plan_names}
     s_opts = {k: v for k, v in options.items() if k in search_names}
-    base = planner.PlannerConfig()
+    if p_opts.get("proposals") == "student":
+        raise BenchmarkError("planner option proposals='student': the DiffusionQL actors have no "
+                             "one-step student")
+    base = replace(planner.PlannerConfig(), proposals="diffusion")
     samples = p_opts.get("samples", base.samples)
     p_opts.setdefault("ql_pool", QL_POOL * samples)
     cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))

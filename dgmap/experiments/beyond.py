@@ -21,10 +21,11 @@ from dgmap.experiments import ablations, suites
 from dgmap.experiments.stats import exact_paired, wilson
 from dgmap.world import tasks as tasks_mod
 
-REFERENCE = "default (B=5, DDIM-4)"
+REFERENCE = ablations.DEFAULT
 SUITE_SETTINGS = (REFERENCE, "Repair with the single-arm model", "no search", "Rebranch only",
                   "Repair only", "hold plans off", "deadlock breaker off", "solo escape off",
-                  "t* as Algorithm 1", "the paper as written", "centralized BiRRT")
+                  "t* as Algorithm 1", "the paper as written", "centralized BiRRT",
+                  "DDIM-4, no student")
 """The rows of notebook 09's table, the dual-arm model's control first: Repair's new plans from
 the single-arm model on the ego's own observation (the paper's second model switched off)."""
 

@@ -16,8 +16,10 @@ from pathlib import Path
 
 from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
+from dgmap.experiments.ablations import DEFAULT
 from dgmap.experiments.baselines import BCConfig
 from dgmap.experiments.dagger import DAggerConfig
+from dgmap.models.distil import DistilConfig
 from dgmap.models.ql import QLConfig
 from dgmap.models.train import ModelConfig, TrainConfig
 
@@ -39,6 +41,9 @@ class TrainProfile:
 
     single: TrainConfig
     dual: TrainConfig
+    student: DistilConfig = DistilConfig()
+    """The single-arm model's one-step student, distilled from it after training
+    (:mod:`dgmap.models.distil`)."""
 
     def config(self, model: str) -> TrainConfig:
         """The training run of ``model`` single|dual."""
@@ -166,10 +171,10 @@ class BeyondProfile:
     arms: tuple[int, ...] = (4, 6, 8)
     per_arms: int = 10
     """Conflict-suite tasks per arm count (medium bucket)."""
-    settings: tuple[str, ...] = ("default (B=5, DDIM-4)", "Repair with the single-arm model",
+    settings: tuple[str, ...] = (DEFAULT, "Repair with the single-arm model",
                                  "no search", "Rebranch only", "Repair only", "hold plans off",
                                  "deadlock breaker off", "solo escape off", "t* as Algorithm 1",
-                                 "the paper as written", "centralized BiRRT")
+                                 "the paper as written", "centralized BiRRT", "DDIM-4, no student")
     costly: tuple[str, ...] = ("the paper as written",)
     """Settings run on only the first ``costly_tasks`` tasks per arm count."""
     costly_tasks: int | None = 3
@@ -184,7 +189,9 @@ class BeyondProfile:
     team_arms: tuple[int, ...] = (10, 12, 16)
     """Teams beyond the paper's 8 arms: DG-MAP, no search and centralized BiRRT on them."""
     team_tasks_per_cell: int = 5
-    team_birrt_per_cell: int = 1
+    team_birrt_per_cell: int = 5
+    """Centralized BiRRT on the first this many tasks of each (arms, bucket) cell: all of them
+    at the cpu profile (its 9 episodes of the first cpu run took 0.05-0.5 s of wall clock each)."""
 
 
 @dataclass(frozen=True)
@@ -259,8 +266,20 @@ def _train(model: str, name: str) -> TrainConfig:
                        batch_size=4096, epochs=100, warmup_steps=500, **focus)
 
 
+def _student(name: str) -> DistilConfig:
+    if name == "smoke":
+        return DistilConfig(pairs=512, steps=40, batch_size=64, lr=1e-3, warmup_steps=5,
+                            val_pairs=64, val_every=20, chunk=256)
+    if name == "cpu":
+        # 100,000 pairs (about 3 min of teacher sampling on 2 cores) and the teacher's own
+        # batch and step count: docs/models.md, "The one-step student"
+        return DistilConfig()
+    return DistilConfig(pairs=1_000_000, steps=20_000, batch_size=4096, chunk=16384)
+
+
 def _models(name: str) -> TrainProfile:
-    return TrainProfile(single=_train("single", name), dual=_train("dual", name))
+    return TrainProfile(single=_train("single", name), dual=_train("dual", name),
+                        student=_student(name))
 
 
 SMOKE = Profile(
@@ -275,12 +294,12 @@ SMOKE = Profile(
     benchmark=BenchmarkProfile(arms=(3, 4), tasks_per_cell=1, planners=MAIN_PLANNERS, workers=1,
                                birrt_arms=(3,), max_steps=120),
     ablations=AblationProfile(arms=(4,), tasks=1,
-                              settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10",
+                              settings=(DEFAULT, "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
     pickplace=PickPlaceProfile(trials=1, dgmap_options=(("timeout", 5.0),)),
     ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
                    for _ in range(2))),
-    beyond=BeyondProfile(arms=(3,), per_arms=1, settings=("default (B=5, DDIM-4)",
+    beyond=BeyondProfile(arms=(3,), per_arms=1, settings=(DEFAULT,
                          "Repair with the single-arm model", "no search"), costly=(),
                          options=(("timeout", 5.0),), workers=1, team_arms=(10,),
                          team_tasks_per_cell=1, team_birrt_per_cell=1),
@@ -312,11 +331,11 @@ CPU = Profile(
     # workers); on 3 the stage comes to about 13.5 (tools/pace.py). The other settings of ablations.SETTINGS:
     # notebook 05's `settings` parameter.
     ablations=AblationProfile(arms=(6, 8), tasks=10,
-                              settings=("default (B=5, DDIM-4)", "B=10", "DDIM-10", "DDPM-100",
+                              settings=(DEFAULT, "B=10", "DDIM-10", "DDPM-100",
                                         "Rebranch only", "Repair only", "position control",
                                         "hold plans off", "deadlock breaker off",
                                         "solo escape off", "t* as Algorithm 1",
-                                        "the paper as written"),
+                                        "the paper as written", "DDIM-4, no student"),
                               costly=("DDPM-100", "the paper as written"), costly_tasks=3),
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.

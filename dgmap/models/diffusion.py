@@ -32,6 +32,10 @@ from dgmap.models.engine import Denoiser, OpenVINONet
 from dgmap.models.unet import ConditionalUnet1D
 
 MODELS = ("single", "dual")
+PREDICTIONS = ("epsilon", "sample")
+"""What the network predicts: 'epsilon' (the noise, a diffusion model trained by
+:meth:`DiffusionPolicy.compute_loss`) or 'sample' (the clean actions in one pass from pure noise:
+a one-step student distilled from such a model, :mod:`dgmap.models.distil`)."""
 SAMPLERS = ("ddpm", "ddim")
 ENGINES = ("fast", "eager", "openvino")
 """How sampling evaluates the network: 'fast' (:class:`dgmap.models.engine.Denoiser`: FiLM
@@ -59,6 +63,8 @@ class ModelConfig:
     world: str = observation.WORLD
     """The world the model was trained in (a checkpoint that records none:
     :data:`dgmap.world.observation.LEGACY_WORLD`, which loads with a warning)."""
+    prediction: str = "epsilon"
+    """One of :data:`PREDICTIONS` (a checkpoint that records none: 'epsilon')."""
 
     def __post_init__(self):
         if self.model not in MODELS:
@@ -71,6 +77,8 @@ class ModelConfig:
             raise ValueError(f"horizon must be divisible by 4 (two downsamplings), got {self.horizon}")
         if len(self.down_dims) != 3:
             raise ValueError(f"down_dims needs three levels, got {self.down_dims}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"unknown prediction {self.prediction!r}: expected one of {PREDICTIONS}")
 
     @property
     def arms(self) -> int:
@@ -145,6 +153,9 @@ class DiffusionPolicy(nn.Module):
     def compute_loss(self, obs: torch.Tensor, actions: torch.Tensor,
                      generator: torch.Generator | None = None) -> torch.Tensor:
         """Mean squared error of the predicted noise, one random step per sample."""
+        if self.config.prediction != "epsilon":
+            raise ValueError("compute_loss trains a noise predictor; a one-step student learns "
+                             "from its teacher (dgmap.models.distil)")
         x0 = (actions / self.max_joint_step).clamp(-1, 1)
         noise = torch.randn(x0.shape, generator=generator, device=x0.device)
         k = torch.randint(0, self.config.diffusion_steps, (x0.shape[0],), generator=generator,
@@ -165,18 +176,27 @@ class DiffusionPolicy(nn.Module):
     @torch.no_grad()
     def sample(self, obs: torch.Tensor, sampler: str = "ddim", steps: int = 10,
                generator: torch.Generator | None = None, trace: list | None = None,
-               engine: str = "fast") -> torch.Tensor:
+               engine: str = "fast", noise: torch.Tensor | None = None) -> torch.Tensor:
         """Actions ``(B, T_p, 6)`` for observations ``(B, cond_dim)``: every row is an
         independent sample (repeat a row B times for B candidates). ``steps`` is used by DDIM
         only; DDPM runs the full chain. ``trace``, if given, receives ``(k, x_k)`` in world units
-        after every denoising step (to show the process). ``engine``: one of :data:`ENGINES`."""
+        after every denoising step (to show the process). ``engine``: one of :data:`ENGINES`.
+        A one-step student (``config.prediction == 'sample'``) makes its actions in one pass
+        from the noise; ``sampler`` and ``steps`` do not apply to it. ``noise`` ``(B, T_p, 6)``:
+        the chain's start (default: drawn from ``generator``; DDIM is then deterministic)."""
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}: expected one of {SAMPLERS}")
         if engine not in ENGINES:
             raise ValueError(f"unknown engine {engine!r}: expected one of {ENGINES}")
         cond = self.normalise_obs(obs.to(self.obs_min.dtype))
         shape = (obs.shape[0], self.config.horizon, self.config.action_dim)
-        x = torch.randn(shape, generator=generator, device=obs.device, dtype=cond.dtype)
+        x = (torch.randn(shape, generator=generator, device=obs.device, dtype=cond.dtype)
+             if noise is None else noise.to(cond.dtype))
+        if self.config.prediction == "sample":
+            x = self.one_step(x, cond, engine)
+            if trace is not None:
+                trace.append((0, (x.clamp(-1, 1) * self.max_joint_step).clone()))
+            return x.clamp(-1, 1) * self.max_joint_step
         if sampler == "ddpm":
             scheduler = self.train_scheduler
             scheduler.set_timesteps(self.config.diffusion_steps)
@@ -196,3 +216,14 @@ class DiffusionPolicy(nn.Module):
             if trace is not None:
                 trace.append((int(k), (x.clamp(-1, 1) * self.max_joint_step).clone()))
         return x.clamp(-1, 1) * self.max_joint_step
+
+    def one_step(self, noise: torch.Tensor, cond: torch.Tensor, engine: str = "fast") -> torch.Tensor:
+        """The network's output at the chain's last timestep (K - 1) for ``noise`` ``(B, T_p, 6)``
+        and normalised observations ``cond`` ``(B, cond_dim)``: a one-step student's clean actions,
+        normalised (not clipped). Differentiable with ``engine='eager'`` (its training)."""
+        k = torch.full((1,), self.config.diffusion_steps - 1, device=noise.device)
+        if engine == "fast":
+            return Denoiser(self.net, cond, k)(noise, 0)
+        if engine == "openvino":
+            return self.openvino()(noise, k[0], cond)
+        return self.net(noise, k.expand(noise.shape[0]), cond)

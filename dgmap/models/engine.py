@@ -14,9 +14,9 @@ Three things the eager module repeats at every denoising step, done here once pe
 
 And for the narrow networks of the cpu profile on the CPU (at most :data:`TWO_D_MAX_CHANNELS`
 channels), the convolutions run as 2-D ones over a height of 1 in channels-last memory, with
-their kernels reordered once per call: oneDNN's 2-D kernels are faster there (``python
-bench/engines.py``); for the paper's 1024-channel network they are much slower, and it keeps the
-1-D layers.
+their kernels reordered once per network (kept until its weights change): oneDNN's 2-D kernels
+are faster there (``python bench/engines.py``); for the paper's 1024-channel network they are
+much slower, and it keeps the 1-D layers.
 
 Everything else (GroupNorm, the skips, the layers' weights) is the module's own. Outputs equal
 the eager module within float32 rounding (``tests/test_engine.py``: at most 1e-4 absolute on the
@@ -29,6 +29,7 @@ Runtime) are in ``python bench/engines.py`` and docs/models.md, "The sampling en
 from __future__ import annotations
 
 import warnings
+import weakref
 
 import torch
 import torch.nn.functional as F
@@ -52,6 +53,53 @@ def mish(x: torch.Tensor) -> torch.Tensor:
     return n.div_(d).mul_(x)
 
 
+class _Prepared:
+    """What one sampling call needs of a network beyond its input, made once per network and
+    remade when a weight is replaced or changed in place (training, load_state_dict): its FiLM
+    blocks and convolutions, every FiLM linear split at the step width and joined across blocks,
+    and each convolution's 2-D channels-last kernel. Doing this at every call (the module
+    walks, a product per block, the kernels' reordering) cost 6-9 ms of a one-step student's
+    25-35 ms call at 40 rows on 2 cores."""
+
+    def __init__(self, net: ConditionalUnet1D):
+        self.blocks: list[FiLMResidualBlock] = [m for m in net.modules() if isinstance(m, FiLMResidualBlock)]
+        self.convs = [m for m in net.modules() if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))]
+        self.linears = [block.film[1] for block in self.blocks]
+        self.sizes = [m.out_features for m in self.linears]
+        self.max_channels = max(m.out_channels for m in self.convs)
+        self.key, self.width, self._kernels = None, None, None
+
+    def refresh(self, width: int) -> None:
+        tensors = [t for m in self.convs + self.linears for t in (m.weight, m.bias) if t is not None]
+        key = tuple((t.data_ptr(), t._version) for t in tensors)
+        if key == self.key and width == self.width:
+            return
+        with torch.no_grad():
+            w = torch.cat([m.weight.detach() for m in self.linears])       # (sum 2C, width + cond)
+            self.w_step, self.w_obs = w[:, :width].T.contiguous(), w[:, width:].T.contiguous()
+            self.bias = torch.cat([m.bias.detach() for m in self.linears])
+        self.key, self.width, self._kernels = key, width, None
+
+    def kernels_2d(self) -> dict:
+        """Each convolution's weight as a 2-D kernel over a height of 1, channels-last."""
+        if self._kernels is None:
+            with torch.no_grad():
+                self._kernels = {m: m.weight.detach().unsqueeze(2).contiguous(memory_format=torch.channels_last)
+                                 for m in self.convs}
+        return self._kernels
+
+
+_PREPARED: "weakref.WeakKeyDictionary[torch.nn.Module, _Prepared]" = weakref.WeakKeyDictionary()
+
+
+def _prepared(net: ConditionalUnet1D, width: int) -> _Prepared:
+    got = _PREPARED.get(net)
+    if got is None:
+        got = _PREPARED[net] = _Prepared(net)
+    got.refresh(width)
+    return got
+
+
 class Denoiser:
     """The noise predictor for one sampling call: fixed observations ``cond`` ``(R, cond_dim)``
     (already normalised) and the call's ``timesteps`` ``(S,)``; ``denoiser(x, s)`` is
@@ -59,24 +107,17 @@ class Denoiser:
 
     def __init__(self, net: ConditionalUnet1D, cond: torch.Tensor, timesteps: torch.Tensor):
         self.net = net
-        self.blocks: list[FiLMResidualBlock] = [m for m in net.modules()
-                                                 if isinstance(m, FiLMResidualBlock)]
         with torch.no_grad():
             steps = mish(net.step_encoder(timesteps.reshape(-1)))        # (S, step_dim)
-            obs = mish(cond)                                             # (R, cond_dim)
-            width = steps.shape[1]
-            self._obs_terms, self._step_terms = [], []
-            for block in self.blocks:
-                linear = block.film[1]
-                w_step, w_obs = linear.weight[:, :width], linear.weight[:, width:]
-                self._obs_terms.append(torch.addmm(linear.bias, obs, w_obs.T))   # (R, 2C)
-                self._step_terms.append(steps @ w_step.T)                        # (S, 2C)
-            convs = [m for m in net.modules() if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))]
-            self.two_d = cond.device.type == "cpu" and max(m.out_channels for m in convs) <= TWO_D_MAX_CHANNELS
-            # every kernel as a 2-D one over a height of 1, in channels-last memory: made once per
-            # call rather than reordered by every convolution of every step
-            self._kernels = {m: m.weight.detach().unsqueeze(2).contiguous(memory_format=torch.channels_last)
-                             for m in convs} if self.two_d else {}
+            prep = _prepared(net, steps.shape[1])
+            self.blocks = prep.blocks
+            # every block's observation part in one product, its step part in another
+            self._obs_terms = torch.addmm(prep.bias, mish(cond), prep.w_obs).split(prep.sizes, dim=1)  # (R, 2C) each
+            self._step_terms = (steps @ prep.w_step).split(prep.sizes, dim=1)                          # (S, 2C) each
+        # every kernel as a 2-D one over a height of 1, in channels-last memory: made once per
+        # network rather than reordered by every convolution of every step
+        self.two_d = cond.device.type == "cpu" and prep.max_channels <= TWO_D_MAX_CHANNELS
+        self._kernels = prep.kernels_2d() if self.two_d else {}
         self._film: dict[FiLMResidualBlock, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @torch.no_grad()

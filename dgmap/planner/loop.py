@@ -36,6 +36,9 @@ from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResul
 from dgmap.world.tasks import Task
 
 
+PROPOSALS = ("diffusion", "student")
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     samples: int = 5
@@ -44,6 +47,15 @@ class PlannerConfig:
     DDIM-10, at a fifth of the sampling per call; README, "Planning latency")."""
     sampler: str = "ddim"
     denoise_steps: int = 4
+    proposals: str = "student"
+    """Which single-arm model the kit's loaders (:func:`dgmap.experiments.benchmark.make_planner`)
+    give the planner: 'student' (the single-arm model's one-step student,
+    :mod:`dgmap.models.distil`, checkpoint ``single-1step_<profile>``: one network pass per
+    candidate instead of ``denoise_steps``; on the cpu benchmark's 612 tasks it solved the same
+    tasks as DDIM-4, none more and none fewer, at 2.5x less time per 8-arm call: docs/speed.md)
+    or 'diffusion' (the single-arm diffusion model itself, by ``sampler`` in ``denoise_steps``).
+    The planner samples whatever model it is given; a one-step model ignores ``sampler`` and
+    ``denoise_steps``, which still set the dual-arm model's sampling in Repair."""
     hold_plan: bool = True
     deadlock_breaker: bool = True
     """An arm short of its target that held in the previous call may not hold again unless
@@ -83,6 +95,8 @@ class PlannerConfig:
     seed: int = 0
 
     def __post_init__(self):
+        if self.proposals not in PROPOSALS:
+            raise ValueError(f"unknown proposals {self.proposals!r}: expected one of {PROPOSALS}")
         if self.repair_model not in ("dual", "single"):
             raise ValueError(f"unknown repair_model {self.repair_model!r}: expected 'dual' or 'single'")
         if self.ql_pool and self.ql_pool < self.samples:
@@ -101,7 +115,7 @@ class PlannerConfig:
 
 
 REFERENCE = PlannerConfig(samples=10, sampler="ddpm", denoise_steps=100, per_arm=True,
-                          checker="pybullet", engine="eager")
+                          checker="pybullet", engine="eager", proposals="diffusion")
 """The released code's way of planning with the same networks: DDPM 100, arms sampled one
 after another, PyBullet checks pair by pair. For the latency comparison (bench/planning.py)."""
 
@@ -493,7 +507,7 @@ def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
         safe = tuple(hold[i] if i in held else b for i, b in enumerate(plan))
 
 
-NO_SEARCH = dict(samples=1, denoise_steps=10)
+NO_SEARCH = dict(samples=1, denoise_steps=10, proposals="diffusion")
 """The decentralised policy's sampling: one sample per arm, DDIM-10 (DG-MAP's DDIM-4 default was
 chosen for DG-MAP, which picks the best of B; a lone sample is executed as it comes)."""
 

@@ -93,6 +93,28 @@ def plot_training(histories: dict[str, dict]):
     return fig
 
 
+def plot_distillation(history: dict):
+    """A one-step student's distillation (:func:`dgmap.models.distil.distil`): its training loss
+    and its held-out distance to the teacher's DDIM actions, beside the teacher's own DDIM-1
+    and DDIM-2 from the same noise (what fewer steps cost without a student)."""
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    loss = np.asarray(history["loss"])
+    k = max(1, len(loss) // 100)
+    ax.plot(np.arange(len(loss) - k + 1) + k, np.convolve(loss, np.ones(k) / k, mode="valid"),
+            label="train (smoothed)")
+    if history["val"]:
+        steps, val = zip(*history["val"])
+        ax.plot(steps, val, "o-", label="student, held out")
+    teacher = history["config"]["teacher_steps"]
+    for (s, d), style in zip(sorted(history.get("teacher_ddim", {}).items()), ("--", ":")):
+        ax.axhline(d, color="k", ls=style, lw=1, label=f"teacher DDIM-{s}")
+    ax.set(yscale="log", xlabel="step", ylabel=f"MSE to the teacher's DDIM-{teacher}",
+           title="the one-step student")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
 def plot_dagger(runs: dict[str, list[dict]]):
     """DAgger's curve per baseline: held-out success per arm count and their mean against the
     round (round 0: the behaviour clone), with the labelled states gathered so far."""

@@ -1,0 +1,172 @@
+"""A one-step student of the single-arm model: the planner's proposals in one network pass.
+
+DDIM with eta = 0 is a deterministic map from the chain's start noise to the actions. The
+student learns that map of its teacher (knowledge distillation, Luhman & Luhman 2021): for
+observations of the training windows and fresh noise, the teacher's DDIM-``teacher_steps``
+actions are the target, and the student, the teacher's network and weights to start with, is
+trained to give them in one pass from the same noise (mean squared error, normalised actions)::
+
+    noise z ~ N(0, I)   --teacher: DDIM-4, 4 passes-->   a = teacher(z | o)
+    noise z             --student: 1 pass at k = K-1-->  student(z | o)  ~  a
+
+So the student keeps the teacher's diversity (different noise, different plans) at a quarter
+of the passes. Its checkpoint is a model of ``prediction='sample'``
+(:class:`dgmap.models.diffusion.ModelConfig`), loaded and sampled like any other; its history
+holds the held-out distance to the teacher beside what DDIM-1 and DDIM-2 of the teacher itself
+give (what fewer steps cost without distillation).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dgmap.data import dataset as ds
+from dgmap.models.diffusion import DiffusionPolicy
+from dgmap.models.train import (device, ema_of, load_checkpoint, save_checkpoint,
+                                window_observations)
+from dgmap.models.windows import Windows, split_streams
+
+
+@dataclass(frozen=True)
+class DistilConfig:
+    """One distillation run."""
+
+    teacher_steps: int = 4
+    """DDIM steps of the teacher's targets: the planner's default (PlannerConfig.denoise_steps)."""
+    pairs: int = 100_000
+    """(observation, noise, teacher's actions) training pairs, made once before training."""
+    steps: int = 2000
+    batch_size: int = 256
+    lr: float = 2e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 100
+    ema_decay: float = 0.999
+    ema_power: float | None = 0.75
+    val_pairs: int = 2048
+    """Held-out pairs (from the validation demonstrations) for the distance to the teacher."""
+    val_every: int = 250
+    val_fraction: float = 0.05
+    """The teacher's split of demonstrations (TrainConfig.val_fraction), so held-out stays held out."""
+    seed: int = 0
+    chunk: int = 2048
+    """Rows per teacher call while making the pairs."""
+
+    def __post_init__(self):
+        for name in ("teacher_steps", "pairs", "steps", "batch_size", "val_pairs", "val_every", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DistilConfig.{name} must be at least 1, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@torch.no_grad()
+def teacher_pairs(teacher: DiffusionPolicy, windows: Windows, count: int, steps: int, seed: int,
+                  chunk: int = 2048, progress: bool = False) -> dict[str, torch.Tensor]:
+    """``count`` pairs from random windows: ``obs`` ``(count, cond_dim)`` (the kit's
+    observations), ``noise`` ``(count, T_p, 6)`` and ``target`` ``(count, T_p, 6)``, the teacher's
+    DDIM-``steps`` actions from that noise, normalised to [-1, 1]."""
+    rng = np.random.default_rng(seed)
+    g = torch.Generator().manual_seed(seed)
+    idx = rng.integers(0, len(windows), count)
+    dev = teacher.max_joint_step.device
+    out = {"obs": [], "noise": [], "target": []}
+    shape = (teacher.config.horizon, teacher.config.action_dim)
+    starts = range(0, count, chunk)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc=f"teacher DDIM-{steps} targets", unit="chunk")
+    for a in starts:
+        obs = torch.from_numpy(window_observations(windows, idx[a:a + chunk])).to(dev)
+        noise = torch.randn((len(obs), *shape), generator=g).to(dev)
+        actions = teacher.sample(obs, "ddim", steps, noise=noise)
+        out["obs"].append(obs)
+        out["noise"].append(noise)
+        out["target"].append(actions / teacher.max_joint_step)
+    return {k: torch.cat(v) for k, v in out.items()}
+
+
+@torch.no_grad()
+def distance(policy: DiffusionPolicy, pairs: dict[str, torch.Tensor], steps: int | None = None) -> float:
+    """Mean squared distance (normalised actions) of ``policy``'s actions from the pairs' noise
+    to their targets: a one-step student's (``steps`` None), or a diffusion model's own
+    DDIM-``steps``."""
+    actions = policy.sample(pairs["obs"], "ddim", steps or 1, noise=pairs["noise"])
+    return float(torch.mean((actions / policy.max_joint_step - pairs["target"]) ** 2))
+
+
+def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
+           config: DistilConfig = DistilConfig(), progress: bool = True) -> dict:
+    """A one-step student of the single-arm checkpoint ``teacher_path`` on the windows of the
+    dataset it was trained on (``data_path``); writes ``out`` (.safetensors) and
+    ``out``.history.json; returns the history (losses; held-out distances to the teacher of the
+    student during training and of the teacher's own DDIM-1 and DDIM-2)."""
+    from diffusers.optimization import get_cosine_schedule_with_warmup
+
+    torch.manual_seed(config.seed)
+    dev = device()
+    teacher = load_checkpoint(teacher_path, "single", map_location=dev)
+    if teacher.config.prediction != "epsilon":
+        raise ValueError(f"{teacher_path}: already a one-step student; distil a diffusion model")
+    data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
+    train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
+    windows = Windows(data, teacher.config, train_streams)
+    pairs = teacher_pairs(teacher, windows, config.pairs, config.teacher_steps, config.seed,
+                          config.chunk, progress)
+    val = None
+    if len(val_streams):
+        val = teacher_pairs(teacher, Windows(data, teacher.config, val_streams), config.val_pairs,
+                            config.teacher_steps, config.seed + 1, config.chunk)
+    history = {"config": config.to_dict(), "teacher": str(teacher_path), "pairs": config.pairs,
+               "loss": [], "val": []}
+    if val is not None:
+        history["teacher_ddim"] = {str(s): distance(teacher, val, s) for s in (1, 2)}
+    student = DiffusionPolicy(replace(teacher.config, prediction="sample"),
+                              float(teacher.max_joint_step)).to(dev)
+    student.load_state_dict(teacher.state_dict())
+    del teacher
+    if val is not None:
+        history["val"].append((0, distance(student, val)))
+    ema = ema_of(student, config.ema_decay, config.ema_power)
+    opt = torch.optim.AdamW(student.net.parameters(), lr=config.lr, weight_decay=config.weight_decay,
+                            fused=True)
+    sched = get_cosine_schedule_with_warmup(opt, config.warmup_steps, config.steps)
+    rng = np.random.default_rng(config.seed)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, desc="distil single", unit="step")
+    t0 = time.perf_counter()
+    student.train()
+    for step in range(config.steps):
+        idx = torch.from_numpy(rng.integers(0, config.pairs, config.batch_size))
+        cond = student.normalise_obs(pairs["obs"][idx])
+        got = student.one_step(pairs["noise"][idx], cond, engine="eager")
+        loss = torch.nn.functional.mse_loss(got, pairs["target"][idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.update_parameters(student)
+        history["loss"].append(loss.item())
+        if val is not None and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
+            history["val"].append((step + 1, distance(ema.module.eval(), val)))
+        if bar is not None:
+            bar.update(1)
+            if step % 20 == 0:
+                bar.set_postfix(loss=f"{np.mean(history['loss'][-50:]):.4f}")
+    if bar is not None:
+        bar.close()
+    history["seconds"] = time.perf_counter() - t0
+    save_checkpoint(out, ema.module.eval(), data_path=data_path,
+                    extra={"distil": config.to_dict(), "teacher": str(teacher_path)})
+    Path(f"{out}.history.json").write_text(json.dumps(history))
+    return history

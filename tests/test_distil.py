@@ -1,0 +1,79 @@
+"""The one-step student: it learns its teacher's DDIM map, loads as a 'sample' model and
+plans in one network pass."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dgmap.data import collect
+from dgmap.data.collect import CollectConfig
+from dgmap.experiments import profiles
+from dgmap.models import distil
+from dgmap.models import train as tr
+from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
+
+
+@pytest.fixture(scope="module")
+def teacher(tmp_path_factory):
+    """A smoke-sized single-arm model on 8 demonstrations, and their dataset."""
+    root = tmp_path_factory.mktemp("distil")
+    data = collect.collect(CollectConfig(kind="single", seed=4, shard_size=4), 8, root / "single",
+                           progress=False)
+    path = root / "single.safetensors"
+    tr.train(data, path, profiles.SMOKE.train.single, progress=False)
+    return path, data
+
+
+def test_the_student_moves_towards_its_teacher_and_loads_as_a_one_step_model(teacher, tmp_path):
+    path, data = teacher
+    cfg = distil.DistilConfig(pairs=512, steps=200, batch_size=64, lr=1e-3, warmup_steps=5,
+                              val_pairs=128, val_every=100, chunk=256)
+    out = tmp_path / "single-1step.safetensors"
+    history = distil.distil(path, data, out, cfg, progress=False)
+    (_, before), (_, after) = history["val"][0], history["val"][-1]
+    assert after < 0.5 * before, history["val"]
+    assert json.loads((tmp_path / "single-1step.safetensors.history.json").read_text())["val"] == \
+        [list(v) for v in history["val"]]
+    student = tr.load_checkpoint(out, "single")
+    assert student.config.prediction == "sample"
+    obs = torch.randn(6, student.config.cond_dim)
+    a = student.sample(obs, generator=torch.Generator().manual_seed(1))
+    b = student.sample(obs, steps=7, generator=torch.Generator().manual_seed(1))  # steps: not used
+    assert a.shape == (6, 16, 6) and torch.equal(a, b)
+    assert a.abs().max() <= float(student.max_joint_step) + 1e-7
+    # the fast engine's one pass equals the module's
+    noise = torch.randn(6, 16, 6, generator=torch.Generator().manual_seed(2))
+    cond = student.normalise_obs(obs)
+    assert torch.allclose(student.one_step(noise, cond), student.one_step(noise, cond, "eager"),
+                          atol=1e-4)
+
+
+def test_a_one_step_model_refuses_the_diffusion_loss_and_a_second_distillation(teacher, tmp_path):
+    student = DiffusionPolicy(ModelConfig(down_dims=(16, 32, 64), prediction="sample"), 0.02)
+    with pytest.raises(ValueError, match="one-step student"):
+        student.compute_loss(torch.zeros(2, student.config.cond_dim), torch.zeros(2, 16, 6))
+    path = tr.save_checkpoint(tmp_path / "student.safetensors", student)
+    with pytest.raises(ValueError, match="already a one-step student"):
+        distil.distil(path, teacher[1], tmp_path / "again.safetensors",
+                      distil.DistilConfig(pairs=8, steps=1, val_pairs=8), progress=False)
+    with pytest.raises(ValueError, match="prediction"):
+        ModelConfig(prediction="x0")
+    with pytest.raises(ValueError, match="DistilConfig.pairs"):
+        distil.DistilConfig(pairs=0)
+
+
+def test_the_teachers_own_fewer_steps_are_measured_against_its_targets(teacher):
+    path, data = teacher
+    policy = tr.load_checkpoint(path, "single")
+    from dgmap.data import dataset as ds
+    from dgmap.models.windows import Windows
+
+    windows = Windows(ds.load_dataset(data), policy.config)
+    pairs = distil.teacher_pairs(policy, windows, 64, 4, seed=0)
+    assert distil.distance(policy, pairs, 4) < 1e-10       # its own DDIM-4 from the same noise
+    assert distil.distance(policy, pairs, 1) > distil.distance(policy, pairs, 3)
+    again = distil.teacher_pairs(policy, windows, 64, 4, seed=0)
+    assert all(torch.equal(pairs[k], again[k]) for k in pairs)
+    assert np.isfinite(distil.distance(policy, pairs, 2))
