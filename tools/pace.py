@@ -32,15 +32,22 @@ REFERENCE_PACE = 1.8
 """Steps per second of the cpu profile's training in the end-to-end run at 6a316de."""
 
 _TRAIN_STEPS = profiles.CPU.train.single.steps + profiles.CPU.train.dual.steps
+_STUDENT = profiles.CPU.train.student
+_STUDENT_PAIR_MINUTES = 3.0 * _STUDENT.pairs / 100_000 * 1.99 / REFERENCE_PACE
+"""The student's teacher targets: 3 min for 100,000 pairs measured on 2026-12-20 beside its
+2000 training steps at 1.99 steps/s."""
 
 STAGES = {
     # stage: (minutes at REFERENCE_PACE, where the figure comes from)
     "01 expert data": (22.7, "18.1 min measured with Ha et al.'s end effector (make collect "
                        "PROFILE=cpu on a fresh clone at 15acd6c, 2026-12-19, single 80 s, dual 895 s, "
                        "multi 51 s) where this script read 2.26 steps/s; 11.1 with the thin tool at 6a316de"),
-    "02 two diffusion models": (_TRAIN_STEPS / REFERENCE_PACE / 60 + 6.2,
-                                f"{_TRAIN_STEPS} steps (the cpu profile's two models) at {REFERENCE_PACE} "
-                                "steps/s, plus that run's 6.2 min of evaluations"),
+    "02 two diffusion models": ((_TRAIN_STEPS + _STUDENT.steps) / REFERENCE_PACE / 60 + 6.2
+                                + _STUDENT_PAIR_MINUTES + 1.0,
+                                f"{_TRAIN_STEPS} steps (the cpu profile's two models) and the student's "
+                                f"{_STUDENT.steps} (16.8 min measured at 1.99 steps/s, the same step cost) at "
+                                f"{REFERENCE_PACE} steps/s, plus that run's 6.2 min of evaluations, the "
+                                "student's teacher targets and about 1 min for its reaching check"),
     "03 walkthrough": (0.4, "measured"),
     # Notebook 04_baselines: the clones (6.0 + 8.7 min measured at about 2.4 steps/s on the new
     # world's cpu data) and the DAgger rounds of the cpu profile (ED 3, LD 2: 13.0 + 3.9 min measured

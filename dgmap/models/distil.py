@@ -1,4 +1,6 @@
-"""A one-step student of the single-arm model: the planner's proposals in one network pass.
+"""One-step students of the diffusion models: proposals in one network pass. The planner draws
+its candidates from the single-arm model's; a dual-arm student was measured and not adopted
+(docs/models.md, "The one-step students").
 
 DDIM with eta = 0 is a deterministic map from the chain's start noise to the actions. The
 student learns that map of its teacher (knowledge distillation, Luhman & Luhman 2021): for
@@ -56,6 +58,10 @@ class DistilConfig:
     seed: int = 0
     chunk: int = 2048
     """Rows per teacher call while making the pairs."""
+    focus: float = 1.0
+    """Sampling weight of the windows just after a lead-in (TrainConfig.focus): the dual-arm
+    model's pairs are drawn where Repair calls it, as its training drew its batches."""
+    focus_span: int = 16
 
     def __post_init__(self):
         for name in ("teacher_steps", "pairs", "steps", "batch_size", "val_pairs", "val_every", "chunk"):
@@ -68,13 +74,19 @@ class DistilConfig:
 
 @torch.no_grad()
 def teacher_pairs(teacher: DiffusionPolicy, windows: Windows, count: int, steps: int, seed: int,
-                  chunk: int = 2048, progress: bool = False) -> dict[str, torch.Tensor]:
-    """``count`` pairs from random windows: ``obs`` ``(count, cond_dim)`` (the kit's
+                  chunk: int = 2048, progress: bool = False, focus: float = 1.0,
+                  focus_span: int = 16) -> dict[str, torch.Tensor]:
+    """``count`` pairs from random windows (``focus``: the weight of those just after a lead-in,
+    :meth:`Windows.weights`): ``obs`` ``(count, cond_dim)`` (the kit's
     observations), ``noise`` ``(count, T_p, 6)`` and ``target`` ``(count, T_p, 6)``, the teacher's
     DDIM-``steps`` actions from that noise, normalised to [-1, 1]."""
     rng = np.random.default_rng(seed)
     g = torch.Generator().manual_seed(seed)
-    idx = rng.integers(0, len(windows), count)
+    if focus == 1.0:
+        idx = rng.integers(0, len(windows), count)
+    else:
+        w = windows.weights(focus, focus_span)
+        idx = rng.choice(len(windows), count, p=w / w.sum())
     dev = teacher.max_joint_step.device
     out = {"obs": [], "noise": [], "target": []}
     shape = (teacher.config.horizon, teacher.config.action_dim)
@@ -104,7 +116,7 @@ def distance(policy: DiffusionPolicy, pairs: dict[str, torch.Tensor], steps: int
 
 def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
            config: DistilConfig = DistilConfig(), progress: bool = True) -> dict:
-    """A one-step student of the single-arm checkpoint ``teacher_path`` on the windows of the
+    """A one-step student of the checkpoint ``teacher_path`` (either model) on the windows of the
     dataset it was trained on (``data_path``); writes ``out`` (.safetensors) and
     ``out``.history.json; returns the history (losses; held-out distances to the teacher of the
     student during training and of the teacher's own DDIM-1 and DDIM-2)."""
@@ -112,22 +124,24 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
 
     torch.manual_seed(config.seed)
     dev = device()
-    teacher = load_checkpoint(teacher_path, "single", map_location=dev)
+    teacher = load_checkpoint(teacher_path, map_location=dev)
     if teacher.config.prediction != "epsilon":
         raise ValueError(f"{teacher_path}: already a one-step student; distil a diffusion model")
     data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
     train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
     windows = Windows(data, teacher.config, train_streams)
+    focus = dict(focus=config.focus, focus_span=config.focus_span)
     pairs = teacher_pairs(teacher, windows, config.pairs, config.teacher_steps, config.seed,
-                          config.chunk, progress)
+                          config.chunk, progress, **focus)
     val = None
     if len(val_streams):
         val = teacher_pairs(teacher, Windows(data, teacher.config, val_streams), config.val_pairs,
-                            config.teacher_steps, config.seed + 1, config.chunk)
+                            config.teacher_steps, config.seed + 1, config.chunk, **focus)
     history = {"config": config.to_dict(), "teacher": str(teacher_path), "pairs": config.pairs,
                "loss": [], "val": []}
     if val is not None:
         history["teacher_ddim"] = {str(s): distance(teacher, val, s) for s in (1, 2)}
+    model = teacher.config.model
     student = DiffusionPolicy(replace(teacher.config, prediction="sample"),
                               float(teacher.max_joint_step)).to(dev)
     student.load_state_dict(teacher.state_dict())
@@ -143,7 +157,7 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=config.steps, desc="distil single", unit="step")
+        bar = tqdm(total=config.steps, desc=f"distil {model}", unit="step")
     t0 = time.perf_counter()
     student.train()
     for step in range(config.steps):
