@@ -30,7 +30,7 @@ import torch
 
 from dgmap.data import dataset as ds
 from dgmap.models.diffusion import DiffusionPolicy
-from dgmap.models.train import (device, ema_of, load_checkpoint, save_checkpoint,
+from dgmap.models.train import (device, ema_of, load_checkpoint, save_checkpoint, update,
                                 window_observations)
 from dgmap.models.windows import Windows, split_streams
 
@@ -165,12 +165,7 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
         cond = student.normalise_obs(pairs["obs"][idx])
         got = student.one_step(pairs["noise"][idx], cond, engine="eager")
         loss = torch.nn.functional.mse_loss(got, pairs["target"][idx])
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        ema.update_parameters(student)
-        history["loss"].append(loss.item())
+        history["loss"].append(update(loss, opt, sched, ema, student))
         if val is not None and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
             history["val"].append((step + 1, distance(ema.module.eval(), val)))
         if bar is not None:

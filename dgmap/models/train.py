@@ -97,6 +97,17 @@ def ema_of(policy: torch.nn.Module, decay: float, power: float | None = None):
     return AveragedModel(policy, multi_avg_fn=update, use_buffers=True)
 
 
+def update(loss: torch.Tensor, opt, sched, ema, policy: torch.nn.Module) -> float:
+    """One optimiser step on ``loss``, then the learning-rate schedule's and the weights'
+    average's (``ema`` of ``policy``); the loss's value."""
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    sched.step()
+    ema.update_parameters(policy)
+    return loss.item()
+
+
 class WindowDraws:
     """The training batches' window indices: uniform, or with ``config.focus`` on the windows
     just after a lead-in (:meth:`Windows.weights`), from ``config.seed``'s generator. ``config``:
@@ -191,13 +202,7 @@ def train(data_path: str | Path, out: str | Path, config: TrainConfig,
         idx = draws.next()
         obs = torch.from_numpy(window_observations(windows, idx)).to(dev)
         act = torch.from_numpy(windows.actions(idx)).to(dev)
-        loss = policy.compute_loss(obs, act)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        ema.update_parameters(policy)
-        history["loss"].append(loss.item())
+        history["loss"].append(update(policy.compute_loss(obs, act), opt, sched, ema, policy))
         if val is not None and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
             history["val"].append((step + 1, validation_loss(ema.module, val, seed=config.seed)))
         if bar is not None:
