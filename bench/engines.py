@@ -10,6 +10,8 @@ and in the 1-D one; torch.jit.trace + freeze of the eager module; bf16 autocast 
 ``--compile`` inductor; ONNX Runtime and OpenVINO (fp32) when they are installed (they are not
 dependencies of the kit).
 ``--busy K`` starts K processes that spin on a core each and times the engine at 1 and 2 threads.
+Last, the engine's setup per sampling call (the FiLM products and the 2-D kernels): with what it
+keeps of a network between calls, against remaking it at every call (as before it kept any).
 """
 
 from __future__ import annotations
@@ -77,6 +79,21 @@ def ways(net, cond, x, k, compile_: bool) -> dict:
     except ImportError:
         pass
     return out
+
+
+def setup_ms(net, cond, k) -> dict:
+    """Milliseconds of one sampling call's setup (``engine.Denoiser``), kept vs remade: an
+    in-place ``add_(0)`` on one weight before each call changes no value but tells the engine
+    the weights changed, so it remakes what it keeps (the work every call did before)."""
+    steps = k.reshape(1)
+    weight = next(m.weight for m in net.modules() if isinstance(m, torch.nn.Conv1d))
+
+    def remade():
+        weight.add_(0.0)
+        return engine.Denoiser(net, cond, steps)
+
+    return {"kept between calls": best_ms(lambda: engine.Denoiser(net, cond, steps)),
+            "remade at every call": best_ms(remade)}
 
 
 def _openvino(net, x, ks, cond):
@@ -147,6 +164,12 @@ def main() -> None:
         x = torch.randn(rows, policy.config.horizon, 6, generator=g)
         for name, fn in ways(policy.net, cond, x, k, args.compile).items():
             print(f"{rows:>4} rows  {name:<20} {best_ms(fn):7.1f} ms", flush=True)
+    for rows in args.rows:
+        cond = policy.normalise_obs(torch.randn(rows, policy.config.cond_dim, generator=g))
+        got = setup_ms(policy.net, cond, k)
+        print(f"{rows:>4} rows  the engine's setup per call: " + ", ".join(
+            f"{name} {ms:.1f} ms" for name, ms in got.items())
+            + f" ({got['remade at every call'] / got['kept between calls']:.1f}x)", flush=True)
 
 
 if __name__ == "__main__":

@@ -173,7 +173,7 @@ def main() -> None:
         if name in ("kit", "earlier", "reference"):
             raise SystemExit(f"--column {name!r}: that name is taken")
         planners[name] = make("dgmap", **{**kit_options, **options})
-    recorder = make("dgmap")
+    recorder = make("dgmap") if kit_options else planners["kit"]
     if not args.no_earlier:
         planners["earlier"] = make("dgmap", **{**kit_options, **EARLIER})
     planners["reference"] = make("reference")

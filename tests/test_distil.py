@@ -71,9 +71,10 @@ def test_the_teachers_own_fewer_steps_are_measured_against_its_targets(teacher):
     from dgmap.models.windows import Windows
 
     windows = Windows(ds.load_dataset(data), policy.config)
-    pairs = distil.teacher_pairs(policy, windows, 64, 4, seed=0)
+    cfg = distil.DistilConfig(teacher_steps=4)
+    pairs = distil.teacher_pairs(policy, windows, 64, cfg, seed=0)
     assert distil.distance(policy, pairs, 4) < 1e-10       # its own DDIM-4 from the same noise
     assert distil.distance(policy, pairs, 1) > distil.distance(policy, pairs, 3)
-    again = distil.teacher_pairs(policy, windows, 64, 4, seed=0)
+    again = distil.teacher_pairs(policy, windows, 64, cfg, seed=0)
     assert all(torch.equal(pairs[k], again[k]) for k in pairs)
     assert np.isfinite(distil.distance(policy, pairs, 2))

@@ -272,7 +272,7 @@ def _student(name: str) -> DistilConfig:
                             val_pairs=64, val_every=20, chunk=256)
     if name == "cpu":
         # 100,000 pairs (about 3 min of teacher sampling on 2 cores) and the teacher's own
-        # batch and step count: docs/models.md, "The one-step student"
+        # batch and step count: docs/models.md, "The one-step students"
         return DistilConfig()
     return DistilConfig(pairs=1_000_000, steps=20_000, batch_size=4096, chunk=16384)
 

@@ -30,8 +30,8 @@ import torch
 
 from dgmap.data import dataset as ds
 from dgmap.models.diffusion import DiffusionPolicy
-from dgmap.models.train import (device, ema_of, load_checkpoint, save_checkpoint, update,
-                                window_observations)
+from dgmap.models.train import (WindowDraws, device, ema_of, load_checkpoint, save_checkpoint,
+                                update, window_observations)
 from dgmap.models.windows import Windows, split_streams
 
 
@@ -59,8 +59,9 @@ class DistilConfig:
     chunk: int = 2048
     """Rows per teacher call while making the pairs."""
     focus: float = 1.0
-    """Sampling weight of the windows just after a lead-in (TrainConfig.focus): the dual-arm
-    model's pairs are drawn where Repair calls it, as its training drew its batches."""
+    """Sampling weight of the windows just after a lead-in (TrainConfig.focus, drawn by the
+    training's :class:`dgmap.models.train.WindowDraws`): the dual-arm model's pairs where Repair
+    calls it, as its training drew its batches."""
     focus_span: int = 16
 
     def __post_init__(self):
@@ -73,20 +74,15 @@ class DistilConfig:
 
 
 @torch.no_grad()
-def teacher_pairs(teacher: DiffusionPolicy, windows: Windows, count: int, steps: int, seed: int,
-                  chunk: int = 2048, progress: bool = False, focus: float = 1.0,
-                  focus_span: int = 16) -> dict[str, torch.Tensor]:
-    """``count`` pairs from random windows (``focus``: the weight of those just after a lead-in,
-    :meth:`Windows.weights`): ``obs`` ``(count, cond_dim)`` (the kit's
+def teacher_pairs(teacher: DiffusionPolicy, windows: Windows, count: int, config: DistilConfig,
+                  seed: int, progress: bool = False) -> dict[str, torch.Tensor]:
+    """``count`` pairs from windows drawn as training draws them (:class:`WindowDraws`, with
+    ``config``'s focus; ``seed``'s generators): ``obs`` ``(count, cond_dim)`` (the kit's
     observations), ``noise`` ``(count, T_p, 6)`` and ``target`` ``(count, T_p, 6)``, the teacher's
-    DDIM-``steps`` actions from that noise, normalised to [-1, 1]."""
-    rng = np.random.default_rng(seed)
+    DDIM-``config.teacher_steps`` actions from that noise, normalised to [-1, 1]."""
+    idx = WindowDraws(windows, replace(config, batch_size=count, seed=seed)).next()
     g = torch.Generator().manual_seed(seed)
-    if focus == 1.0:
-        idx = rng.integers(0, len(windows), count)
-    else:
-        w = windows.weights(focus, focus_span)
-        idx = rng.choice(len(windows), count, p=w / w.sum())
+    steps, chunk = config.teacher_steps, config.chunk
     dev = teacher.max_joint_step.device
     out = {"obs": [], "noise": [], "target": []}
     shape = (teacher.config.horizon, teacher.config.action_dim)
@@ -130,15 +126,12 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
     data = ds.load_dataset(data_path, require=("obs", "action", "expert"))
     train_streams, val_streams = split_streams(data, config.val_fraction, config.seed)
     windows = Windows(data, teacher.config, train_streams)
-    focus = dict(focus=config.focus, focus_span=config.focus_span)
-    pairs = teacher_pairs(teacher, windows, config.pairs, config.teacher_steps, config.seed,
-                          config.chunk, progress, **focus)
+    pairs = teacher_pairs(teacher, windows, config.pairs, config, config.seed, progress)
     val = None
     if len(val_streams):
         val = teacher_pairs(teacher, Windows(data, teacher.config, val_streams), config.val_pairs,
-                            config.teacher_steps, config.seed + 1, config.chunk, **focus)
-    history = {"config": config.to_dict(), "teacher": str(teacher_path), "pairs": config.pairs,
-               "loss": [], "val": []}
+                            config, config.seed + 1)
+    history = {"config": config.to_dict(), "teacher": str(teacher_path), "loss": [], "val": []}
     if val is not None:
         history["teacher_ddim"] = {str(s): distance(teacher, val, s) for s in (1, 2)}
     model = teacher.config.model

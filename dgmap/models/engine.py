@@ -57,9 +57,9 @@ class _Prepared:
     """What one sampling call needs of a network beyond its input, made once per network and
     remade when a weight is replaced or changed in place (training, load_state_dict): its FiLM
     blocks and convolutions, every FiLM linear split at the step width and joined across blocks,
-    and each convolution's 2-D channels-last kernel. Doing this at every call (the module
-    walks, a product per block, the kernels' reordering) cost 6-9 ms of a one-step student's
-    25-35 ms call at 40 rows on 2 cores."""
+    and each convolution's 2-D channels-last kernel. Remade at every call it takes
+    5.7 ms against 1.5 kept at 40 rows (``python bench/engines.py``, 2 threads), next to a
+    one-step student's 20-35 ms pass."""
 
     def __init__(self, net: ConditionalUnet1D):
         self.blocks: list[FiLMResidualBlock] = [m for m in net.modules() if isinstance(m, FiLMResidualBlock)]
