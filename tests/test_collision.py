@@ -176,6 +176,28 @@ def test_first_motion_collision_sees_self_and_floor_contacts_on_the_way():
     assert states_hit is None or hit.step <= states_hit.step
 
 
+@pytest.mark.parametrize("margin", [0.0, 0.02])
+def test_checker_solo_answers_as_the_one_arm_motion_check_on_plans_that_hit_and_miss(rng, margin):
+    """The checker's own self/floor test (each state's sums once) gives the motion and kind of
+    first_motion_collision on that arm alone, for every plan."""
+    base = kinematics.IDENTITY_POSE
+    start = np.array(ur5.HOME)
+    steps = rng.uniform(-0.03, 0.03, (300, 16, 6))  # small steps: a test off by a little shows
+    steps[:100, :, 1] += rng.uniform(0.02, 0.1, (100, 1))  # the shoulder lowers: floor
+    steps[100:200, :, 3] += rng.uniform(0.05, 0.2, (100, 1))  # the wrist folds onto the forearm: self
+    plans = start + np.cumsum(steps, axis=1)
+    checker = collision.PairwiseChecker(start[None], base[None], horizon=16, margin=margin)
+    checker.add_plans(0, plans)
+    kinds = set()
+    for b in range(len(plans)):
+        path = np.concatenate([start[None], plans[b]])[None]
+        want = collision.first_motion_collision(path, base[None], margin=margin)
+        got = checker.solo(0, b)
+        assert got == want, b
+        kinds.add(None if want is None else want.kind)
+    assert kinds >= {None, "self", "ground"}  # all three answers were asked for
+
+
 def test_checker_caches_by_arm_and_plan_of_both_arms(rng):
     bases = random_base_poses(rng, 4, spread=0.6)
     start = np.broadcast_to(ur5.HOME, (4, 6))

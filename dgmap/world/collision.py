@@ -533,16 +533,62 @@ def _first_motion_collision(q, base, segs, sph, mu_max, margin, model):
 
 
 @numba.njit(cache=True)
+def _solo_state(seg, radii, pairs, caps, low, gap):
+    """What the floor and self tests of one state ``seg`` (C, 2, 3) need whatever the motion:
+    the lowest axis height ``low`` (G,) of each floor capsule and the surface distance ``gap``
+    (P,) of each self pair (the same sums as :func:`_ground_distance`, :func:`_self_distance`)."""
+    for k in range(caps.shape[0]):
+        c = caps[k]
+        low[k] = min(seg[c, 0, 2], seg[c, 1, 2])
+    for k in range(pairs.shape[0]):
+        a, b = pairs[k, 0], pairs[k, 1]
+        gap[k] = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+
+
+@numba.njit(cache=True)
 def _solo_motion_hits(q, base, segs, margin, model, out):
     """First floor or self contact of each plan's motions: ``q`` (B, T+1, 6), ``segs``
-    (B, T+1, C, 2, 3) -> ``out`` (B, 2) of (motion or -1, kind code 1 self / 2 ground)."""
+    (B, T+1, C, 2, 3) -> ``out`` (B, 2) of (motion or -1, kind code 1 self / 2 ground).
+
+    The answers of :func:`_motion_hits` per motion, floor then self (the rule of
+    :func:`_first_motion_collision` for one arm), with its first test (both end states clear
+    with the motion's growth) done here on each state's floor heights and self-pair distances,
+    computed once per state rather than once per motion that ends there, and without its
+    buffers; only a motion that fails that test goes to :func:`_motion_hits`, which repeats it
+    with the same sums and goes on to bisect."""
+    dh, links, cap_a, cap_b, radii, reach, pairs, caps = model
+    n_ground, n_pairs = caps.shape[0], pairs.shape[0]
+    low = np.empty((2, n_ground))
+    gap = np.empty((2, n_pairs))
+    mu = np.empty(radii.shape[0])
+    mu_p = np.empty(n_pairs)
     for b in range(q.shape[0]):
         out[b, 0], out[b, 1] = -1, -1
+        _solo_state(segs[b, 0], radii, pairs, caps, low[0], gap[0])
         for t in range(q.shape[1] - 1):
+            now, nxt = t % 2, (t + 1) % 2
+            _solo_state(segs[b, t + 1], radii, pairs, caps, low[nxt], gap[nxt])
+            q0, q1 = q[b, t], q[b, t + 1]
             for kind in (2, 1):
-                if _motion_hits(kind, q[b, t], q[b, t + 1], base, q[b, t], q[b, t + 1], base,
-                                segs[b, t], segs[b, t + 1], segs[b, t], segs[b, t + 1],
-                                margin, model):
+                clear = True
+                if kind == 2:
+                    _motion_mu(q0, q1, reach, mu)
+                    for k in range(n_ground):
+                        r = radii[caps[k]] + 0.5 * mu[caps[k]]
+                        if low[now, k] - r < margin or low[nxt, k] - r < margin:
+                            clear = False
+                            break
+                else:
+                    _self_motion_mu(q0, q1, links, reach, pairs, mu_p)
+                    for k in range(n_pairs):
+                        grow = 0.5 * mu_p[k]
+                        if gap[now, k] - grow < margin or gap[nxt, k] - grow < margin:
+                            clear = False
+                            break
+                if clear:
+                    continue
+                if _motion_hits(kind, q0, q1, base, q0, q1, base, segs[b, t], segs[b, t + 1],
+                                segs[b, t], segs[b, t + 1], margin, model):
                     out[b, 0], out[b, 1] = t, kind
                     break
             if out[b, 0] >= 0:
