@@ -70,3 +70,28 @@ def test_the_paired_table_compares_two_planners_on_the_tasks_both_ran():
     assert rows["all"][6:8] == ["0.33 / 1.00", "1 / 2"]             # t2 is left out
     with pytest.raises(DgmapError, match="dgmap-ql"):
         tables.paired_table(records[:1])
+
+
+def test_the_run_report_gathers_a_runs_tables_and_names_those_not_written_yet(tmp_path):
+    """tools/run_report.py: the stage table against the budgets, each notebook's table as it
+    wrote it, a missing one named, a figure copied and linked relative to the page."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    runs = tmp_path / "runs" / "cpu"
+    (runs / "06_tables").mkdir(parents=True)
+    (runs / "06_tables" / "tables.md").write_text("| Method | 3 arms |\n|---|---|\n| DG-MAP | 0.99 |\n")
+    (runs / "06_tables" / "success_vs_arms.png").write_bytes(b"png")
+    (runs / "stages.tsv").write_text("01_collect_data\t600\n02_train_models\t1200\n09_beyond_the_paper\t1800\n")
+    page = tmp_path / "docs" / "run.md"
+    tool = Path(__file__).resolve().parents[1] / "tools" / "run_report.py"
+    subprocess.run([sys.executable, str(tool), str(runs), "--out", str(page),
+                    "--figures", str(tmp_path / "docs" / "figures" / "run")], check=True)
+    text = page.read_text()
+    assert "| 02_train_models | 20.0 |" in text
+    assert "| **stages 01-07** | **30.0** (budget 165) |" in text and "| **all** | **60.0** |" in text
+    assert "| DG-MAP | 0.99 |" in text
+    assert "(not written yet: `07_pick_and_place/table4.md`)" in text
+    assert "![06_tables/success_vs_arms.png](figures/run/06_tables-success_vs_arms.png)" in text
+    assert (tmp_path / "docs" / "figures" / "run" / "06_tables-success_vs_arms.png").read_bytes() == b"png"

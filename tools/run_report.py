@@ -1,0 +1,108 @@
+"""Every table of one `make reproduce` run in one Markdown page, its figures beside it.
+
+    python tools/run_report.py RUNS_DIR --out docs/run.md [--figures docs/figures/run]
+
+RUNS_DIR is a run's folder (``runs/cpu``): the time per stage (``stages.tsv``) against the
+stages' budgets, then each notebook's tables as the notebook wrote them (06's Tables 1-2 and
+ablations, 07's Table 4 on both layouts, 08's Table 5, its paired comparison and its critics,
+09's conflict-dense suite and teams). With ``--figures`` the notebooks' main figures are copied
+there and linked. A table the run has not written yet is named as missing, so a page made
+mid-run says how far the run got.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+from pathlib import Path
+
+KIT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(KIT))
+
+from dgmap import io  # noqa: E402
+
+BUDGETS = {"01-07": 165.0, "08": 45.0, "09": 60.0}
+"""Minutes on a 2-core machine for stages 01-07, 08 and 09 (the issues' budgets)."""
+
+TABLES = [
+    ("Tables 1-2: the benchmark, 3-8 arms (notebooks 04, 06)", "06_tables/tables.md"),
+    ("Ablations (notebook 05)", "06_tables/ablations.md"),
+    ("Table 4: pick-and-place, the paper's layout (notebook 07)", "07_pick_and_place/table4.md"),
+    ("Table 4: pick-and-place, the staggered layout (notebook 07)", "07_pick_and_place/table4-staggered.md"),
+    ("Table 5: DiffusionQL (notebook 08)", "08_diffusion_ql/table5.md"),
+    ("Table 5, episode by episode (notebook 08)", "08_diffusion_ql/paired.md"),
+    ("Table 5 on pick-and-place (notebook 08)", "08_diffusion_ql/table5_pickplace.md"),
+    ("DiffusionQL's critics (notebook 08)", "08_diffusion_ql/critics.md"),
+    ("Beyond the paper: the conflict-dense suite (notebook 09)", "09_beyond_the_paper/suite.md"),
+    ("Beyond the paper: teams of 10-16 arms (notebook 09)", "09_beyond_the_paper/teams.md"),
+]
+
+FIGURES = [
+    "01_collect_data/collection.png", "02_train_models/training.png", "02_train_models/student.png",
+    "03_planner_walkthrough/conflict_render.png", "04_baselines/dagger_rounds.png",
+    "04_benchmark/episode_frames.png", "05_ablations/ablations.png", "06_tables/success_vs_arms.png",
+    "06_tables/latency_vs_arms.png", "07_pick_and_place/filmstrip-paper.png",
+    "07_pick_and_place/filmstrip-staggered.png", "08_diffusion_ql/training.png",
+    "09_beyond_the_paper/suite.png", "09_beyond_the_paper/latency_arms.png",
+]
+
+
+def stage_rows(stages: Path) -> list[str]:
+    """The stage table: each stage's minutes (its last run, where it ran twice), the sums of the
+    budgeted groups against their budgets."""
+    latest: dict[str, float] = {}
+    for line in stages.read_text().splitlines():
+        if line.strip():
+            stage, seconds = line.split("\t")[:2]
+            latest[stage] = float(seconds) / 60
+    rows = ["| stage | minutes |", "|---|---|"]
+    rows += [f"| {stage} | {minutes:.1f} |" for stage, minutes in latest.items()]
+    groups = {"01-07": [s for s in latest if s[:2] <= "07"], "08": [s for s in latest if s[:2] == "08"],
+              "09": [s for s in latest if s[:2] == "09"]}
+    for group, members in groups.items():
+        if members:
+            total = sum(latest[s] for s in members)
+            rows.append(f"| **stages {group}** | **{total:.1f}** (budget {BUDGETS[group]:.0f}) |")
+    rows.append(f"| **all** | **{sum(latest.values()):.1f}** |")
+    return rows
+
+
+def report(runs: Path, figures: Path | None, page: Path) -> str:
+    if not runs.is_dir():
+        raise SystemExit(f"{runs}: no such run folder")
+    lines = [f"# The run in `{runs}`", ""]
+    stages = runs / "stages.tsv"
+    lines += ["## Time per stage", ""]
+    lines += stage_rows(stages) if stages.exists() else [f"(no `{stages}` yet)"]
+    for title, rel in TABLES:
+        lines += ["", f"## {title}", ""]
+        path = runs / rel
+        lines.append(path.read_text().strip() if path.exists() else f"(not written yet: `{rel}`)")
+    if figures is not None:
+        figures.mkdir(parents=True, exist_ok=True)
+        shown = []
+        for rel in FIGURES:
+            path = runs / rel
+            if path.exists():
+                dest = figures / rel.replace("/", "-")
+                shutil.copyfile(path, dest)
+                shown.append(f"![{rel}]({os.path.relpath(dest, page.parent)})")
+        lines += ["", "## Figures", ""] + shown
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", type=Path, help="a run's folder, e.g. runs/cpu")
+    ap.add_argument("--out", type=Path, required=True, help="the Markdown page to write")
+    ap.add_argument("--figures", type=Path, help="copy the run's main figures here and link them")
+    args = ap.parse_args(argv)
+    io.atomic_write_text(args.out, report(args.runs, args.figures, args.out))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
