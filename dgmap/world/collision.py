@@ -532,17 +532,42 @@ def _first_motion_collision(q, base, segs, sph, mu_max, margin, model):
     return -1, -1, -1, 0
 
 
+_BOUND_SLACK = 1e-9
+"""Metres taken off a lower bound of a distance so that its rounding cannot lift it above the
+exact value's."""
+
+
 @numba.njit(cache=True)
-def _solo_state(seg, radii, pairs, caps, low, gap):
+def _solo_state(seg, radii, pairs, caps, low, gap, exact, mid, half):
     """What the floor and self tests of one state ``seg`` (C, 2, 3) need whatever the motion:
-    the lowest axis height ``low`` (G,) of each floor capsule and the surface distance ``gap``
-    (P,) of each self pair (the same sums as :func:`_ground_distance`, :func:`_self_distance`)."""
+    the lowest axis height ``low`` (G,) of each floor capsule, and for each self pair a lower
+    bound ``gap`` (P,) of its surface distance, from the capsules' midpoints ``mid`` (C, 3) and
+    half lengths ``half`` (C,) (buffers); ``exact`` (P,) is False until :func:`_solo_gap` puts
+    the exact distance there (the sums of :func:`_self_distance`)."""
     for k in range(caps.shape[0]):
         c = caps[k]
         low[k] = min(seg[c, 0, 2], seg[c, 1, 2])
+    for c in range(seg.shape[0]):
+        dx, dy, dz = seg[c, 1, 0] - seg[c, 0, 0], seg[c, 1, 1] - seg[c, 0, 1], seg[c, 1, 2] - seg[c, 0, 2]
+        half[c] = 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)
+        for k in range(3):
+            mid[c, k] = 0.5 * (seg[c, 0, k] + seg[c, 1, k])
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
+        dx, dy, dz = mid[a, 0] - mid[b, 0], mid[a, 1] - mid[b, 1], mid[a, 2] - mid[b, 2]
+        gap[k] = (math.sqrt(dx * dx + dy * dy + dz * dz) - half[a] - half[b] - radii[a] - radii[b]
+                  - _BOUND_SLACK)
+        exact[k] = False
+
+
+@numba.njit(cache=True)
+def _solo_gap(seg, radii, pairs, k, gap, exact):
+    """Self pair k's surface distance in state ``seg``: exact, computed once."""
+    if not exact[k]:
+        a, b = pairs[k, 0], pairs[k, 1]
         gap[k] = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+        exact[k] = True
+    return gap[k]
 
 
 @numba.njit(cache=True)
@@ -554,20 +579,24 @@ def _solo_motion_hits(q, base, segs, margin, model, out):
     :func:`_first_motion_collision` for one arm), with its first test (both end states clear
     with the motion's growth) done here on each state's floor heights and self-pair distances,
     computed once per state rather than once per motion that ends there, and without its
-    buffers; only a motion that fails that test goes to :func:`_motion_hits`, which repeats it
-    with the same sums and goes on to bisect."""
+    buffers; a self pair's exact distance is computed only where a lower bound of it (from the
+    capsules' midpoints) does not already clear the test. Only a motion that fails the test goes
+    to :func:`_motion_hits`, which repeats it with the same sums and goes on to bisect."""
     dh, links, cap_a, cap_b, radii, reach, pairs, caps = model
-    n_ground, n_pairs = caps.shape[0], pairs.shape[0]
+    n_caps, n_ground, n_pairs = radii.shape[0], caps.shape[0], pairs.shape[0]
     low = np.empty((2, n_ground))
     gap = np.empty((2, n_pairs))
-    mu = np.empty(radii.shape[0])
+    exact = np.zeros((2, n_pairs), np.bool_)
+    mid = np.empty((n_caps, 3))
+    half = np.empty(n_caps)
+    mu = np.empty(n_caps)
     mu_p = np.empty(n_pairs)
     for b in range(q.shape[0]):
         out[b, 0], out[b, 1] = -1, -1
-        _solo_state(segs[b, 0], radii, pairs, caps, low[0], gap[0])
+        _solo_state(segs[b, 0], radii, pairs, caps, low[0], gap[0], exact[0], mid, half)
         for t in range(q.shape[1] - 1):
             now, nxt = t % 2, (t + 1) % 2
-            _solo_state(segs[b, t + 1], radii, pairs, caps, low[nxt], gap[nxt])
+            _solo_state(segs[b, t + 1], radii, pairs, caps, low[nxt], gap[nxt], exact[nxt], mid, half)
             q0, q1 = q[b, t], q[b, t + 1]
             for kind in (2, 1):
                 clear = True
@@ -582,7 +611,12 @@ def _solo_motion_hits(q, base, segs, margin, model, out):
                     _self_motion_mu(q0, q1, links, reach, pairs, mu_p)
                     for k in range(n_pairs):
                         grow = 0.5 * mu_p[k]
-                        if gap[now, k] - grow < margin or gap[nxt, k] - grow < margin:
+                        if gap[now, k] - grow < margin and (
+                                _solo_gap(segs[b, t], radii, pairs, k, gap[now], exact[now]) - grow < margin):
+                            clear = False
+                            break
+                        if gap[nxt, k] - grow < margin and (
+                                _solo_gap(segs[b, t + 1], radii, pairs, k, gap[nxt], exact[nxt]) - grow < margin):
                             clear = False
                             break
                 if clear:
