@@ -72,6 +72,21 @@ def test_the_paired_table_compares_two_planners_on_the_tasks_both_ran():
         tables.paired_table(records[:1])
 
 
+def test_the_headline_table_puts_the_papers_average_beside_ours_and_only_where_it_has_one():
+    records = []
+    for planner, wins in (("dgmap", (True, True, False)), ("no-search", (True, False, False))):
+        for bucket, won in zip(tables.BUCKETS, wins):
+            records.append({"planner": planner, "task_id": f"{bucket}-0", "arms": 3,
+                            "difficulty": bucket, "success": won})
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ")
+            for line in tables.headline_table(tables.summarise(records)).splitlines()
+            if line.startswith("| ") and "---" not in line}
+    assert list(rows)[1:] == ["DG-MAP", "No search"]                  # the paper's methods first
+    assert rows["DG-MAP"][1] == "0.667 (0.975)"                       # the paper's 3-arm average
+    assert rows["No search"][1] == "0.333"                            # no paper column for a control
+    assert rows["No search"][-2:] == ["3", "0.06 |"]                  # 3 episodes; Wilson's lower bound
+
+
 def test_the_run_report_gathers_a_runs_tables_and_names_those_not_written_yet(tmp_path):
     """tools/run_report.py: the stage table against the budgets, each notebook's table as it
     wrote it, a missing one named, a figure copied and linked relative to the page."""

@@ -3,7 +3,8 @@
     python tools/run_report.py RUNS_DIR --out docs/run.md [--figures docs/figures/run]
 
 RUNS_DIR is a run's folder (``runs/cpu``): the time per stage (``stages.tsv``) against the
-stages' budgets, then each notebook's tables as the notebook wrote them (06's Tables 1-2 and
+stages' budgets, Tables 1-2 in one (``tables.headline_table`` on notebook 04's results), then
+each notebook's tables as the notebook wrote them (06's Tables 1-2 and
 ablations, 07's Table 4 on both layouts, 08's Table 5, its paired comparison and its critics,
 09's conflict-dense suite and teams). With ``--figures`` the notebooks' main figures are copied
 there and linked. A table the run has not written yet is named as missing, so a page made
@@ -22,6 +23,7 @@ KIT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(KIT))
 
 from dgmap import io  # noqa: E402
+from dgmap.experiments import tables  # noqa: E402
 
 BUDGETS = {"01-07": 165.0, "08": 45.0, "09": 60.0}
 """Minutes on a 2-core machine for stages 01-07, 08 and 09 (the issues' budgets)."""
@@ -76,6 +78,10 @@ def report(runs: Path, figures: Path | None, page: Path) -> str:
     stages = runs / "stages.tsv"
     lines += ["## Time per stage", ""]
     lines += stage_rows(stages) if stages.exists() else [f"(no `{stages}` yet)"]
+    results = sorted((runs / "04_benchmark").glob("*/results.jsonl"))
+    lines += ["", "## Tables 1-2 in one: average success per arm count, ours (the paper's)", ""]
+    lines.append(tables.headline_table(tables.summarise(tables.load(results))).strip() if results
+                 else "(not written yet: `04_benchmark/*/results.jsonl`)")
     for title, rel in TABLES:
         lines += ["", f"## {title}", ""]
         path = runs / rel

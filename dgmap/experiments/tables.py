@@ -117,6 +117,35 @@ def methods_table(summary: dict, fmt: str = "md") -> str:
     return _render(cols, rows, fmt, "Average success per arm count [Wilson 95%] (episodes)")
 
 
+HEADLINE = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "birrt-centralized",
+            "baseline-ed-bc", "baseline-ld-bc")
+"""The front page's rows: the paper's three methods, then the controls and the clones."""
+
+
+def headline_table(summary: dict, fmt: str = "md") -> str:
+    """Tables 1-2 in one: each method's average success per arm count, the paper's in
+    parentheses where it has one (DG-MAP and the two baselines), our lowest Wilson bound over
+    the arm counts at the end."""
+    cols = ["Method"] + [f"{n} arms" for n in ARMS] + ["episodes per arm count", "lowest Wilson 95% bound"]
+    rows = []
+    for planner in [p for p in HEADLINE if p in summary]:
+        row, lows, counts = [LABELS[planner]], [], set()
+        for j, n in enumerate(ARMS):
+            cell = summary[planner].get(n)
+            if not cell:
+                row.append("")
+                continue
+            ours = _fmt(average(cell))
+            paper = PAPER_AVERAGE.get(planner)
+            row.append(f"{ours} ({_fmt(paper[j])})" if paper else ours)
+            lows.append(wilson(*cell["all"])[0])
+            counts.add(cell["all"][1])
+        row.append(", ".join(str(c) for c in sorted(counts)))
+        row.append(f"{min(lows):.2f}" if lows else "")
+        rows.append(row)
+    return _render(cols, rows, fmt, "Average success per arm count, ours (the paper's)")
+
+
 def ql_table(summary: dict, fmt: str = "md") -> str:
     """Table 5: average success per arm count of DG-MAP with the behaviour-cloned models and
     with the DiffusionQL ones, ours (paper), with our episodes' Wilson intervals."""
