@@ -148,6 +148,7 @@ reproduce: venv $(DONE)/09_beyond_the_paper
 	@cat $(RUNS)/08_diffusion_ql/table5.md
 	@cat $(RUNS)/09_beyond_the_paper/suite.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
+	$(if $(filter-out smoke,$(PROFILE)),@$(PY) -m dgmap.cli manifest add --name run-stages-$(PROFILE) --kind run --path $(RUNS)/stages.tsv)
 
 lab: venv
 	$(VENV)/bin/jupyter lab notebooks

@@ -87,6 +87,7 @@ for m in ("single", "dual"):
                         (f"checkpoint-{m}-ql-critic-{profile}", ql.critic_path(target))):
             mf.record(record_in, name, "checkpoint", p, model=f"{m}-ql", profile=profile,
                       command=f"make reproduce PROFILE={profile} (notebook 08)")
+        mf.record(record_in, f"history-{m}-ql-{profile}", "run", Path(f"{target}.history.json"))
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
 for m, h in histories.items():
     c = np.convolve(h["critic_loss"], np.ones(25) / 25, mode="valid")
