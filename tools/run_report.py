@@ -54,11 +54,7 @@ FIGURES = [
 def stage_rows(stages: Path) -> list[str]:
     """The stage table: each stage's minutes (its last run, where it ran twice), the sums of the
     budgeted groups against their budgets."""
-    latest: dict[str, float] = {}
-    for line in stages.read_text().splitlines():
-        if line.strip():
-            stage, seconds = line.split("\t")[:2]
-            latest[stage] = float(seconds) / 60
+    latest = tables.stage_minutes(stages)
     rows = ["| stage | minutes |", "|---|---|"]
     rows += [f"| {stage} | {minutes:.1f} |" for stage, minutes in latest.items()]
     groups = {"01-07": [s for s in latest if s[:2] <= "07"], "08": [s for s in latest if s[:2] == "08"],

@@ -281,20 +281,25 @@ def markdown_tables(records: list[dict]) -> str:
     return "\n".join(parts)
 
 
-def stage_table(path: str | Path) -> str:
-    """The time per stage of ``make reproduce`` from its ``stages.tsv`` (stage, seconds). A
-    stage that ran more than once (an interrupted run, restarted) counts with its last run, and
-    keeps its place."""
+def stage_minutes(path: str | Path) -> dict[str, float]:
+    """Minutes per stage of ``make reproduce`` from its ``stages.tsv`` (stage, seconds), in the
+    order the stages first ran. A stage that ran more than once (an interrupted run, restarted)
+    counts with its last run, and keeps its place."""
     latest: dict[str, float] = {}
     for line in Path(path).read_text().splitlines():
         if not line.strip():
             continue
         stage, seconds = line.split("\t")[:2]
-        latest[stage] = float(seconds)
+        latest[stage] = float(seconds) / 60
+    return latest
+
+
+def stage_table(path: str | Path) -> str:
+    """The time per stage of ``make reproduce`` (:func:`stage_minutes`) as a table."""
     rows, total = [], 0.0
-    for stage, seconds in latest.items():
-        total += seconds
-        rows.append([stage, f"{seconds / 60:.1f}"])
+    for stage, minutes in stage_minutes(path).items():
+        total += minutes * 60
+        rows.append([stage, f"{minutes:.1f}"])
     rows.append(["total", f"{total / 60:.1f}"])
     return _render(["Stage", "Minutes"], rows, "md", "Time per stage")
 

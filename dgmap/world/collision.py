@@ -538,18 +538,16 @@ exact value's."""
 
 
 @numba.njit(cache=True)
-def _solo_state(seg, radii, pairs, caps, low, gap, exact, mid, half):
+def _solo_state(seg, radii, pairs, caps, half, low, gap, exact, mid):
     """What the floor and self tests of one state ``seg`` (C, 2, 3) need whatever the motion:
     the lowest axis height ``low`` (G,) of each floor capsule, and for each self pair a lower
-    bound ``gap`` (P,) of its surface distance, from the capsules' midpoints ``mid`` (C, 3) and
-    half lengths ``half`` (C,) (buffers); ``exact`` (P,) is False until :func:`_solo_gap` puts
+    bound ``gap`` (P,) of its surface distance, from the capsules' midpoints ``mid`` (C, 3, a
+    buffer) and half lengths ``half`` (C,); ``exact`` (P,) is False until :func:`_solo_gap` puts
     the exact distance there (the sums of :func:`_self_distance`)."""
     for k in range(caps.shape[0]):
         c = caps[k]
         low[k] = min(seg[c, 0, 2], seg[c, 1, 2])
     for c in range(seg.shape[0]):
-        dx, dy, dz = seg[c, 1, 0] - seg[c, 0, 0], seg[c, 1, 1] - seg[c, 0, 1], seg[c, 1, 2] - seg[c, 0, 2]
-        half[c] = 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)
         for k in range(3):
             mid[c, k] = 0.5 * (seg[c, 0, k] + seg[c, 1, k])
     for k in range(pairs.shape[0]):
@@ -584,19 +582,22 @@ def _solo_motion_hits(q, base, segs, margin, model, out):
     to :func:`_motion_hits`, which repeats it with the same sums and goes on to bisect."""
     dh, links, cap_a, cap_b, radii, reach, pairs, caps = model
     n_caps, n_ground, n_pairs = radii.shape[0], caps.shape[0], pairs.shape[0]
+    half = np.empty(n_caps)  # a capsule's axis is rigid in its link: its half length is fixed
+    for c in range(n_caps):
+        dx, dy, dz = cap_b[c, 0] - cap_a[c, 0], cap_b[c, 1] - cap_a[c, 1], cap_b[c, 2] - cap_a[c, 2]
+        half[c] = 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)
     low = np.empty((2, n_ground))
     gap = np.empty((2, n_pairs))
     exact = np.zeros((2, n_pairs), np.bool_)
     mid = np.empty((n_caps, 3))
-    half = np.empty(n_caps)
     mu = np.empty(n_caps)
     mu_p = np.empty(n_pairs)
     for b in range(q.shape[0]):
         out[b, 0], out[b, 1] = -1, -1
-        _solo_state(segs[b, 0], radii, pairs, caps, low[0], gap[0], exact[0], mid, half)
+        _solo_state(segs[b, 0], radii, pairs, caps, half, low[0], gap[0], exact[0], mid)
         for t in range(q.shape[1] - 1):
             now, nxt = t % 2, (t + 1) % 2
-            _solo_state(segs[b, t + 1], radii, pairs, caps, low[nxt], gap[nxt], exact[nxt], mid, half)
+            _solo_state(segs[b, t + 1], radii, pairs, caps, half, low[nxt], gap[nxt], exact[nxt], mid)
             q0, q1 = q[b, t], q[b, t + 1]
             for kind in (2, 1):
                 clear = True
