@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dgmap.errors import DgmapError
-from dgmap.experiments import tables
+from dgmap.experiments import stats, tables
 from dgmap.world import tasks
 
 
@@ -110,3 +110,31 @@ def test_the_run_report_gathers_a_runs_tables_and_names_those_not_written_yet(tm
     assert "(not written yet: `07_pick_and_place/table4.md`)" in text
     assert "![06_tables/success_vs_arms.png](figures/run/06_tables-success_vs_arms.png)" in text
     assert (tmp_path / "docs" / "figures" / "run" / "06_tables-success_vs_arms.png").read_bytes() == b"png"
+
+
+def test_the_exact_paired_test_stays_exact_past_a_thousand_discordant_pairs():
+    import math
+
+    def log_space(a, b):                     # the same two-sided tail, summed with lgamma
+        n, k = a + b, min(a, b)
+        logs = [math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) - n * math.log(2)
+                for i in range(k + 1)]
+        top = max(logs)
+        return min(1.0, 2 * math.exp(top) * sum(math.exp(v - top) for v in logs))
+
+    assert stats.exact_paired(2, 0) == 0.5 and stats.exact_paired(7, 1) == 2 * 9 / 2 ** 8
+    assert stats.exact_paired(1024, 0) == 2.0 ** -1023           # where 2.0 ** n overflowed
+    assert stats.exact_paired(600, 500) == pytest.approx(log_space(600, 500), rel=1e-9)
+    assert 1e-4 < stats.exact_paired(600, 500) < 1e-2               # about 3 standard deviations
+    assert stats.exact_paired(5000, 5000) == 1.0 and stats.exact_paired(20000, 0) == 0.0
+    with pytest.raises(ValueError, match="at least 0"):
+        stats.exact_paired(-1, 3)
+
+
+def test_holm_multiplies_the_ith_smallest_p_by_m_minus_i_keeps_their_order_and_caps_at_one():
+    # sorted 0.005, 0.01, 0.03, 0.04 times 4, 3, 2, 1: 0.02, 0.03, 0.06, 0.04 -> 0.06 (step-down)
+    assert stats.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert stats.holm([0.3, 0.6, 0.9]) == pytest.approx([0.9, 1.0, 1.0])
+    assert stats.holm([0.02]) == [0.02] and stats.holm([]) == []
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        stats.holm([0.5, 1.5])
