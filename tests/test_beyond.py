@@ -14,14 +14,15 @@ def test_the_exact_paired_test_weighs_only_the_discordant_pairs():
     assert exact_paired(10, 1) == pytest.approx(2 * 12 / 2 ** 11)
 
 
-def _rec(task, ok, arms=4, expanded=0, repairs=0):
+def _rec(task, ok, arms=4, expanded=0, repairs=0, conflict_calls=0):
     return {"task_id": task, "success": ok, "arms": arms, "expanded": expanded, "repairs": repairs, "steps": 100,
-            "plan_seconds_median": 0.1}
+            "plan_seconds_median": 0.1, "calls": 3, "conflict_calls": conflict_calls}
 
 
 def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
-    ref = [_rec(f"t{k}", True, expanded=1, repairs=2) for k in range(8)]
-    worse = [_rec(f"t{k}", k >= 6, expanded=1) for k in range(8)]        # fails six the default solves
+    ref = [_rec(f"t{k}", True, expanded=5, repairs=2, conflict_calls=1) for k in range(8)]
+    # every root expanded, only two with a conflict: nodes expanded are not conflicts met
+    worse = [_rec(f"t{k}", k >= 6, expanded=3, conflict_calls=int(k < 2)) for k in range(8)]
     sub = [_rec("t0", True), _rec("t1", False, arms=6)]                   # a costly row: two tasks
     rows = {r["setting"]: r for r in beyond.paired_rows(
         {beyond.REFERENCE: ref, "worse": worse, "costly": sub})}
@@ -29,6 +30,7 @@ def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
     assert rows[beyond.REFERENCE]["conflict_share"] == 1.0 and rows[beyond.REFERENCE]["repairs_per_episode"] == 2
     w = rows["worse"]
     assert (w["only_default"], w["only_this"], w["paired_tasks"]) == (6, 0, 8)
+    assert w["conflict_share"] == 0.25
     assert w["p"] == pytest.approx(2 / 64) and w["wilson"][1] < 0.7
     c = rows["costly"]
     assert c["paired_tasks"] == 2 and c["default_on_these"] == 2 and c["only_default"] == 1

@@ -216,8 +216,10 @@ def test_the_deadlock_breaker_bars_the_hold_plan_of_an_arm_that_held_short_of_it
     assert (hold_index in seen[0][held[0]]) == breaker
 
 
+@pytest.mark.parametrize("first,second,kept", [(5, 2, "first"), (2, 5, "second"), (3, 3, "first")],
+                         ids=["first-better", "second-better", "tie-first"])
 def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_result_stays(
-        monkeypatch):
+        first, second, kept, monkeypatch):
     from dgmap.planner import loop
     from dgmap.planner.search import SearchResult
 
@@ -226,20 +228,31 @@ def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_r
     world = row_world((0.0, 1.4), (1,))
     world.targets[:] = kinematics.ee_pose(np.broadcast_to(LEAN, (2, 6)), world.base_poses)
     actions, _, _ = planner.plan(world)          # one arm holds short of its target
+    held = next(i for i in range(2) if np.all(actions[i] == 0))
     world.rollout(np.swapaxes(actions, 0, 1))
-    timeouts = []
+    timeouts, plans = [], []
+    hold_index = 1                               # the one sample, then the hold plan
 
     def fake(cands, repair, config, initial, excluded):
-        # the breaker's search: not free, safe for 5 steps; the second one: for 2 only
+        # the breaker's search: the root (both arms move), not free, safe for `first` steps;
+        # the second, with every hold plan allowed: the held arm holds again, safe for `second`
         timeouts.append(config.timeout)
         stats = dict(expanded=3, repairs=0, repair_seconds=0.0, check_seconds=0.0, seconds=0.4,
-                     checks=0, cache_hits=0, t_star=2)
-        return SearchResult(tuple(initial), 5 if len(timeouts) == 1 else 2, False, "nodes", stats)
+                     checks=0, cache_hits=0, t_star=2, root_conflict=True)
+        if len(timeouts) == 1:
+            plans.append(tuple(initial))
+            return SearchResult(plans[-1], first, False, "nodes", stats)
+        plans.append(tuple(hold_index if i == held else b for i, b in enumerate(initial)))
+        return SearchResult(plans[-1], second, False, "timeout", stats)
 
     monkeypatch.setattr(loop, "dg_search", fake)
-    _, steps, record = planner.plan(world)
-    assert timeouts == [1.0, pytest.approx(0.6)]
-    assert steps == record.safe_steps == 5 and record.expanded == 6
+    actions, steps, record = planner.plan(world)
+    assert timeouts == [1.0, pytest.approx(0.6)] and plans[0] != plans[1]
+    assert record.expanded == 6                  # the work of both, whichever result stays
+    assert steps == record.safe_steps == max(first, second)
+    assert planner.last.result.plan == plans[0 if kept == "first" else 1]
+    assert record.reason == {"first": "nodes", "second": "timeout"}[kept]
+    assert np.all(actions[held] == 0) == (kept == "second")     # the executed plan is the kept one
 
 
 @pytest.mark.parametrize("escape", [True, False])
@@ -327,3 +340,73 @@ def test_an_episode_ends_unsolved_when_its_planning_time_passes_the_budget():
     assert not run_episode(Slow(), task, WorldConfig(max_steps=5)).budget_spent   # the step limit
     with pytest.raises(ValueError, match="plan_budget"):
         run_episode(Slow(), task, plan_budget=0)
+
+
+def test_a_call_records_a_conflict_only_where_its_root_plan_has_two_arms_in_contact():
+    """``root_conflict`` is what "an episode met a conflict" counts (``conflict_calls``). A free
+    root is expanded too (``expanded`` is 1), so nodes expanded cannot tell the two apart."""
+    from dgmap.experiments.benchmark import episode_record, met_conflict
+    from dgmap.planner.loop import Episode
+
+    *_, free, _ = _plan([[GO], [GO]], (0.0, 4.0), (1,))                  # far apart
+    *_, met, _ = _plan([[GO], [GO]], (0.0, 1.4), (1,))                   # they meet at step 4
+    *_, floor, _ = _plan([[FLOOR]], (0.0,), (), hold_plan=False, escape=False)   # only the floor
+    assert free.expanded == 1 and not free.root_conflict
+    assert met.root_conflict and met.expanded > 1
+    assert not floor.root_conflict
+    task = row_world((0.0, 4.0), (1,)).task
+    records = [episode_record("dgmap", task, Episode("t", 2, True, None, 8, calls, np.zeros((9, 2, 6))),
+                              1.0, None) for calls in ([free, free], [free, met, free])]
+    assert [r["conflict_calls"] for r in records] == [0, 1]
+    assert [met_conflict(r) for r in records] == [False, True]
+    with pytest.raises(Exception, match="conflict_calls"):          # a record from before the count
+        met_conflict({"task_id": "old", "planner": "dgmap", "expanded": 3})
+
+
+def test_an_episode_ends_unsolved_when_its_search_nodes_pass_the_node_budget():
+    from types import SimpleNamespace
+
+    class Busy:
+        def plan(self, world):
+            return np.zeros((world.n_arms, T, 6)), 1, SimpleNamespace(seconds=0.0, expanded=40)
+
+    task = row_world((0.0,), ()).task
+    task = tasks.Task("busy", task.base_poses, task.start_config, task.goal_config + 0.5,
+                      kinematics.ee_pose(task.goal_config + 0.5, task.base_poses), 0.0)
+    ep = run_episode(Busy(), task, WorldConfig(max_steps=50), node_budget=100)
+    assert ep.budget_spent and not ep.success and len(ep.calls) == 3 and ep.steps == 2
+    with pytest.raises(ValueError, match="node_budget"):
+        run_episode(Busy(), task, node_budget=0)
+
+
+def _spin(stop):
+    while not stop.is_set():
+        pass
+
+
+def test_a_row_with_its_budget_in_nodes_gives_the_same_episode_on_a_loaded_machine(models):
+    """The tables' budgets are nodes (per call and per episode), not seconds: the same episode,
+    call for call, with another process holding a core as without. The node budget binds here
+    (the episode ends on it), so a budget that read the clock would be what moved."""
+    import multiprocessing as mp
+
+    task = next(tasks.generate_tasks(4, "hard", 1, seed=7))
+    config = PlannerConfig(samples=3, denoise_steps=2, search=SearchConfig(max_nodes=6))
+
+    def episode():
+        ep = run_episode(DGMAP(*models, config), task, WorldConfig(max_steps=400), node_budget=12)
+        return ep, [(c.step, c.expanded, c.repairs, c.safe_steps, c.root_conflict) for c in ep.calls]
+
+    idle, idle_calls = episode()
+    stop = mp.Event()
+    hog = mp.Process(target=_spin, args=(stop,), daemon=True)
+    hog.start()
+    try:
+        loaded, loaded_calls = episode()
+    finally:
+        stop.set()
+        hog.join(5)
+    assert idle.budget_spent and sum(c.expanded for c in idle.calls) > 12
+    assert loaded_calls == idle_calls
+    assert (loaded.success, loaded.steps, loaded.budget_spent) == (idle.success, idle.steps, idle.budget_spent)
+    assert np.array_equal(loaded.trajectory, idle.trajectory)

@@ -75,11 +75,13 @@ def check(names) -> list[str]:
 
 def run(task_dir: str | Path, out: str | Path, names, workers: int, checkpoints: str | Path,
         models: str, max_steps: int, task_dirs: dict[str, str | Path] | None = None,
-        extra_options: dict | None = None, plan_budget: float | None = None) -> dict[str, Path]:
+        extra_options: dict | None = None, plan_budget: float | None = None,
+        node_budget: int | None = None) -> dict[str, Path]:
     """Run the settings ``names`` on every task in ``task_dir`` (or, for a setting named in
     ``task_dirs``, in its own folder: the profile's costly settings run on the first few tasks);
     ``{name: results file}``. ``extra_options``: planner settings added to every DG-MAP setting
-    (a setting's own options win); ``plan_budget``: seconds of planning per episode."""
+    (a setting's own options win); ``node_budget``: search nodes per episode, ``plan_budget``:
+    seconds of planning per episode (:func:`dgmap.planner.run_episode`), for every setting."""
     out = Path(out)
     task_dirs = task_dirs or {}
     results = {}
@@ -90,7 +92,8 @@ def run(task_dir: str | Path, out: str | Path, names, workers: int, checkpoints:
         results[name] = benchmark.run_benchmark(
             task_dirs.get(name, task_dir), s.planner, out / f"setting{list(SETTINGS).index(name)}", workers,
             checkpoints=checkpoints, profile=models, options=options,
-            world={"max_steps": max_steps, **s.world}, plan_budget=plan_budget)
+            world={"max_steps": max_steps, **s.world}, plan_budget=plan_budget,
+            node_budget=node_budget)
     return results
 
 

@@ -266,7 +266,8 @@ def run_one(spec: dict, task_path: str) -> dict:
     world = WorldConfig(**spec["world"])
     t0 = time.perf_counter()
     try:
-        ep = run_episode(_planner_for(spec), task, world, plan_budget=spec.get("plan_budget"))
+        ep = run_episode(_planner_for(spec), task, world, plan_budget=spec.get("plan_budget"),
+                         node_budget=spec.get("node_budget"))
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
         return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
@@ -280,6 +281,17 @@ def run_one(spec: dict, task_path: str) -> dict:
                         targets=task.target_eff_poses, **calls)
     os.replace(tmp, out / f"{task.id}.npz")
     return episode_record(spec["planner"], task, ep, wall, ep.error, recheck)
+
+
+def met_conflict(record: dict) -> bool:
+    """Whether an episode met a conflict: at least one of its calls had a root plan with a
+    contact between two arms (``conflict_calls``, from each call's ``root_conflict``). The one
+    definition of the kit's tables and notebooks. Nodes expanded cannot tell it: every call's
+    root is expanded, a free one included."""
+    if "conflict_calls" not in record:
+        raise BenchmarkError(f"episode {record.get('task_id')!r} of {record.get('planner')!r} has no "
+                             "'conflict_calls': its run predates the count (rerun it)")
+    return record["conflict_calls"] > 0
 
 
 def recheck_episode(task, ep, margin: float = 0.0) -> int | None:
@@ -315,6 +327,7 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
         "check_seconds": total("check_seconds"), "search_seconds": total("search_seconds"),
         "observe_seconds": total("observe_seconds"), "escape_seconds": total("escape_seconds"),
         "expanded": int(total("expanded")), "repairs": int(total("repairs")),
+        "conflict_calls": int(sum(bool(getattr(c, "root_conflict", False)) for c in calls)),
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
         "escapes": int(total("escapes")),
         "collision_free_calls": int(sum(c.collision_free for c in calls)),
@@ -372,10 +385,11 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
                   backend: str = "process", checkpoints: str | Path | None = None,
                   profile: str = "cpu", options: dict | None = None, world: dict | None = None,
                   limit: int | None = None, recheck: bool = True, progress: bool = True,
-                  plan_budget: float | None = None) -> Path:
+                  plan_budget: float | None = None, node_budget: int | None = None) -> Path:
     """Run ``planner`` on every task in ``tasks_dir`` (the first ``limit``); returns the
-    results file. Resumes a run already in ``out``. ``plan_budget``: seconds of planning per
-    episode (:func:`dgmap.planner.run_episode`); None: no limit but the step limit."""
+    results file. Resumes a run already in ``out``. ``node_budget``: search nodes expanded per
+    episode, ``plan_budget``: seconds of planning per episode (:func:`dgmap.planner.run_episode`);
+    None: no limit but the step limit."""
     from tqdm import tqdm
 
     from dgmap.world.env import WorldConfig
@@ -397,6 +411,10 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
         if plan_budget <= 0:
             raise BenchmarkError(f"plan_budget must be positive seconds, got {plan_budget}")
         spec["plan_budget"] = float(plan_budget)
+    if node_budget is not None:
+        if int(node_budget) != node_budget or node_budget < 1:
+            raise BenchmarkError(f"node_budget must be a positive whole number of nodes, got {node_budget}")
+        spec["node_budget"] = int(node_budget)
     made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here
     settings = {k: v for k, v in spec.items() if k not in ("out", "tasks")}
     # The planner's whole configuration, defaults included: a run resumes only with the same

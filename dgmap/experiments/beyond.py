@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.experiments import ablations, suites
+from dgmap.experiments.benchmark import met_conflict
 from dgmap.experiments.stats import exact_paired, wilson
 from dgmap.world import tasks as tasks_mod
 
@@ -64,11 +65,6 @@ def discordant(ref: dict[str, dict], recs: dict[str, dict]) -> dict:
             "only_ref": sum(bool(ref[t]["success"]) and not recs[t]["success"] for t in both),
             "only_this": sum(bool(recs[t]["success"]) and not ref[t]["success"] for t in both),
             "ref_on_these": sum(bool(ref[t]["success"]) for t in both)}
-
-
-def met_conflict(record: dict) -> bool:
-    """Whether an episode's search met a conflict: a root expanded or a Repair made."""
-    return record.get("expanded", 0) > 0 or record.get("repairs", 0) > 0
 
 
 def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
@@ -151,11 +147,12 @@ def plot(rows: list[dict]):
 
 
 def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=None,
-        costly=(), costly_tasks=None, plan_budget=None) -> dict[str, Path]:
+        costly=(), costly_tasks=None, plan_budget=None, node_budget=None) -> dict[str, Path]:
     """The settings ``names`` on the suite in ``task_dir`` (:func:`ablations.run`); the ``costly``
     ones on its first ``costly_tasks`` tasks per arm count (copies in ``out/costly_tasks``).
     ``options``: planner settings added to every DG-MAP setting (the suite's per-call cap);
-    ``plan_budget``: seconds of planning per episode, for every row."""
+    ``node_budget``: search nodes per episode, ``plan_budget``: seconds of planning per episode,
+    for every row."""
     task_dirs = {}
     if costly and costly_tasks:
         sub = Path(out) / "costly_tasks"
@@ -169,7 +166,7 @@ def run(task_dir, out, names, workers, checkpoints, models, max_steps, options=N
                     (sub / path.name).write_bytes(path.read_bytes())
         task_dirs = {name: sub for name in costly}
     return ablations.run(task_dir, out, names, workers, checkpoints, models, max_steps, task_dirs,
-                         extra_options=options, plan_budget=plan_budget)
+                         extra_options=options, plan_budget=plan_budget, node_budget=node_budget)
 
 
 # -- teams beyond the paper's 8 arms ----------------------------------------------------------

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.errors import DgmapError
-from dgmap.experiments.benchmark import read_results
+from dgmap.experiments.benchmark import met_conflict, read_results
 from dgmap.experiments.stats import wilson
 from dgmap.world.tasks import Task, load_task
 
@@ -193,7 +193,7 @@ def timing_table(records: list[dict], fmt: str = "md") -> str:
                          f"{np.median(steps):.0f}" if steps else "n/a",
                          f"{np.median(per_call):.3f}" if per_call else "n/a",
                          *(f"{s:.0f}" for s in share),
-                         str(sum(r.get("expanded", 0) > r["calls"] for r in rs)),
+                         str(sum(met_conflict(r) for r in rs)),
                          " / ".join(str(sum(_failure(r) == k for r in rs))
                                     for k in ("collision", "step limit", "error"))])
     return _render(cols, rows, fmt, "Steps and planning latency")

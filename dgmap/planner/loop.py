@@ -173,7 +173,13 @@ class CallRecord:
     escape_seconds: float = 0.0
     """The solo escapes' single-arm BiRRT (``PlannerConfig.escape``)."""
     expanded: int = 0
+    """Nodes expanded by the call's search (the root included: it is expanded to learn that
+    it is free, so this is at least 1 for every DG-MAP call)."""
     repairs: int = 0
+    root_conflict: bool = False
+    """The call's root plan (every arm's cheapest kept sample) has a contact between two arms,
+    at the search's margin: the call had a conflict to resolve. ``expanded`` cannot tell this
+    (a collision-free root is expanded too)."""
     checks: int = 0
     cache_hits: int = 0
     held: str = ""
@@ -437,9 +443,11 @@ class DGMAP:
         excluded = {i: root.pruned[i] | blocked.get(i, set()) for i in range(world.n_arms)}
         result = dg_search(cands, repair, search, root.plans, excluded)
         if blocked and not result.collision_free:
-            # within the call's one time limit; the better of the two results, the first (which
-            # keeps the breaker's rule) on a tie
-            left = replace(search, timeout=max(0.0, search.timeout - result.stats["seconds"]))
+            # within the call's one budget (nodes, and seconds when capped); the better of the
+            # two results, the first (which keeps the breaker's rule) on a tie
+            left = replace(search, max_nodes=max(0, search.max_nodes - result.stats["expanded"]),
+                           timeout=None if search.timeout is None
+                           else max(0.0, search.timeout - result.stats["seconds"]))
             again = dg_search(cands, repair, left, root.plans, root.pruned)
             for k in ("expanded", "repairs", "repair_seconds", "check_seconds", "seconds"):
                 again.stats[k] += result.stats[k]
@@ -465,7 +473,8 @@ def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
                            - times["escape"]),
         repair_seconds=repair, check_seconds=check, observe_seconds=observe_total,
         escape_seconds=times["escape"],
-        expanded=s["expanded"], repairs=s["repairs"], checks=s["checks"],
+        expanded=s["expanded"], repairs=s["repairs"], root_conflict=bool(s["root_conflict"]),
+        checks=s["checks"],
         cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=escapes,
         in_collision=in_collision)
 
@@ -549,8 +558,9 @@ class Episode:
     trajectory: np.ndarray
     error: str | None = None
     budget_spent: bool = False
-    """The episode ended because its planning time passed the ``plan_budget`` of
-    :func:`run_episode` (a step limit in seconds), not at a collision, success or the step limit."""
+    """The episode ended because its planning passed a budget of :func:`run_episode` (the
+    nodes of ``node_budget`` or the seconds of ``plan_budget``), not at a collision, success or
+    the step limit."""
 
 
 def _execute(world: World, actions: np.ndarray):
@@ -566,16 +576,21 @@ def _execute(world: World, actions: np.ndarray):
 
 
 def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
-                on_call=None, plan_budget: float | None = None) -> Episode:
+                on_call=None, plan_budget: float | None = None,
+                node_budget: int | None = None) -> Episode:
     """Plan and execute until success, a collision or the step limit. A planner exception ends
     the episode as a failure that carries its message. ``on_call(world, planner, record)`` runs
     after every planning call, before its steps are executed (notebooks log from it).
-    ``plan_budget``: seconds of planning (the calls' own seconds, summed) after which the
-    episode ends unsolved (``Episode.budget_spent``), before that call's steps run."""
+    ``node_budget``: search nodes expanded (the calls' ``expanded``, summed) after which the
+    episode ends unsolved (``Episode.budget_spent``), before that call's steps run: a budget
+    that is the same on a busy machine as on an idle one. ``plan_budget``: the same in seconds
+    of planning (the calls' own seconds), which moves with the machine's load."""
     if plan_budget is not None and plan_budget <= 0:
         raise ValueError(f"plan_budget must be positive seconds or None, got {plan_budget}")
+    if node_budget is not None and node_budget < 1:
+        raise ValueError(f"node_budget must be a positive number of nodes or None, got {node_budget}")
     calls = []
-    spent = 0.0
+    spent, nodes = 0.0, 0
     if hasattr(planner, "reset"):
         planner.reset(zlib.crc32(task.id.encode()))
     with World(task, world_config) as world:
@@ -592,7 +607,9 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                 if on_call is not None:
                     on_call(world, planner, record)
                 spent += getattr(record, "seconds", 0.0)   # a planner without records: 0
-                if plan_budget is not None and spent > plan_budget:
+                nodes += getattr(record, "expanded", 0)
+                if ((plan_budget is not None and spent > plan_budget)
+                        or (node_budget is not None and nodes > node_budget)):
                     return Episode(task.id, task.n_arms, False, None, world.steps, calls,
                                    world.trajectory, budget_spent=True)
                 safe = min(safe, world_config.max_steps - world.steps)

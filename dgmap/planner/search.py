@@ -38,19 +38,23 @@ from dgmap.planner.cost import COLLISION_PENALTY, segment_states, unary_cost
 
 @dataclass(frozen=True)
 class SearchConfig:
-    timeout: float = 60.0
-    """Seconds (the paper's); the best effort comes back when it runs out."""
+    timeout: float | None = None
+    """Seconds of wall clock per call, None for no cap (the paper's is 60). A cap in seconds
+    makes a result depend on the machine's load, so the kit's tables bound a call by
+    ``max_nodes`` alone; the seconds are still recorded."""
     max_nodes: int = 5000
-    """Node expansions before giving up (a budget independent of machine speed)."""
+    """Node expansions per call before giving up: the budget of every table row, the same on
+    a busy machine as on an idle one (docs/planner.md, "Budgets in nodes")."""
     rebranch: bool = True
     repair: bool = True
     margin: float = 0.0
 
     def __post_init__(self):
-        if not self.timeout >= 0:   # 0: the deadlock breaker's second search with no time left
-            raise ValueError(f"timeout must be at least 0, got {self.timeout}")
-        if self.max_nodes < 1:
-            raise ValueError(f"max_nodes must be at least 1, got {self.max_nodes}")
+        # 0 of either: the deadlock breaker's second search when the first spent the call's budget
+        if self.timeout is not None and not self.timeout >= 0:
+            raise ValueError(f"timeout must be at least 0 seconds or None, got {self.timeout}")
+        if self.max_nodes < 0:
+            raise ValueError(f"max_nodes must be at least 0, got {self.max_nodes}")
         if self.margin < 0:
             raise ValueError(f"margin must be at least 0, got {self.margin}")
         if not (self.rebranch or self.repair):
@@ -253,7 +257,7 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
     t_star = cands.horizon
     reason = "frontier"
     while search.frontier:
-        if time.perf_counter() - t0 > config.timeout:
+        if config.timeout is not None and time.perf_counter() - t0 > config.timeout:
             reason = "timeout"
             break
         if stats["expanded"] >= config.max_nodes:
@@ -269,6 +273,8 @@ def dg_search(cands: Candidates, repair: RepairFn | None = None,
     stats["seconds"] = time.perf_counter() - t0
     stats["checks"], stats["cache_hits"] = cands.checker.checks, cands.checker.hits
     stats["t_star"] = t_star
+    root = search.tree[0].hit
+    stats["root_conflict"] = root is not None and root.kind == "arm"
     best = search.best
     free = best.hit is None
     return SearchResult(best.b, cands.horizon if free else max(best.hit.step, 0), free, reason,
