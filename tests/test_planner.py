@@ -230,16 +230,16 @@ def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_r
     actions, _, _ = planner.plan(world)          # one arm holds short of its target
     held = next(i for i in range(2) if np.all(actions[i] == 0))
     world.rollout(np.swapaxes(actions, 0, 1))
-    timeouts, plans = [], []
+    budgets, plans = [], []
     hold_index = 1                               # the one sample, then the hold plan
 
     def fake(cands, repair, config, initial, excluded):
         # the breaker's search: the root (both arms move), not free, safe for `first` steps;
         # the second, with every hold plan allowed: the held arm holds again, safe for `second`
-        timeouts.append(config.timeout)
+        budgets.append((config.timeout, config.max_nodes))
         stats = dict(expanded=3, repairs=0, repair_seconds=0.0, check_seconds=0.0, seconds=0.4,
                      checks=0, cache_hits=0, t_star=2, root_conflict=True)
-        if len(timeouts) == 1:
+        if len(budgets) == 1:
             plans.append(tuple(initial))
             return SearchResult(plans[-1], first, False, "nodes", stats)
         plans.append(tuple(hold_index if i == held else b for i, b in enumerate(initial)))
@@ -247,7 +247,8 @@ def test_the_deadlock_breakers_second_search_gets_the_time_left_and_the_better_r
 
     monkeypatch.setattr(loop, "dg_search", fake)
     actions, steps, record = planner.plan(world)
-    assert timeouts == [1.0, pytest.approx(0.6)] and plans[0] != plans[1]
+    # the second search's seconds and nodes: what the first left of the call's
+    assert budgets == [(1.0, 5000), (pytest.approx(0.6), 4997)] and plans[0] != plans[1]
     assert record.expanded == 6                  # the work of both, whichever result stays
     assert steps == record.safe_steps == max(first, second)
     assert planner.last.result.plan == plans[0 if kept == "first" else 1]
