@@ -14,20 +14,26 @@ samples among
 * the cheapest B by the appendix cost (the unary cost the root ranks samples by),
 
 for every critic given (the QL critic, and a control critic trained the same way without the
-clearance features, :func:`dgmap.models.ql.train_critic`). The dual-arm critic is judged on the
+clearance features, :func:`train_control`). The dual-arm critic is judged on the
 calls whose root has an arm-arm conflict, for both arms of it: the first Repair requests of that
 call, the dual-arm QL actor conditioned on the pair.
+
+The judge (:func:`table`) compares each rule's colliding picks with the exact distribution of a
+random pick of B of the same pools (a sum of hypergeometric counts: a random 5 of 25 is not
+above and below its expectation equally often, so a sign test of states against the expected
+share is not a test of "better than random"), and its intervals resample tasks, not states.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from dgmap.experiments.stats import exact_paired
+from dgmap.experiments import stats
+from dgmap.models import ql
 from dgmap.planner import loop
 from dgmap.planner.search import Candidates
 from dgmap.world.collision import NO_HIT
@@ -196,18 +202,11 @@ def join(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return out
 
 
-def _bootstrap(values: np.ndarray, rng: np.random.Generator, draws: int = 2000) -> tuple[float, float]:
-    if len(values) == 0:
-        return (float("nan"), float("nan"))
-    means = values[rng.integers(0, len(values), (draws, len(values)))].mean(axis=1)
-    return float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
-
-
 def selection_shares(labels: np.ndarray, costs: np.ndarray, scores: dict[str, np.ndarray],
                      keep: int) -> dict[str, np.ndarray]:
     """Per state, the colliding share of the ``keep`` samples each rule keeps: ``critic:<name>``
     (the highest scores), ``random`` (the exact expectation, the pool's share), ``cheapest``
-    (the lowest costs; ties by sample order)."""
+    (the lowest costs; ties by sample order). labels, costs ``(S, P)``; scores ``(S, P)`` each."""
     def share(order):
         return np.take_along_axis(labels, order[:, :keep], axis=1).mean(axis=1)
 
@@ -217,44 +216,102 @@ def selection_shares(labels: np.ndarray, costs: np.ndarray, scores: dict[str, np
     return out
 
 
-def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0) -> list[dict]:
+def table(arrays: dict[str, np.ndarray], prefix: str, keep: int, seed: int = 0,
+          draws: int = 2000) -> list[dict]:
     """The rows of the per-state table for one model's states (``prefix`` 'single' or 'dual')
-    in ``arrays`` (:meth:`StateSet.arrays`): each selection rule's mean colliding share with a
-    bootstrap 95% interval over states, on all states and on the states whose pool has a
-    colliding sample (the only ones where a choice can matter), and, against random, the states
-    where the rule keeps fewer colliding samples and where it keeps more, with the exact sign
-    test on those two counts."""
+    in ``arrays`` (:meth:`StateSet.arrays`), one per selection rule:
+
+    * ``mean`` / ``ci``: its mean colliding share over all states, with a 95% interval that
+      resamples **tasks** (:func:`~dgmap.experiments.stats.cluster_bootstrap`: the states of one
+      episode are not independent draws, the tasks are);
+    * ``mean_mixed`` / ``ci_mixed``: the same on the states where the pick matters, those whose
+      pool holds both colliding and free samples (elsewhere every rule keeps the same share);
+    * against random: ``diff`` / ``ci_diff``, the mean difference from a random pick's expected
+      share on those states (interval by task); ``picks``, the colliding samples the rule keeps
+      in all, against ``expected``, a random pick's expectation; and ``p``, the two-sided exact
+      p-value of ``picks`` under the null that the rule picks ``keep`` of each pool at random
+      (:func:`~dgmap.experiments.stats.random_pick_p`: the sum of the states' hypergeometric
+      counts). Given the pools, that null holds for any rule that does not see the labels, however
+      the states of a task depend on each other (each state's pool is a fresh draw, apart from the
+      planner's own), so a random rule is rejected at no more than the nominal rate."""
     if f"{prefix}_labels" not in arrays:
         return []
-    labels, costs = arrays[f"{prefix}_labels"], arrays[f"{prefix}_costs"]
+    labels, costs = arrays[f"{prefix}_labels"].astype(bool), arrays[f"{prefix}_costs"]
+    task = np.asarray(arrays[f"{prefix}_task"])
     scores = {k[len(prefix) + 7:]: v for k, v in arrays.items() if k.startswith(f"{prefix}_score_")}
     shares = selection_shares(labels, costs, scores, keep)
-    mixed = labels.any(axis=1)
+    pool, marked = labels.shape[1], labels.sum(axis=1)
+    mixed = (marked > 0) & (marked < pool)
+    expected = float(marked.sum() * keep / pool)
     rng = np.random.default_rng(seed)
     rows = []
     for rule, s in shares.items():
-        row = {"rule": rule, "states": int(len(s)), "mixed_states": int(mixed.sum()),
-               "mean": float(s.mean()) if len(s) else float("nan"), "ci": _bootstrap(s, rng),
+        row = {"rule": rule, "states": int(len(s)), "tasks": int(len(set(task))),
+               "mixed_states": int(mixed.sum()), "mixed_tasks": int(len(set(task[mixed]))),
+               "mean": float(s.mean()) if len(s) else float("nan"),
+               "ci": stats.cluster_bootstrap(s, task, rng, draws),
                "mean_mixed": float(s[mixed].mean()) if mixed.any() else float("nan"),
-               "ci_mixed": _bootstrap(s[mixed], rng)}
+               "ci_mixed": stats.cluster_bootstrap(s[mixed], task[mixed], rng, draws),
+               "expected": expected}
         if rule != "random":
-            row["better_than_random"] = int((s < shares["random"] - 1e-12).sum())
-            row["worse_than_random"] = int((s > shares["random"] + 1e-12).sum())
-            row["p"] = exact_paired(row["better_than_random"], row["worse_than_random"])
+            d = (s - shares["random"])[mixed]
+            picks = int(np.rint(s * keep).sum())
+            row |= {"picks": picks, "diff": float(d.mean()) if len(d) else float("nan"),
+                    "ci_diff": stats.cluster_bootstrap(d, task[mixed], rng, draws),
+                    "p": stats.random_pick_p(picks, np.full(len(s), pool), marked, keep)}
         rows.append(row)
     return rows
 
 
 def markdown(rows_by_model: dict[str, list[dict]], keep: int, pool: int) -> str:
     """The per-state table, one block per model."""
-    lines = [f"| states | rule (keeps {keep} of {pool}) | colliding share, all states | "
-             f"states with a colliding sample | colliding share there | fewer / more than random | "
-             f"exact p |", "|---|---|---|---|---|---|---|"]
+    def ci(lo_hi, signed=False):
+        f = "+.3f" if signed else ".3f"
+        return f"[{lo_hi[0]:{f}}, {lo_hi[1]:{f}}]"
+
+    lines = [f"| states (tasks) | rule (keeps {keep} of {pool}) | colliding share, all states "
+             f"[95%, by task] | states where the pick matters | colliding share there | "
+             f"there: minus random's | colliding picks: rule / random's expectation | "
+             f"exact p, random-pick null |", "|---|---|---|---|---|---|---|---|"]
     for model, rows in rows_by_model.items():
         for r in rows:
-            vs = (f"{r['better_than_random']} / {r['worse_than_random']} | {r['p']:.2g}"
-                  if "better_than_random" in r else "- | -")
-            lines.append(f"| {model} ({r['states']}) | {r['rule']} | {r['mean']:.3f} "
-                         f"[{r['ci'][0]:.3f}, {r['ci'][1]:.3f}] | {r['mixed_states']} | "
-                         f"{r['mean_mixed']:.3f} [{r['ci_mixed'][0]:.3f}, {r['ci_mixed'][1]:.3f}] | {vs} |")
+            vs = (f"{r['diff']:+.3f} {ci(r['ci_diff'], True)} | {r['picks']} / {r['expected']:.1f} | "
+                  f"{r['p']:.2g}" if "p" in r else f"- | {r['expected']:.1f} expected | -")
+            lines.append(f"| {model} ({r['states']} of {r['tasks']}) | {r['rule']} | {r['mean']:.3f} "
+                         f"{ci(r['ci'])} | {r['mixed_states']} (of {r['mixed_tasks']} tasks) | "
+                         f"{r['mean_mixed']:.3f} {ci(r['ci_mixed'])} | {vs} |")
     return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# The control critics: the QL critic's network without its clearance features
+
+
+def control_path(actor_path: str | Path) -> Path:
+    """Where the control critic of the QL actor at ``actor_path`` lives:
+    ``<stem>-control-critic.safetensors`` beside it."""
+    p = Path(actor_path)
+    return p.with_name(f"{p.stem}-control-critic{p.suffix}")
+
+
+def control_config(config: ql.QLConfig) -> ql.QLConfig:
+    """``config`` (a QL run's) with the critic's clearance features and their head off: the
+    control critic's settings (the same rows, batches, rate and number of TD updates)."""
+    return replace(config, critic=replace(config.critic, geometry=False, head=False))
+
+
+def train_control(data_path: str | Path, actor_path: str | Path, config: ql.QLConfig,
+                  progress=True) -> dict:
+    """Train the control critic of the QL actor at ``actor_path`` (:func:`dgmap.models.ql.train_critic`
+    with :func:`control_config`, on the dataset at ``data_path``: the rows the QL critic was
+    trained on) into :func:`control_path`, and record in its history the actor it was trained
+    against (``actor_sha256``), so that a critic table can say whether its controls belong to the
+    actors it judges. Returns the history."""
+    import hashlib
+    import json
+
+    out = control_path(actor_path)
+    history = ql.train_critic(data_path, actor_path, out, control_config(config), progress)
+    history["actor_sha256"] = hashlib.sha256(Path(actor_path).read_bytes()).hexdigest()
+    Path(f"{out}.history.json").write_text(json.dumps(history))
+    return history
