@@ -139,3 +139,42 @@ def test_a_control_critic_trains_on_the_qls_own_rows_without_clearances(give_way
     assert h["ranking_after"]["colliding"] == int((held_out.kind == 2).sum())
     critic = ql.load_critic(tmp_path / "c.safetensors", actor)
     assert not critic.config.geometry and (tmp_path / "c.safetensors.history.json").exists()
+
+
+def test_table_5s_grid_crosses_the_actor_with_the_pick_and_samples_every_cell_by_ddim4(tmp_path):
+    """benchmark.QL_GRID: BC or QL actors, the QL critic's best B of its pool or the first B,
+    all four at DDIM-4 without the student; their models may live in two folders."""
+    from dgmap.experiments import benchmark
+    from dgmap.models.train import save_checkpoint
+
+    saved = {}
+    for k, (name, model) in enumerate([("single", "single"), ("dual", "dual"),
+                                       ("single-ql", "single"), ("dual-ql", "dual")]):
+        torch.manual_seed(k)
+        policy = DiffusionPolicy(ModelConfig(model=model, down_dims=(32, 64, 128)), 0.02)
+        folder = tmp_path / ("bc" if "ql" not in name else "ql")
+        saved[name] = save_checkpoint(folder / f"{name}_cpu.safetensors", policy)
+        if "ql" in name:
+            ql.save_critic(ql.critic_path(saved[name]), ql.SegmentCritic(policy, ql.CriticConfig(hidden=(16,))))
+    grid = benchmark.ql_grid_checkpoints(tmp_path / "grid", {m: saved[m] for m in ("single", "dual")},
+                                         {m: saved[m] for m in ("single-ql", "dual-ql")}, "cpu")
+    assert benchmark.ql_grid_checkpoints(grid, {m: saved[m] for m in ("single", "dual")},
+                                         {m: saved[m] for m in ("single-ql", "dual-ql")}, "cpu") == grid
+    first = lambda p: next(p.net.parameters()).detach().flatten()[:8]  # noqa: E731
+    from dgmap.models.train import load_checkpoint
+
+    weights = {name: first(load_checkpoint(path)) for name, path in saved.items()}
+    for name, (actor, pick) in benchmark.QL_GRID.items():
+        planner = benchmark.make_planner(name, grid, "cpu")
+        cfg = planner.config
+        assert cfg.proposals == "diffusion" and cfg.sampler == "ddim" and cfg.denoise_steps == 4
+        assert cfg.samples == 5 and cfg.ql_pool == (25 if pick == "critic" else 0)
+        assert bool(planner.critics) == (pick == "critic")
+        own = "single" if actor == "bc" else "single-ql"
+        assert torch.equal(first(planner.single), weights[own]), name
+        assert torch.equal(first(planner.dual), weights[own.replace("single", "dual")]), name
+    # the first B of B at DDIM-4 is DG-MAP's "DDIM-4, no student" planner
+    ddim4 = benchmark.make_planner("dgmap", grid, "cpu", {"proposals": "diffusion"})
+    assert benchmark.make_planner("dgmap-ddim4", grid, "cpu").config == ddim4.config
+    with pytest.raises(benchmark.BenchmarkError, match="ql_pool"):
+        benchmark.make_planner("dgmap-ql-first", grid, "cpu", {"ql_pool": 25})

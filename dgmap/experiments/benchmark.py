@@ -163,9 +163,14 @@ QL_POOL = 5
 and keeps the critic's best B: the paper's 50 of which the best 10."""
 
 
-def _diffusion_ql(paths: dict[str, Path], options: dict):
+def _diffusion_ql(paths: dict[str, Path], options: dict, actor: str = "ql", pick: str = "critic"):
     """DG-MAP on the DiffusionQL models (:mod:`dgmap.models.ql`): their actors sample
-    ``ql_pool`` (default :data:`QL_POOL` x B) segments, their critics keep the best B."""
+    ``ql_pool`` (default :data:`QL_POOL` x B) segments, their critics keep the best B. Every
+    cell of Table 5's grid samples the same way (the diffusion models by DDIM-4, no student):
+    ``actor`` 'ql' (the fine-tuned actors) or 'bc' (the behaviour-cloned ones they started from),
+    ``pick`` 'critic' (the QL critics keep the best B of the pool) or 'first' (no critic: the B
+    samples are the candidates). The QL critics judge the BC actors' samples as well as the QL
+    actors': their TD targets are the data's own next segments, never an actor's samples."""
     from dataclasses import replace
 
     from dgmap import planner
@@ -183,21 +188,65 @@ def _diffusion_ql(paths: dict[str, Path], options: dict):
     s_opts = {k: v for k, v in options.items() if k in search_names}
     if p_opts.get("proposals") == "student":
         raise BenchmarkError("planner option proposals='student': the DiffusionQL actors have no "
-                             "one-step student")
+                             "one-step student, and Table 5's grid samples every cell the same way")
+    if pick == "first" and p_opts.get("ql_pool"):
+        raise BenchmarkError("planner option ql_pool: this planner keeps its first B samples, no critic ranks a pool")
     base = replace(planner.PlannerConfig(), proposals="diffusion")
     samples = p_opts.get("samples", base.samples)
-    p_opts.setdefault("ql_pool", QL_POOL * samples)
+    if pick == "critic":
+        p_opts.setdefault("ql_pool", QL_POOL * samples)
     cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
-    single = load_checkpoint(paths["single-ql"], "single").eval()
-    dual = load_checkpoint(paths["dual-ql"], "dual", layout=single.config.layout).eval()
-    critics = {"single": ql.load_critic(ql.critic_path(paths["single-ql"]), single),
-               "dual": ql.load_critic(ql.critic_path(paths["dual-ql"]), dual)}
+    names = {"ql": ("single-ql", "dual-ql"), "bc": ("single", "dual")}[actor]
+    single = load_checkpoint(paths[names[0]], "single").eval()
+    dual = load_checkpoint(paths[names[1]], "dual", layout=single.config.layout).eval()
+    critics = None
+    if pick == "critic":
+        critics = {"single": ql.load_critic(ql.critic_path(paths["single-ql"]), single),
+                   "dual": ql.load_critic(ql.critic_path(paths["dual-ql"]), dual)}
     return planner.DGMAP(single, dual, cfg, critics)
+
+
+QL_GRID = {"dgmap-ddim4": ("bc", "first"), "dgmap-bc-critic": ("bc", "critic"),
+           "dgmap-ql-first": ("ql", "first"), "dgmap-ql": ("ql", "critic")}
+"""Table 5's grid, actor (BC / QL) x pick (the QL critic keeps B of its pool / the first B of B),
+every cell sampled by DDIM-4 without the student: planner name -> (actor, pick).
+``dgmap-ddim4`` is DG-MAP's "DDIM-4, no student" planner (the student's teacher); the default
+``dgmap`` (the one-step student) beside it is the sampler's control."""
+
+
+def ql_grid_checkpoints(folder: str | Path, bc: dict[str, Path], trained: dict[str, Path],
+                        profile: str) -> Path:
+    """A folder in which every cell of :data:`QL_GRID` finds its models: links to the
+    behaviour-cloned models ``bc`` (``{"single": path, "dual": path}``, those the QL models were
+    fine-tuned from) and to the QL models ``trained`` (``{"single-ql": path, "dual-ql": path}``)
+    with their critics, under ``profile``'s names (they may live in two folders, as at the smoke
+    profile: the shipped cpu models and the stage's own fine-tunes)."""
+    from dgmap.models import ql
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    names = checkpoint_paths(folder, profile)
+    links = {names[m]: Path(bc[m]) for m in ("single", "dual")}
+    for m in ("single-ql", "dual-ql"):
+        links[names[m]] = Path(trained[m])
+        links[ql.critic_path(names[m])] = ql.critic_path(trained[m])
+    for link, target in links.items():
+        if link.exists() and link.resolve() == target.resolve():
+            continue
+        if link.exists() and not link.is_symlink():
+            raise BenchmarkError(f"{link}: a model file, not a link to {target}: give Table 5's "
+                                 "grid a folder of its own")
+        if link.is_symlink():
+            link.unlink()
+        link.symlink_to(target.resolve())
+    return folder
 
 
 PLANNERS: dict[str, Callable[[dict[str, Path], dict], object]] = {
     "dgmap": partial(_diffusion, "dgmap"),
     "dgmap-ql": partial(_diffusion, "ql"),
+    **{name: partial(_diffusion_ql, actor=actor, pick=pick) for name, (actor, pick) in QL_GRID.items()
+       if name != "dgmap-ql"},
     "dgmap-rebranch": partial(_diffusion, "rebranch"),
     "dgmap-repair": partial(_diffusion, "repair"),
     "no-search": partial(_diffusion, "no-search"),
