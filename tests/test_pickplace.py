@@ -145,12 +145,21 @@ def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
     cheap = run.PickPlaceConfig(seed=5)  # its trials 0 and 1 draw in 8 s (seed 0's: 16)
     res = run.run_pickplace("scripted", 1, out, progress=False, config=cheap)
     first = res.read_text()
+    kept = out / "trials" / f"{json.loads(first)['trial']}.npz"
+    written = kept.stat().st_mtime_ns
     res = run.run_pickplace("scripted", 2, out, progress=False, config=cheap)
     recs = [json.loads(line) for line in res.read_text().splitlines()]
     assert res.read_text().startswith(first) and sorted(r["k"] for r in recs) == [0, 1]
+    assert kept.stat().st_mtime_ns == written                 # trial 0 was not run again
     assert (out / "trials" / f"{recs[1]['trial']}.npz").exists()
+    # the scripted control bins all four objects of both draws (the paper's layout needs no
+    # coordination); a trial's steps are those of its last arm to finish
+    for r in recs:
+        assert r["success"] and r["failure"] is None and r["binned"] == len(r["objects"]) == 4
+        assert r["phases"] == ["done"] * 4 and r["steps"] == max(log[-1][0] for log in r["phase_log"])
     s = run.summarise(recs)
-    assert s["trials"] == 2 and s["success"] == sum(r["success"] for r in recs) and s["mean_steps"] > 0
+    assert (s["trials"], s["success"], s["objects_binned"]) == (2, 2, 8)
+    assert s["mean_steps"] == (recs[0]["steps"] + recs[1]["steps"]) / 2
     with pytest.raises(run.PickPlaceError, match="unknown planner"):
         run.run_pickplace("telepathy", 1, tmp_path / "x", progress=False)
     with pytest.raises(run.PickPlaceError, match="other settings"):
