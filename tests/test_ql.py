@@ -178,3 +178,27 @@ def test_table_5s_grid_crosses_the_actor_with_the_pick_and_samples_every_cell_by
     assert benchmark.make_planner("dgmap-ddim4", grid, "cpu").config == ddim4.config
     with pytest.raises(benchmark.BenchmarkError, match="ql_pool"):
         benchmark.make_planner("dgmap-ql-first", grid, "cpu", {"ql_pool": 25})
+
+
+def test_table_5s_grid_pairs_one_factor_at_a_time_on_the_same_tasks():
+    from dgmap.experiments import stats, tables
+
+    def rec(planner, k, arms, success, collision=None):
+        return {"planner": planner, "task_id": f"t{k}", "arms": arms, "difficulty": "easy",
+                "success": success, "error": None, "collision": collision, "steps": 100}
+
+    solved = {"dgmap": range(20), "dgmap-ddim4": range(20), "dgmap-bc-critic": range(19),
+              "dgmap-ql-first": range(12), "dgmap-ql": range(12)}   # the actor loses 7-8 tasks
+    records = [rec(p, k, 3 + k % 2, k in ok) for p, ok in solved.items() for k in range(20)]
+    records[-1]["collision"] = {"step": 5}                # a QL failure that collided
+    text = tables.ql_grid_table(records)
+    assert "| all | 20/20 | 19/20 | 12/20 | 12/20 | 20/20 |" in text
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if " | " in line}
+    assert "| 7 / 0 | " in rows["actor, with the critic's pick"]
+    assert f"| {stats.exact_paired(7, 0):.3g} |" in rows["actor, with the critic's pick"]
+    assert "| 8 / 0 | " in rows["actor, first 5 of 5"] and "| 0 / 0 | 1 |" in rows["pick, QL actor"]
+    assert "| 0 / 0 | 1 |" in rows["sampler: the student against DDIM-4 (BC, first 5 of 5)"]
+    assert "0 / 1 / 0; 1 / 7 / 0" in rows["actor, with the critic's pick"]
+    assert "6 comparisons" in text
+    table5 = tables.ql_table(tables.summarise(records))
+    assert "DDIM-4" in table5 and "| 3 | 1.000 (0.975)" in table5   # the BC column is dgmap-ddim4's

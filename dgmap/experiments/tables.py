@@ -15,7 +15,7 @@ import numpy as np
 
 from dgmap.errors import DgmapError
 from dgmap.experiments.benchmark import met_conflict, read_results
-from dgmap.experiments.stats import wilson
+from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world.tasks import Task, load_task
 
 BUCKETS = ("easy", "medium", "hard")
@@ -48,7 +48,10 @@ LABELS = {"dgmap": "DG-MAP", "dgmap-ql": "DG-MAP (DiffusionQL models)", "dgmap-r
           "dgmap-repair": "DG-MAP (Repair only)", "no-search": "No search",
           "baseline-ld": "Baseline-LD (DAgger)", "baseline-ld-bc": "Baseline-LD (BC)",
           "baseline-ed": "Baseline-ED (DAgger)", "baseline-ed-bc": "Baseline-ED (BC)",
-          "birrt-centralized": "BiRRT (centralized)", "reference": "DG-MAP (reference config)"}
+          "birrt-centralized": "BiRRT (centralized)", "reference": "DG-MAP (reference config)",
+          "dgmap-ddim4": "DG-MAP (BC models, DDIM-4, no student)",
+          "dgmap-bc-critic": "DG-MAP (BC models, the QL critic keeps 5 of 25)",
+          "dgmap-ql-first": "DG-MAP (QL models, first 5 of 5)"}
 
 
 def load(paths) -> list[dict]:
@@ -146,14 +149,16 @@ def headline_table(summary: dict, fmt: str = "md") -> str:
     return _render(cols, rows, fmt, "Average success per arm count, ours (the paper's)")
 
 
-def ql_table(summary: dict, fmt: str = "md") -> str:
-    """Table 5: average success per arm count of DG-MAP with the behaviour-cloned models and
-    with the DiffusionQL ones, ours (paper), with our episodes' Wilson intervals."""
+def ql_table(summary: dict, fmt: str = "md", bc: str = "dgmap-ddim4") -> str:
+    """Table 5: average success per arm count of DG-MAP with the behaviour-cloned models (planner
+    ``bc``: by default at DDIM-4 without the student, as the QL actors sample) and with the
+    DiffusionQL ones (their critic keeps 5 of 25), ours (paper), with our episodes' Wilson
+    intervals."""
     cols = ["Arms", "DG-MAP (BC models)", "DG-MAP (QL models)", "difference"]
     rows = []
     for j, n in enumerate(ARMS):
         row, avg = [str(n)], []
-        for planner, paper in (("dgmap", PAPER_AVERAGE["dgmap"][j]), ("dgmap-ql", PAPER_QL_AVERAGE[j])):
+        for planner, paper in ((bc, PAPER_AVERAGE["dgmap"][j]), ("dgmap-ql", PAPER_QL_AVERAGE[j])):
             cell = summary.get(planner, {}).get(n)
             if not cell:
                 row.append(f"n/a ({_fmt(paper)})")
@@ -166,8 +171,75 @@ def ql_table(summary: dict, fmt: str = "md") -> str:
         row.append(f"{'n/a' if diff is None else f'{diff:+.3f}'} "
                    f"({PAPER_QL_AVERAGE[j] - PAPER_AVERAGE['dgmap'][j]:+.3f})")
         rows.append(row)
-    return _render(cols, rows, fmt, "Table 5: average success, ours (paper) [Wilson 95% of all "
-                                    "our episodes]")
+    how = ("both at DDIM-4, the BC models without the student, the QL critic keeping 5 of 25"
+           if bc == "dgmap-ddim4" else f"BC models: {LABELS.get(bc, bc)}")
+    return _render(cols, rows, fmt, f"Table 5: average success, ours (paper) [Wilson 95% of all "
+                                    f"our episodes]; {how}")
+
+
+QL_GRID_CELLS = (("dgmap-ddim4", "BC", "first 5 of 5"), ("dgmap-bc-critic", "BC", "critic keeps 5 of 25"),
+                 ("dgmap-ql-first", "QL", "first 5 of 5"), ("dgmap-ql", "QL", "critic keeps 5 of 25"))
+"""Table 5's grid (:data:`dgmap.experiments.benchmark.QL_GRID`): planner, actor, pick; every
+cell samples by DDIM-4 without the student."""
+QL_GRID_PAIRS = (
+    ("actor, with the critic's pick", "dgmap-bc-critic", "dgmap-ql"),
+    ("actor, first 5 of 5", "dgmap-ddim4", "dgmap-ql-first"),
+    ("pick, BC actor", "dgmap-ddim4", "dgmap-bc-critic"),
+    ("pick, QL actor", "dgmap-ql-first", "dgmap-ql"),
+    ("sampler: the student against DDIM-4 (BC, first 5 of 5)", "dgmap", "dgmap-ddim4"),
+    ("all three (Table 5 before: the student against QL with its critic)", "dgmap", "dgmap-ql"),
+)
+"""The grid's paired comparisons: what changes, planner A, planner B (one factor at a time,
+and the old Table 5's comparison, which changed all three)."""
+
+
+def ql_grid_table(records: list[dict], fmt: str = "md") -> str:
+    """Table 5's grid: success of each cell of :data:`QL_GRID_CELLS` and of the default planner
+    (the one-step student) per arm count, then each comparison of :data:`QL_GRID_PAIRS` episode
+    by episode on the tasks both ran: the tasks only A / only B solved, the exact paired p-value
+    (:func:`~dgmap.experiments.stats.exact_paired`) and its Holm adjustment over the comparisons
+    made, and how the failures ended. Cells or comparisons without records are left out."""
+    by = {}
+    for r in records:
+        by.setdefault(r["planner"], {})[r["task_id"]] = r
+    cells = [(p, f"{actor}, {pick}") for p, actor, pick in QL_GRID_CELLS] + [("dgmap", "BC, the default (student, 5)")]
+    cells = [(p, name) for p, name in cells if p in by]
+    if not cells:
+        raise DgmapError("no records of Table 5's grid")
+    rows = []
+    for n in [*ARMS, None]:
+        row = ["all" if n is None else str(n)]
+        for p, _ in cells:
+            rs = [r for r in by[p].values() if n is None or int(r["arms"]) == n]
+            row.append(f"{sum(r['success'] for r in rs)}/{len(rs)}" if rs else "n/a")
+        if any(c != "n/a" for c in row[1:]):
+            rows.append(row)
+    grid = _render(["Arms", *(name for _, name in cells)], rows, fmt,
+                   "Table 5's grid: tasks solved, actor x pick at DDIM-4 (no student), and the default")
+    pairs, body = [], []
+    for what, a, b in QL_GRID_PAIRS:
+        if a not in by or b not in by:
+            continue
+        shared = sorted(set(by[a]) & set(by[b]))
+        sa = np.array([by[a][t]["success"] for t in shared], bool)
+        sb = np.array([by[b][t]["success"] for t in shared], bool)
+        only_a, only_b = int((sa & ~sb).sum()), int((sb & ~sa).sum())
+        pairs.append(exact_paired(only_a, only_b))
+
+        def failures(p):
+            f = [_failure(by[p][t]) for t in shared]
+            return " / ".join(str(f.count(k)) for k in ("collision", "step limit", "error"))
+
+        body.append([what, LABELS.get(a, a), LABELS.get(b, b), str(len(shared)),
+                     f"{sa.sum()} / {sb.sum()}", f"{only_a} / {only_b}", f"{pairs[-1]:.3g}",
+                     f"{failures(a)}; {failures(b)}"])
+    for row, adjusted in zip(body, holm(pairs)):
+        row.insert(7, f"{adjusted:.3g}")
+    paired = _render(["What changes", "A", "B", "Tasks", "Solved: A / B", "Only A / only B", "exact p",
+                      f"Holm-adjusted p ({len(body)} comparisons)",
+                      "Failures A; B (collision / step limit / error)"], body, fmt,
+                     "Table 5's grid, one factor at a time: the same tasks, episode by episode")
+    return grid + "\n" + paired
 
 
 def timing_table(records: list[dict], fmt: str = "md") -> str:
