@@ -114,3 +114,41 @@ def test_bad_dagger_settings_are_refused_by_name():
         dagger.DAggerConfig(share=1.5)
     with pytest.raises(ValueError, match="tasks"):
         dagger.DAggerConfig(tasks=0)
+
+
+def test_a_rounds_labels_are_the_experts_steps_from_the_states_its_rollout_visited(
+        demos, tmp_path, monkeypatch):
+    import dgmap.planner
+
+    bc = profiles.baseline("smoke", "baseline-ld")
+    policy = baselines.new_policy(bc, 0.02, baselines.demonstrations(demos, "baseline-ld")[0])
+    path = baselines.save_bc(tmp_path / "p.pt", policy)
+    asked, episodes = [], []
+    real_label, real_run = dagger.ExpertLabeller.label, dgmap.planner.run_episode
+
+    def label(self, q):                  # the expert, watched: where it was asked, what it said
+        step = real_label(self, q)
+        asked.append((np.array(q, float), step))
+        return step
+
+    def run_episode(*args, **kwargs):
+        episodes.append(real_run(*args, **kwargs))
+        return episodes[-1]
+
+    monkeypatch.setattr(dagger.ExpertLabeller, "label", label)
+    monkeypatch.setattr(dgmap.planner, "run_episode", run_episode)
+    cfg = dagger.DAggerConfig(rounds=1, tasks=4, held_out=0, max_steps=30)
+    item = next(i for i in dagger.task_items("baseline-ld", cfg, 1) if i[1] == 2)
+    spec = {"policy": str(path), "seed": 0, "round": 1, "beta": 0.5, "max_steps": 30, "label_iters": 1500}
+    out = dagger.run_item(spec, item)
+    # asked once at every state the arms went through, before its step
+    assert len(asked) == out["steps"] and out["steps"] > 10
+    np.testing.assert_array_equal(np.stack([q for q, _ in asked]), episodes[0].trajectory[:len(asked)])
+    said = [step for _, step in asked if step is not None]
+    np.testing.assert_array_equal(out["act"], np.concatenate(said).astype(np.float32))
+    # the arms moved by both, and the policy's own actions differ from the expert's: a round
+    # that stored the policy's action as the label fails above
+    assert 0 < out["expert_steps"] < len(said)
+    with torch.no_grad():
+        own = policy(torch.from_numpy(out["seq"])).numpy()
+    assert np.abs(own - out["act"]).max() > 1e-3
