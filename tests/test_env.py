@@ -76,6 +76,23 @@ def test_success_is_the_first_step_with_every_arm_at_target(task3):
         assert result.reward == pytest.approx(np.full(3, 1.01))
 
 
+def test_an_end_effector_2_cm_from_its_target_is_at_it_and_5_cm_or_0_15_rad_away_is_not(task3):
+    # the world's tolerances are 0.03 m and 0.1 rad; each arm's target moved off its EE pose
+    # along another axis
+    with World(task3) as world:
+        ee = kinematics.ee_pose(world.q, world.base_poses)
+        for metres, at in ((0.02, True), (0.05, False)):
+            world.targets[:] = ee
+            world.targets[:, :3] += metres * np.eye(3)
+            assert list(world.at_target()) == [at] * 3, metres
+        for radians, at in ((0.05, True), (0.15, False)):                      # about z
+            turn = np.array([0.0, 0.0, np.sin(radians / 2), np.cos(radians / 2)])
+            world.targets[:] = ee
+            world.targets[:, 3:] = kinematics.quat_multiply(ee[:, 3:], turn)
+            assert kinematics.rotation_distance(world.targets[:, 3:], ee[:, 3:]) == pytest.approx(radians)
+            assert list(world.at_target()) == [at] * 3, radians
+
+
 def test_collision_ends_the_episode_and_names_the_arms():
     task = _face_to_face()
     with World(task) as world:
