@@ -75,8 +75,11 @@ for name, s in ablations.SETTINGS.items():
     print(f"{name:<26} {s.planner:<15} options {s.options} world {s.world}")
 
 # %%
+# Every setting's budget is in search nodes (per call and per episode), not seconds: a row's
+# result is the same on a busy machine as on an idle one.
 runs = ablations.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
-                     prof.benchmark.max_steps, task_dirs=costly)
+                     prof.benchmark.max_steps, task_dirs=costly, extra_options=dict(ap.options),
+                     node_budget=ap.episode_nodes)
 rows = ablations.summarise({name: benchmark.read_results(path) for name, path in runs.items()},
                            ap.arms)
 (out / "ablations.json").write_text(json.dumps(rows, indent=1))

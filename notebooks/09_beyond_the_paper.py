@@ -61,7 +61,7 @@ workers = workers or bp.workers
 chosen = ablations.check(settings or bp.settings)
 options = dict(bp.options)
 print(f"{bp.per_arms} conflict tasks at each of {bp.arms} arms; settings {chosen}; "
-      f"every DG-MAP row with {options}; {bp.episode_seconds} s of planning per episode")
+      f"every DG-MAP row with {options}; {bp.episode_nodes} search nodes per episode")
 
 # %% [markdown]
 # ## The suite
@@ -79,16 +79,19 @@ display(Markdown("| arms | kept | drawn | share kept | no conflict | no expert p
 # %% [markdown]
 # ## One change at a time, episode by episode against the default
 #
-# `conflict in the search`: the share of episodes whose search expanded a colliding root or made
-# a Repair. `only default / only this`: the tasks that only the default, or only this row,
-# solved; `exact p`: the two-sided exact test on those pairs (McNemar's); `differs` at 0.05.
-# `out of planning time`: episodes ended unsolved when their calls' seconds passed the profile's
-# budget per episode (the same for every row; cpu: 120 s, the step limit in seconds).
+# `episodes with a conflict`: the share of episodes with at least one call whose root plan had
+# two arms in contact (`conflict_calls > 0`). `only default / only this`: the tasks that only the
+# default, or only this row, solved; `exact p`: the two-sided exact test on those pairs
+# (McNemar's); `Holm p`: that p-value adjusted by Holm's method over the table's rows (one
+# family of tests against the same default); `differs` where the Holm p is below 0.05.
+# `out of budget`: episodes ended unsolved when their search nodes passed the profile's budget
+# per episode (the same for every row, in nodes: a row's result does not move with the
+# machine's load; cpu: 1000 nodes, at most 150 a call).
 
 # %%
 runs = beyond.run(task_dir, out, chosen, workers, ckpt, checkpoints_profile or prof.models,
                   prof.benchmark.max_steps, options=options, costly=bp.costly,
-                  costly_tasks=bp.costly_tasks, plan_budget=bp.episode_seconds)
+                  costly_tasks=bp.costly_tasks, node_budget=bp.episode_nodes)
 results = {name: benchmark.read_results(path) for name, path in runs.items()}
 rows = beyond.paired_rows(results)
 table = beyond.table(rows)

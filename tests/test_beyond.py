@@ -22,16 +22,16 @@ def _rec(task, ok, arms=4, expanded=0, repairs=0, conflict_calls=0):
 def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
     ref = [_rec(f"t{k}", True, expanded=5, repairs=2, conflict_calls=1) for k in range(8)]
     # every root expanded, only two with a conflict: nodes expanded are not conflicts met
-    worse = [_rec(f"t{k}", k >= 6, expanded=3, conflict_calls=int(k < 2)) for k in range(8)]
+    worse = [_rec(f"t{k}", k >= 7, expanded=3, conflict_calls=int(k < 2)) for k in range(8)]
     sub = [_rec("t0", True), _rec("t1", False, arms=6)]                   # a costly row: two tasks
     rows = {r["setting"]: r for r in beyond.paired_rows(
         {beyond.REFERENCE: ref, "worse": worse, "costly": sub})}
     assert rows[beyond.REFERENCE]["success"] == 8 and "p" not in rows[beyond.REFERENCE]
     assert rows[beyond.REFERENCE]["conflict_share"] == 1.0 and rows[beyond.REFERENCE]["repairs_per_episode"] == 2
     w = rows["worse"]
-    assert (w["only_default"], w["only_this"], w["paired_tasks"]) == (6, 0, 8)
+    assert (w["only_default"], w["only_this"], w["paired_tasks"]) == (7, 0, 8)
     assert w["conflict_share"] == 0.25
-    assert w["p"] == pytest.approx(2 / 64) and w["wilson"][1] < 0.7
+    assert w["p"] == pytest.approx(2 / 128) and w["wilson"][1] < 0.7
     c = rows["costly"]
     assert c["paired_tasks"] == 2 and c["default_on_these"] == 2 and c["only_default"] == 1
     rrt = [dict(_rec("t0", True, expanded=500), planner="birrt-centralized")]
@@ -39,8 +39,10 @@ def test_rows_pair_each_setting_with_the_default_on_the_tasks_both_ran():
     assert rows["birrt"]["conflict_share"] is None       # no DG-MAP search, no conflict counters
     by4 = {r["setting"]: r for r in beyond.paired_rows({beyond.REFERENCE: ref, "costly": sub}, arms=(4,))}
     assert by4["costly"]["episodes"] == 1
+    # two rows against the default: Holm multiplies the smaller p by 2
+    assert w["p_holm"] == pytest.approx(2 * w["p"]) and c["p_holm"] == 1.0
     text = beyond.table(list(rows.values()))
-    assert "| worse | 2/8" in text and "| yes |" in text and "(the reference)" in text
+    assert "| worse | 1/8" in text and "| yes |" in text and "(the reference)" in text
     assert "| birrt | 1/1 = 1.000 [0.21, 1.00] | - | - |" in text
 
 

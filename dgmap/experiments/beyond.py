@@ -19,7 +19,7 @@ import numpy as np
 
 from dgmap.experiments import ablations, suites
 from dgmap.experiments.benchmark import met_conflict
-from dgmap.experiments.stats import exact_paired, wilson
+from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world import tasks as tasks_mod
 
 REFERENCE = ablations.DEFAULT
@@ -72,8 +72,9 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
     """One row per setting of ``results`` (``{setting: episode records}``), on the tasks it ran
     (``arms``: only those arm counts): successes with the Wilson 95% interval, the share of
     episodes whose search met a conflict, Repairs per episode, and against ``reference`` on the
-    tasks both ran: the tasks only the reference solved, those only this setting solved, and
-    the exact test's p-value."""
+    tasks both ran: the tasks only the reference solved, those only this setting solved, the
+    exact test's p-value and its Holm-adjusted value over every row compared (``p_holm``: the
+    table's rows are one family of tests against the same default)."""
     def keep(recs):
         return {r["task_id"]: r for r in recs if arms is None or r["arms"] in arms}
 
@@ -101,27 +102,31 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
                     "only_this": d["only_this"], "p": exact_paired(d["only_ref"], d["only_this"]),
                     "default_on_these": d["ref_on_these"]}
         rows.append(row)
+    tested = [r for r in rows if "p" in r]
+    for r, adjusted in zip(tested, holm([r["p"] for r in tested])):
+        r["p_holm"] = adjusted   # one family: every row against the default
     return rows
 
 
 def table(rows: list[dict], alpha: float = 0.05) -> str:
     """Markdown: a row per setting, its paired comparison with the default, and whether it
-    differs at ``alpha``."""
-    lines = ["| setting | success [Wilson 95%] | conflict in the search | Repairs / episode | "
-             "median s / call | out of planning time | vs default: only default / only this (of tasks) "
-             "| exact p | differs |", "|---|---|---|---|---|---|---|---|---|"]
+    differs at ``alpha`` after Holm's correction over the rows."""
+    lines = ["| setting | success [Wilson 95%] | episodes with a conflict | Repairs / episode | "
+             "median s / call | out of budget | vs default: only default / only this (of tasks) "
+             "| exact p | Holm p | differs |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         call = f"{r['median_s_per_call']:.3f}" if r["median_s_per_call"] is not None else "-"
         if "p" in r:
             vs = f"{r['only_default']} / {r['only_this']} (of {r['paired_tasks']})"
-            p, differs = f"{r['p']:.3g}", "yes" if r["p"] < alpha else "no"
+            p, p_holm = f"{r['p']:.3g}", f"{r['p_holm']:.3g}"
+            differs = "yes" if r["p_holm"] < alpha else "no"
         else:
-            vs, p, differs = "(the reference)", "-", "-"
+            vs, p, p_holm, differs = "(the reference)", "-", "-", "-"
         conflict = "-" if r["conflict_share"] is None else f"{r['conflict_share']:.2f}"
         repairs = "-" if r["repairs_per_episode"] is None else f"{r['repairs_per_episode']:.1f}"
         lines.append(f"| {r['setting']} | {r['success']}/{r['episodes']} = {r['rate']:.3f} "
                      f"[{r['wilson'][0]:.2f}, {r['wilson'][1]:.2f}] | {conflict} | {repairs} | {call} | "
-                     f"{r.get('budget_spent', 0)} | {vs} | {p} | {differs} |")
+                     f"{r.get('budget_spent', 0)} | {vs} | {p} | {p_holm} | {differs} |")
     return "\n".join(lines) + "\n"
 
 
@@ -133,7 +138,7 @@ def plot(rows: list[dict]):
     x = np.arange(len(rows))
     rate = np.array([r["rate"] for r in rows])
     err = np.array([[r["rate"] - r["wilson"][0], r["wilson"][1] - r["rate"]] for r in rows]).T
-    colours = ["tab:red" if r.get("p", 1.0) < 0.05 else "tab:blue" for r in rows]
+    colours = ["tab:red" if r.get("p_holm", 1.0) < 0.05 else "tab:blue" for r in rows]
     ax.bar(x, rate, yerr=err, color=colours, capsize=3)
     if rows and "p" not in rows[0]:
         ax.axhline(rows[0]["rate"], color="k", lw=0.8, ls="--", label=rows[0]["setting"])
@@ -141,7 +146,7 @@ def plot(rows: list[dict]):
     ax.set_xticks(x, [r["setting"] for r in rows], rotation=35, ha="right")
     ax.set_ylabel("success on the conflict suite")
     ax.set_ylim(0, 1.05)
-    ax.set_title("red: differs from the default in the paired exact test (p < 0.05)")
+    ax.set_title("red: differs from the default in the paired exact test (Holm p < 0.05)")
     fig.tight_layout()
     return fig
 

@@ -131,6 +131,18 @@ class BenchmarkProfile:
     max_steps: int = 400
 
 
+CALL_NODES = 150
+"""Search nodes per planning call of every row of notebooks 05 and 09 (``SearchConfig.max_nodes``,
+with no cap in seconds). Calibrated on the rows' old caps in seconds: with Repair drawing from
+the single-arm model (the row that searches longest) a call expanded 11 nodes a second and its
+10-s cap came at 110-171 nodes; the default's calls expand 1-2 (docs/planner.md, "Budgets in
+nodes")."""
+EPISODE_NODES = 1000
+"""Search nodes per episode of those rows (:func:`dgmap.planner.run_episode`'s ``node_budget``),
+the old 120 s of planning per episode at that pace being about 1400: a node costs the most in
+the paper-as-written row (DDPM-100 Repairs), so the budget is kept below the seconds' equal."""
+
+
 @dataclass(frozen=True)
 class AblationProfile:
     """The ablations (notebook 05): hard tasks at a few arm counts, one setting changed at a time."""
@@ -144,6 +156,10 @@ class AblationProfile:
     """Settings run on only the first ``costly_tasks`` of the tasks per arm count (same tasks,
     same seeds: a prefix of the set), for a budget."""
     costly_tasks: int | None = None
+    options: tuple[tuple[str, object], ...] = (("max_nodes", CALL_NODES),)
+    """Planner settings of every DG-MAP setting here: the per-call budget in nodes."""
+    episode_nodes: int | None = EPISODE_NODES
+    """Search nodes per episode of every setting (the same on a busy machine as on an idle one)."""
 
 
 @dataclass(frozen=True)
@@ -178,14 +194,15 @@ class BeyondProfile:
     costly: tuple[str, ...] = ("the paper as written",)
     """Settings run on only the first ``costly_tasks`` tasks per arm count."""
     costly_tasks: int | None = 3
-    options: tuple[tuple[str, object], ...] = (("timeout", 10.0),)
-    """Planner settings of every DG-MAP row here: the per-call cap (the single-arm Repair can
-    search a call to its cap, and the paper's 60 s then takes the stage past its budget)."""
+    options: tuple[tuple[str, object], ...] = (("max_nodes", CALL_NODES),)
+    """Planner settings of every DG-MAP row here: the per-call budget in nodes (the single-arm
+    Repair can search a call to its cap, and the default 5000 nodes then take the stage past
+    its budget)."""
     workers: int = 2
-    episode_seconds: float | None = 120.0
-    """Seconds of planning per episode of the suite's rows (a step limit in seconds, the same for
-    every row): with the single-arm Repair one episode searched call after call to the cap, and
-    one such episode could take an hour at 400 steps."""
+    episode_nodes: int | None = EPISODE_NODES
+    """Search nodes per episode of the suite's rows (the same for every row, and on a busy machine
+    as on an idle one): with the single-arm Repair one episode searched call after call to the
+    cap, and one such episode could take an hour at 400 steps."""
     team_arms: tuple[int, ...] = (10, 12, 16)
     """Teams beyond the paper's 8 arms: DG-MAP, no search and centralized BiRRT on them."""
     team_tasks_per_cell: int = 5
@@ -301,7 +318,7 @@ SMOKE = Profile(
                    for _ in range(2))),
     beyond=BeyondProfile(arms=(3,), per_arms=1, settings=(DEFAULT,
                          "Repair with the single-arm model", "no search"), costly=(),
-                         options=(("timeout", 5.0),), workers=1, team_arms=(10,),
+                         workers=1, team_arms=(10,),
                          team_tasks_per_cell=1, team_birrt_per_cell=1),
     ships=False,
     models="cpu",
