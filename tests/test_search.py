@@ -104,6 +104,22 @@ def test_conflicts_between_later_pairs_are_found_and_resolved():
     assert (1, 0, 2, 0) in c.checker.cache
 
 
+@pytest.mark.parametrize("xs,first,later", [((0.0, 1.0, 2.2), (4, 1, 2), (7, 0, 1)),
+                                             ((0.0, 0.9, 2.2), (4, 0, 1), (6, 1, 2))],
+                         ids=["earlier-pair-checked-last", "earlier-pair-checked-first"])
+def test_find_first_collision_returns_the_earliest_of_two_contacts_whichever_pair_it_is(xs, first, later):
+    # arm 1 holds between the two others, which lean towards it: the nearer one touches it first
+    from dgmap.planner.conflicts import find_first_collision
+    from dgmap.world.collision import NO_HIT, Collision
+
+    c = _cands([[GO], [HOLD], [GO]], xs=xs, flip=(2,))
+    plan = (0, 0, 0)
+    assert c.checker.pair(later[1], 0, later[2], 0) == later[0]     # the other contact, later
+    assert c.checker.pair(0, 0, 2, 0) == NO_HIT and all(c.checker.solo(i, 0) is None for i in range(3))
+    assert find_first_collision(c.checker, plan) == Collision(*first, "arm")
+    assert c.first_collision(plan) == Collision(*first, "arm")
+
+
 def test_node_cost_is_the_appendix_formula():
     c = _cands([[GO, HOLD], [GO, HOLD], [HOLD]])
     q0, bases, targets = c.q0, c.base_poses, c.targets
