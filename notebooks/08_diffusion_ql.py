@@ -25,8 +25,11 @@
 #    perturbed segments from the same states with their *true* returns, collisions included;
 # 2. training: the critic alone, then actor and critic together, from the behaviour-cloned
 #    models of notebook 02;
-# 3. what the critic learned: held-out colliding segments against free ones;
-# 4. Table 5 on notebook 04's tasks, and the pick-and-place variant on notebook 07's trials.
+# 3. what the critic learned: held-out colliding segments against free ones, beside a control
+#    critic trained the same way without the clearance features;
+# 4. Table 5 on notebook 04's tasks, like for like: both columns sample by DDIM-4, and the grid
+#    actor (BC / QL) x pick (the critic keeps 5 of 25 / the first 5 of 5) says which of actor,
+#    pick and sampler makes a difference; then the pick-and-place variant on notebook 07's trials.
 
 # %% tags=["parameters"]
 profile = "smoke"          # smoke (seconds) | cpu (< 45 min on 2 cores) | paper
@@ -51,7 +54,7 @@ from IPython.display import Markdown, display
 
 from dgmap import manifest as mf
 from dgmap.data import collect
-from dgmap.experiments import benchmark, profiles, tables
+from dgmap.experiments import benchmark, critics, profiles, tables
 from dgmap.models import ql
 from dgmap.pickplace import run as pickplace
 
@@ -88,6 +91,19 @@ for m in ("single", "dual"):
             mf.record(record_in, name, "checkpoint", p, model=f"{m}-ql", profile=profile,
                       command=f"make reproduce PROFILE={profile} (notebook 08)")
         mf.record(record_in, f"history-{m}-ql-{profile}", "run", Path(f"{target}.history.json"))
+# The control critics: the same network, rows and TD updates without the clearance features,
+# against these actors (tools/critic_table.py judges both kinds state by state: docs/ql.md)
+controls = {}
+for m in ("single", "dual"):
+    target = critics.control_path(paths[f"{m}-ql"])
+    if train_models or not target.exists():
+        controls[m] = critics.train_control(data_paths[m], paths[f"{m}-ql"], prof.ql.config(m))
+    else:
+        controls[m] = json.loads(Path(f"{target}.history.json").read_text())
+    if record_in:
+        mf.record(record_in, f"checkpoint-{m}-ql-control-critic-{profile}", "checkpoint", target,
+                  model=f"{m}-ql", profile=profile, command=f"make reproduce PROFILE={profile} (notebook 08)")
+        mf.record(record_in, f"history-{m}-ql-control-critic-{profile}", "run", Path(f"{target}.history.json"))
 fig, axes = plt.subplots(1, 2, figsize=(11, 3.5))
 for m, h in histories.items():
     c = np.convolve(h["critic_loss"], np.ones(25) / 25, mode="valid")
@@ -107,16 +123,18 @@ plt.show()
 # ## 3. What the critic learned
 #
 # On perturbed segments of held-out demonstrations: the chance that a colliding segment scores
-# below a free one (AUC; 0.5 is chance), before and after training, and the mean scores.
+# below a free one (AUC; 0.5 is chance), before and after training, and the mean scores; the
+# control critic (no clearance features) on the same rows.
 
 # %%
 lines = ["| model | critic rows (colliding) | AUC before | AUC after | mean Q: expert | free perturbed | colliding | minutes |",
          "|---|---|---|---|---|---|---|---|"]
-for m, h in histories.items():
-    b, a = h["ranking_before"], h["ranking_after"]
-    lines.append(f"| {m} | {h['critic_rows']} ({h['colliding_share']:.1%}) | {b.get('auc', float('nan')):.3f} | "
-                 f"{a.get('auc', float('nan')):.3f} | {a['mean_expert']:.3f} | "
-                 f"{a['mean_free_perturbed']:.3f} | {a['mean_colliding']:.3f} | {h['seconds'] / 60:.1f} |")
+for m in histories:
+    for name, h in ((m, histories[m]), (f"{m}, control (no clearances)", controls[m])):
+        b, a = h["ranking_before"], h["ranking_after"]
+        lines.append(f"| {name} | {h['critic_rows']} ({h['colliding_share']:.1%}) | {b.get('auc', float('nan')):.3f} | "
+                     f"{a.get('auc', float('nan')):.3f} | {a['mean_expert']:.3f} | "
+                     f"{a['mean_free_perturbed']:.3f} | {a['mean_colliding']:.3f} | {h['seconds'] / 60:.1f} |")
 critic_table = "\n".join(lines) + "\n"
 (out / "critics.md").write_text(critic_table)
 display(Markdown(critic_table))
@@ -124,18 +142,26 @@ display(Markdown(critic_table))
 # %% [markdown]
 # ## 4. Table 5 and the pick-and-place variant
 #
-# DG-MAP with the QL models on the tasks of notebook 04 (same folder, same seeds); DG-MAP's
-# own rows are read from notebook 04's run (run here when it is missing).
+# The QL actors have no one-step student, so Table 5 compares like with like: DG-MAP with the
+# behaviour-cloned models at DDIM-4 without the student (the student's teacher) against DG-MAP
+# with the QL models at DDIM-4, whose critic keeps 5 of 25 samples. Around it, on the same tasks
+# of notebook 04 (same folder, same seeds), the grid actor (BC / QL) x pick (the QL critic keeps
+# 5 of 25 / the first 5 of 5), all at DDIM-4: the BC actors with the QL critics' pick use the
+# same critics, which judge any actor's samples (their TD targets are the data's own next
+# segments). The default planner (the one-step student) is the sampler's control; its rows are
+# read from notebook 04's run (run here when it is missing).
 
 # %%
 per_cell = prof.ql.tasks_per_cell or bp.tasks_per_cell
 task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / ("test" if per_cell == bp.tasks_per_cell else "ql"),
                                    bp.arms, per_cell, seed)
 bench_dir = Path(benchmark_dir) if benchmark_dir else out.parent / "04_benchmark"
-runs = {"dgmap-ql": benchmark.run_benchmark(task_dir, "dgmap-ql", out / "dgmap-ql", workers,
-                                            bp.backend, ckpt, prof.models,
-                                            options={"ql_pool": prof.ql.pool},
-                                            world={"max_steps": bp.max_steps})}
+grid_models = benchmark.ql_grid_checkpoints(out / "grid-models", init,
+                                            {m: paths[m] for m in ("single-ql", "dual-ql")}, prof.models)
+runs = {name: benchmark.run_benchmark(task_dir, name, out / name, workers, bp.backend, grid_models,
+                                      prof.models, world={"max_steps": bp.max_steps},
+                                      options={"ql_pool": prof.ql.pool} if pick == "critic" else {})
+        for name, (_, pick) in benchmark.QL_GRID.items()}
 bc = bench_dir / "dgmap" / "results.jsonl"
 runs["dgmap"] = bc if bc.exists() else benchmark.run_benchmark(
     task_dir, "dgmap", out / "dgmap", workers, bp.backend, profiles.shipped_checkpoints(),
@@ -145,17 +171,31 @@ records = [r for r in tables.load(list(runs.values())) if r["task_id"] in ids]
 table5 = tables.ql_table(tables.summarise(records))
 (out / "table5.md").write_text(table5)
 if record_in:
-    mf.record(record_in, f"run-benchmark-dgmap-ql-{profile}", "run", runs["dgmap-ql"])
+    for name in benchmark.QL_GRID:
+        mf.record(record_in, f"run-benchmark-{name}-{profile}", "run", runs[name])
     mf.record(record_in, f"run-table5-{profile}", "run", out / "table5.md")
 display(Markdown(table5))
 
 # %% [markdown]
-# What the critic changes, episode by episode: the same tasks planned by both (A: the
-# behaviour-cloned models, B: the QL ones): which solved them, in how many steps, and how much
-# search it took.
+# The grid: which of actor, pick and sampler makes the difference. Each comparison changes one
+# of them on the same tasks, episode by episode (the exact paired test on the tasks only one
+# solved, Holm-adjusted over the comparisons); the last row is the comparison Table 5 made
+# before, which changed all three at once.
 
 # %%
-paired = tables.paired_table(records, "dgmap", "dgmap-ql")
+grid = tables.ql_grid_table(records)
+(out / "table5_grid.md").write_text(grid)
+if record_in:
+    mf.record(record_in, f"run-table5-grid-{profile}", "run", out / "table5_grid.md")
+display(Markdown(grid))
+
+# %% [markdown]
+# Table 5's two columns episode by episode: the same tasks planned by both (A: the
+# behaviour-cloned models at DDIM-4, B: the QL ones with their critic): which solved them, in
+# how many steps, and how much search it took.
+
+# %%
+paired = tables.paired_table(records, "dgmap-ddim4", "dgmap-ql")
 (out / "paired.md").write_text(paired)
 if record_in:
     mf.record(record_in, f"run-table5-paired-{profile}", "run", out / "paired.md")
