@@ -78,3 +78,49 @@ def test_the_teachers_own_fewer_steps_are_measured_against_its_targets(teacher):
     again = distil.teacher_pairs(policy, windows, 64, cfg, seed=0)
     assert all(torch.equal(pairs[k], again[k]) for k in pairs)
     assert np.isfinite(distil.distance(policy, pairs, 2))
+
+
+def test_the_spread_of_plans_is_their_mean_pairwise_distance_along_the_paths_in_radians():
+    hold, go = torch.zeros(16, 6), torch.zeros(16, 6)
+    go[:, 0] = 0.01                              # joint 0 at 0.01 rad per step: 0.01 t apart at step t
+    spread = distil.plan_spread(torch.stack([torch.stack([hold, go]), torch.stack([go, go])]))
+    assert spread.tolist() == pytest.approx([0.01 * 17 / 2, 0.0])           # mean of 0.01 t, t = 1..16
+    three = distil.plan_spread(torch.stack([hold, go, 2 * go])[None])        # pairs 1, 1 and 2 apart
+    assert three.item() == pytest.approx(4 / 3 * 0.01 * 17 / 2)
+    with pytest.raises(ValueError, match="B >= 2"):
+        distil.plan_spread(go[None, None])
+
+
+class _AtSteps:
+    """A diffusion model sampled at DDIM-``steps`` whatever it is asked for."""
+
+    def __init__(self, policy, steps):
+        self.policy, self.config, self.steps = policy, policy.config, steps
+
+    def sample(self, obs, sampler="ddim", steps=10, noise=None):
+        return self.policy.sample(obs, sampler, self.steps, noise=noise)
+
+
+def test_a_student_that_ignores_its_noise_is_flagged_and_the_shipped_one_keeps_its_teachers_diversity():
+    shipped = profiles.shipped_checkpoints()
+    teacher = tr.load_checkpoint(shipped / "single_cpu.safetensors", "single").eval()
+    student = tr.load_checkpoint(shipped / "single-1step_cpu.safetensors", "single").eval()
+    obs = distil.heldout_observations(teacher, tasks=4, calls=2)
+    assert obs.shape == (8, teacher.config.cond_dim)
+    kept = distil.diversity(student, teacher, obs)                 # B = 5, the teacher at DDIM-4
+    assert kept.keeps_diversity and kept.teacher > 0.01            # radians apart, on average
+    assert kept.to_teacher < kept.teacher      # nearer its teacher's plan from the same noise than
+    #                                            two of the teacher's plans are to each other
+
+    class Deaf:
+        """The shipped student answering every noise with its plan from zero noise."""
+
+        config = student.config
+
+        def sample(self, obs, sampler="ddim", steps=10, noise=None):
+            return student.sample(obs, sampler, steps, noise=torch.zeros_like(noise))
+
+    deaf = distil.diversity(Deaf(), teacher, obs)
+    assert deaf.student < 1e-9 and not deaf.keeps_diversity and deaf.teacher == kept.teacher
+    itself = distil.diversity(_AtSteps(teacher, 4), teacher, obs)  # the teacher as its own student
+    assert itself.ratio == pytest.approx(1.0) and itself.to_teacher < 1e-9

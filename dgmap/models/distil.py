@@ -12,10 +12,12 @@ trained to give them in one pass from the same noise (mean squared error, normal
     noise z             --student: 1 pass at k = K-1-->  student(z | o)  ~  a
 
 So the student keeps the teacher's diversity (different noise, different plans) at a quarter
-of the passes. Its checkpoint is a model of ``prediction='sample'``
-(:class:`dgmap.models.diffusion.ModelConfig`), loaded and sampled like any other; its history
-holds the held-out distance to the teacher beside what DDIM-1 and DDIM-2 of the teacher itself
-give (what fewer steps cost without distillation).
+of the passes: :func:`diversity` measures it on held-out observations, the spread of the B plans
+from B noises against the teacher's from the same noises (a student that ignores its noise
+scores 0; ``python -m dgmap.models.distil`` for the shipped pair). Its checkpoint is a model of
+``prediction='sample'`` (:class:`dgmap.models.diffusion.ModelConfig`), loaded and sampled like
+any other; its history holds the held-out distance to the teacher beside what DDIM-1 and
+DDIM-2 of the teacher itself give (what fewer steps cost without distillation).
 """
 
 from __future__ import annotations
@@ -172,3 +174,126 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
                     extra={"distil": config.to_dict(), "teacher": str(teacher_path)})
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
+
+
+# -- diversity ----------------------------------------------------------------------------------
+
+KEEPS_DIVERSITY = 0.5
+"""A student keeps its teacher's diversity when the spread of its B plans is at least this share
+of the teacher's from the same noises (:attr:`Diversity.keeps_diversity`): one that has learnt
+the teacher's mean plan instead of its map from the noise comes out near 0."""
+
+
+@torch.no_grad()
+def heldout_observations(policy: DiffusionPolicy, tasks: int = 16, calls: int = 4, execute: int = 8,
+                         steps: int = 4, seed: int = 0) -> torch.Tensor:
+    """Observations ``(M, cond_dim)`` in ``policy``'s layout that no training saw: ``tasks``
+    single-arm reaching tasks of the 'test' split (a seed namespace apart from the training data,
+    as :func:`dgmap.experiments.evaluation.evaluate_single_arm`'s), each driven by one
+    DDIM-``steps`` sample of ``policy`` per call, ``execute`` steps of it, for up to ``calls``
+    calls; the observation before every call. M is at most ``tasks * calls`` (an episode that
+    reaches its target or collides sooner gives fewer); the first of each task has no motion in
+    its history, the others a real one."""
+    from dgmap.world import tasks as tk
+    from dgmap.world.env import World
+
+    g = torch.Generator().manual_seed(seed)
+    dev = policy.max_joint_step.device
+    out = []
+    for task in tk.generate_tasks(1, "easy", tasks, seed=seed, split="test"):
+        with World(task) as world:
+            for _ in range(calls):
+                obs = torch.as_tensor(world.observe(policy.config.layout), dtype=torch.float32)
+                out.append(obs)
+                acts = policy.sample(obs.to(dev), "ddim", steps, generator=g).double().cpu().numpy()
+                roll = world.rollout(acts[0, :execute, None, :])            # (execute, 1, 6)
+                if roll.success or roll.collision is not None:
+                    break
+    return torch.cat(out)
+
+
+def plan_spread(actions: torch.Tensor) -> torch.Tensor:
+    """Mean pairwise distance of the B plans of each observation: ``actions`` ``(M, B, T_p, 6)``
+    radians -> ``(M,)`` radians. A pair's distance is the joint-space (L2 over the 6 joints)
+    distance of the states its two plans lead to from the same start (the actions summed),
+    averaged over the T_p steps; the B (B - 1) / 2 pairs are then averaged."""
+    if actions.ndim != 4 or actions.shape[1] < 2:
+        raise ValueError(f"plan_spread needs (M, B, T_p, 6) actions with B >= 2, got {tuple(actions.shape)}")
+    paths = actions.double().cumsum(2)
+    b = actions.shape[1]
+    i, j = torch.triu_indices(b, b, 1)
+    return torch.linalg.vector_norm(paths[:, i] - paths[:, j], dim=-1).mean((1, 2))
+
+
+@dataclass(frozen=True)
+class Diversity:
+    """The spread of B plans per observation (:func:`plan_spread`), averaged over observations."""
+
+    student: float
+    """Radians: the student's B plans from B noises."""
+    teacher: float
+    """Radians: the teacher's DDIM plans from the same noises."""
+    to_teacher: float
+    """Radians: each student plan from the teacher's from the same noise (the states' joint-space
+    distance averaged over the T_p steps, then over plans): below ``teacher`` when the student
+    follows the teacher's map from the noise rather than one plan for any noise."""
+    observations: int
+    samples: int
+    """B."""
+
+    @property
+    def ratio(self) -> float:
+        """The student's spread over the teacher's (nan when the teacher's is 0)."""
+        return self.student / self.teacher if self.teacher > 0 else float("nan")
+
+    @property
+    def keeps_diversity(self) -> bool:
+        """The ratio is at least :data:`KEEPS_DIVERSITY` (False for nan)."""
+        return self.ratio >= KEEPS_DIVERSITY
+
+
+@torch.no_grad()
+def diversity(student: DiffusionPolicy, teacher: DiffusionPolicy, obs: torch.Tensor, samples: int = 5,
+              teacher_steps: int = 4, seed: int = 0) -> Diversity:
+    """How different the ``samples`` plans of ``student`` are for each observation of ``obs``
+    ``(M, cond_dim)`` (as Rebranch gets them: one row per candidate, each its own noise), against
+    ``teacher``'s DDIM-``teacher_steps`` plans from the same noises (``seed``'s). ``student`` is
+    sampled as the planner samples it (one pass for a one-step student; a diffusion model given
+    as student runs DDIM-1)."""
+    if samples < 2:
+        raise ValueError(f"diversity needs at least 2 samples per observation, got {samples}")
+    dev = teacher.max_joint_step.device
+    rows = obs.to(dev).repeat_interleave(samples, 0)
+    shape = (len(rows), teacher.config.horizon, teacher.config.action_dim)
+    noise = torch.randn(shape, generator=torch.Generator().manual_seed(seed)).to(dev)
+    per_obs = (len(obs), samples, *shape[1:])
+    mine = student.sample(rows, "ddim", 1, noise=noise).view(per_obs).double()
+    theirs = teacher.sample(rows, "ddim", teacher_steps, noise=noise).view(per_obs).double()
+    apart = torch.linalg.vector_norm(mine.cumsum(2) - theirs.cumsum(2), dim=-1).mean()
+    return Diversity(float(plan_spread(mine).mean()), float(plan_spread(theirs).mean()), float(apart),
+                     len(obs), samples)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        description="The one-step student's diversity: the mean pairwise distance of its B plans "
+                    "against its teacher's from the same noises, on held-out observations.")
+    parser.add_argument("--student", default="checkpoints/single-1step_cpu.safetensors")
+    parser.add_argument("--teacher", default="checkpoints/single_cpu.safetensors")
+    parser.add_argument("--tasks", type=int, default=64)
+    parser.add_argument("--calls", type=int, default=4)
+    parser.add_argument("--samples", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    teacher = load_checkpoint(args.teacher).eval()
+    student = load_checkpoint(args.student).eval()
+    obs = heldout_observations(teacher, args.tasks, args.calls, seed=args.seed)
+    d = diversity(student, teacher, obs, args.samples, seed=args.seed)
+    print(f"{d.observations} held-out observations ({args.tasks} test-split reaching tasks), "
+          f"B = {d.samples}: mean pairwise distance of the plans {d.student:.4f} rad (student) "
+          f"against {d.teacher:.4f} rad (teacher, DDIM-4, the same noises): ratio {d.ratio:.3f}, "
+          f"keeps its diversity (>= {KEEPS_DIVERSITY}): {d.keeps_diversity}; a student plan from the "
+          f"teacher's from the same noise: {d.to_teacher:.4f} rad")
+
