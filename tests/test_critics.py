@@ -42,7 +42,7 @@ def test_each_rule_keeps_its_b_of_the_pool_per_state_and_is_judged_against_rando
     assert lo <= rows["random"]["mean"] <= hi
     assert critics.table({}, "dual", keep=2) == []   # no dual states met: no rows
     text = critics.markdown({"single": list(rows.values())}, 2, 6)
-    assert "critic:good" in text and "single (3 of 2)" in text
+    assert "| good |" in text and "single (3 of 2 tasks)" in text
 
 
 def _one_colliding_sample_each(rng, states=98, tasks=14, pool=25):

@@ -202,3 +202,23 @@ def test_table_5s_grid_pairs_one_factor_at_a_time_on_the_same_tasks():
     assert "6 comparisons" in text
     table5 = tables.ql_table(tables.summarise(records))
     assert "DDIM-4" in table5 and "| 3 | 1.000 (0.975)" in table5   # the BC column is dgmap-ddim4's
+
+
+def test_a_control_critic_records_the_actor_it_was_trained_against(give_way, tmp_path):
+    """critics.train_control: the control critic of docs/ql.md beside its QL actor, trained
+    without clearances, its history naming the actor by hash, so a critic table can tell a
+    control of these actors from one of actors since replaced."""
+    from dgmap.experiments import critics
+    from dgmap.models.train import save_checkpoint
+
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "dual-ql_cpu.safetensors", DiffusionPolicy(MODEL, 0.02))
+    cfg = ql.QLConfig(windows=300, critic_steps=20, steps=5, batch_size=32,
+                      critic=ql.CriticConfig(hidden=(32, 32)))
+    h = critics.train_control(give_way.source, path, cfg, progress=False)
+    control = critics.control_path(path)
+    assert not ql.load_critic(control, DiffusionPolicy(MODEL, 0.02)).config.geometry
+    assert len(h["critic_loss"]) == 25 and critics.trained_against(control, path) is True
+    torch.manual_seed(1)
+    save_checkpoint(path, DiffusionPolicy(MODEL, 0.02))       # the actor retrained
+    assert critics.trained_against(control, path) is False

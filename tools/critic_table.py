@@ -1,15 +1,19 @@
 """The QL critics judged where the planner uses them: per state, best B of the pool vs random
 vs cheapest, for the QL critics and their control critics without clearance features.
 
-    python tools/critic_table.py --tasks DIR [DIR ...] [--per-arms 4] [--data data/cpu]
-                                 [--out runs/tools/critic_table]
+    python tools/critic_table.py --tasks DIR [DIR ...] [--per-arms 4] [--controls DIR]
+                                 [--data data/cpu] [--out runs/tools/critic_table]
 
-Trains each control critic first when it is not in ``--controls`` (``ql.train_critic`` with
-``CriticConfig(geometry=False, head=False)``, the profile's QL settings, on ``--data``'s
-datasets: the rows the QL critic was trained on), then runs DG-MAP-QL (the shipped cpu models)
-on the first ``--per-arms`` tasks of each arm count of each folder (its buckets in turn), recording every call's pools
-(:mod:`dgmap.experiments.critics`; resumable), and writes ``table.md`` and ``table.json`` per
-folder. The figures of docs/ql.md.
+Judges the QL models of ``--checkpoints`` (default: the shipped cpu models in checkpoints/) and
+the control critics of ``--controls`` (default: the same folder; notebook 08 trains them there
+against its QL actors, :func:`dgmap.experiments.critics.train_control`). A missing control is
+trained first, from ``--data``'s datasets (the rows the QL critic was trained on). Then runs
+DG-MAP-QL on the first ``--per-arms`` tasks of each arm count of each folder (its buckets in
+turn), recording every call's pools (:mod:`dgmap.experiments.critics`; resumable), and writes
+``table.md`` and ``table.json`` per folder: each rule's colliding share with 95% intervals that
+resample tasks, and its colliding picks against the exact distribution of a random pick of the
+same pools. ``table.md`` names the critics it judged and whether each control was trained
+against the actor it judges. The figures of docs/ql.md.
 """
 
 from __future__ import annotations
@@ -17,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 from collections import defaultdict
-from dataclasses import replace
 from itertools import zip_longest
 from pathlib import Path
 
@@ -26,20 +29,25 @@ from dgmap.models import ql
 from dgmap.world import tasks as tasks_mod
 
 
-def control_critics(planner, profile: str, data: Path, folder: Path) -> dict:
-    out = {}
+def control_critics(planner, profile: str, models: Path, controls: Path, data: Path) -> tuple[dict, list[str]]:
+    """The control critic of each QL actor in ``models`` from ``controls`` (trained there when
+    missing), and a line per critic saying which files were judged."""
+    out, notes = {}, []
     for model, actor in (("single", planner.single), ("dual", planner.dual)):
-        path = folder / f"{model}-ql_{profile}-control-critic.safetensors"
+        actor_path = models / f"{model}-ql_{profile}.safetensors"
+        path = critics.control_path(controls / actor_path.name)
         if not path.exists():
-            cfg = profiles.get(profile).ql.config(model)
-            cfg = replace(cfg, critic=replace(cfg.critic, geometry=False, head=False))
-            h = ql.train_critic(data / model / "dataset.zarr",
-                                profiles.shipped_checkpoints() / f"{model}-ql_{profile}.safetensors",
-                                path, cfg)
+            h = critics.train_control(data / model / "dataset.zarr", actor_path,
+                                      profiles.get(profile).ql.config(model), out=path)
             print(f"control critic of {model}: held-out AUC {h['ranking_before']['auc']:.3f} before, "
                   f"{h['ranking_after']['auc']:.3f} after, {h['seconds']:.0f} s")
         out[model] = ql.load_critic(path, actor)
-    return out
+        against = {True: "trained against this actor", False: "trained against another actor",
+                   None: "its history records no actor hash (trained before notebook 08 made the "
+                         "controls): not known to be this actor's"}[critics.trained_against(path, actor_path)]
+        notes += [f"- {model}: QL critic `{ql.critic_path(actor_path)}` of the actor `{actor_path}`",
+                  f"- {model}: control critic `{path}`, {against}"]
+    return out, notes
 
 
 def first_per_arms(folder: Path, k: int) -> list[Path]:
@@ -60,15 +68,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", required=True, help="folders of task files")
     parser.add_argument("--per-arms", type=int, default=4)
-    parser.add_argument("--data", default="data/cpu", help="the profile's datasets (control critics)")
-    parser.add_argument("--controls", default=None, help="folder of the control critics "
+    parser.add_argument("--checkpoints", default=None, help="folder of the QL models "
                         "(default: the shipped checkpoints/)")
+    parser.add_argument("--controls", default=None, help="folder of the control critics "
+                        "(default: --checkpoints)")
+    parser.add_argument("--data", default="data/cpu", help="the profile's datasets (to train a "
+                        "missing control critic)")
     parser.add_argument("--profile", default="cpu")
     parser.add_argument("--out", default="runs/tools/critic_table")
     args = parser.parse_args()
-    planner = benchmark.make_planner("dgmap-ql", None, args.profile)
-    controls = control_critics(planner, args.profile, Path(args.data),
-                               Path(args.controls) if args.controls else profiles.shipped_checkpoints())
+    models = benchmark.checkpoint_folder(args.checkpoints)
+    planner = benchmark.make_planner("dgmap-ql", models, args.profile)
+    controls, notes = control_critics(planner, args.profile, models,
+                                      Path(args.controls) if args.controls else models, Path(args.data))
     judged = {m: {"QL critic": planner.critics[m], "control critic": controls[m]} for m in ("single", "dual")}
     keep, pool = planner.config.samples, planner.config.ql_pool
     for folder in args.tasks:
@@ -77,9 +89,11 @@ def main() -> None:
         arrays = critics.collect_states(planner, files, judged, out / "states")
         rows = {m: critics.table(arrays, m, keep) for m in ("single", "dual")}
         text = critics.markdown(rows, keep, pool)
-        (out / "table.md").write_text(f"{len(files)} tasks of {folder}\n\n{text}")
-        (out / "table.json").write_text(json.dumps({"tasks": [p.name for p in files], "rows": rows}, indent=1))
-        print(f"{folder}: {len(files)} tasks\n{text}")
+        head = f"{len(files)} tasks of {folder}; the critics judged:\n\n" + "\n".join(notes)
+        (out / "table.md").write_text(f"{head}\n\n{text}")
+        (out / "table.json").write_text(json.dumps({"tasks": [p.name for p in files], "critics": notes,
+                                                    "rows": rows}, indent=1))
+        print(f"{head}\n\n{text}")
 
 
 if __name__ == "__main__":

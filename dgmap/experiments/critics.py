@@ -267,7 +267,10 @@ def markdown(rows_by_model: dict[str, list[dict]], keep: int, pool: int) -> str:
     """The per-state table, one block per model."""
     def ci(lo_hi, signed=False):
         f = "+.3f" if signed else ".3f"
-        return f"[{lo_hi[0]:{f}}, {lo_hi[1]:{f}}]"
+        return "" if np.isnan(lo_hi[0]) else f" [{lo_hi[0]:{f}}, {lo_hi[1]:{f}}]"
+
+    def value(x, signed=False):
+        return "-" if np.isnan(x) else f"{x:{'+.3f' if signed else '.3f'}}"
 
     lines = [f"| states (tasks) | rule (keeps {keep} of {pool}) | colliding share, all states "
              f"[95%, by task] | states where the pick matters | colliding share there | "
@@ -275,11 +278,11 @@ def markdown(rows_by_model: dict[str, list[dict]], keep: int, pool: int) -> str:
              f"exact p, random-pick null |", "|---|---|---|---|---|---|---|---|"]
     for model, rows in rows_by_model.items():
         for r in rows:
-            vs = (f"{r['diff']:+.3f} {ci(r['ci_diff'], True)} | {r['picks']} / {r['expected']:.1f} | "
+            vs = (f"{value(r['diff'], True)}{ci(r['ci_diff'], True)} | {r['picks']} / {r['expected']:.1f} | "
                   f"{r['p']:.2g}" if "p" in r else f"- | {r['expected']:.1f} expected | -")
-            lines.append(f"| {model} ({r['states']} of {r['tasks']}) | {r['rule']} | {r['mean']:.3f} "
-                         f"{ci(r['ci'])} | {r['mixed_states']} (of {r['mixed_tasks']} tasks) | "
-                         f"{r['mean_mixed']:.3f} {ci(r['ci_mixed'])} | {vs} |")
+            lines.append(f"| {model} ({r['states']} of {r['tasks']} tasks) | {r['rule'].removeprefix('critic:')} | "
+                         f"{value(r['mean'])}{ci(r['ci'])} | {r['mixed_states']} (of {r['mixed_tasks']} tasks) | "
+                         f"{value(r['mean_mixed'])}{ci(r['ci_mixed'])} | {vs} |")
     return "\n".join(lines) + "\n"
 
 
@@ -301,17 +304,32 @@ def control_config(config: ql.QLConfig) -> ql.QLConfig:
 
 
 def train_control(data_path: str | Path, actor_path: str | Path, config: ql.QLConfig,
-                  progress=True) -> dict:
+                  progress=True, out: str | Path | None = None) -> dict:
     """Train the control critic of the QL actor at ``actor_path`` (:func:`dgmap.models.ql.train_critic`
     with :func:`control_config`, on the dataset at ``data_path``: the rows the QL critic was
-    trained on) into :func:`control_path`, and record in its history the actor it was trained
-    against (``actor_sha256``), so that a critic table can say whether its controls belong to the
-    actors it judges. Returns the history."""
-    import hashlib
+    trained on) into ``out`` (None: :func:`control_path`), and record in its history the actor it
+    was trained against (``actor_sha256``, :func:`trained_against`). Returns the history."""
     import json
 
-    out = control_path(actor_path)
+    out = Path(out) if out is not None else control_path(actor_path)
     history = ql.train_critic(data_path, actor_path, out, control_config(config), progress)
-    history["actor_sha256"] = hashlib.sha256(Path(actor_path).read_bytes()).hexdigest()
+    history["actor_sha256"] = _sha256(actor_path)
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
+
+
+def trained_against(critic_path: str | Path, actor_path: str | Path) -> bool | None:
+    """Whether the control critic at ``critic_path`` was trained against the actor now at
+    ``actor_path`` (the hash its history records); None when its history records none (a control
+    trained before :func:`train_control` kept it)."""
+    import json
+
+    history = Path(f"{critic_path}.history.json")
+    recorded = json.loads(history.read_text()).get("actor_sha256") if history.exists() else None
+    return None if recorded is None else recorded == _sha256(actor_path)
+
+
+def _sha256(path: str | Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
