@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import random_base_poses
+from conftest import random_base_poses, random_poses
 
 from dgmap.world import collision, kinematics, sim, tasks, ur5
 from dgmap.planner.conflicts import find_first_collision
@@ -196,6 +196,47 @@ def test_checker_solo_answers_as_the_one_arm_motion_check_on_plans_that_hit_and_
         assert got == want, b
         kinds.add(None if want is None else want.kind)
     assert kinds >= {None, "self", "ground"}  # all three answers were asked for
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.02])
+def test_checker_tables_answer_as_the_all_arms_motion_check_on_close_motions(rng, margin):
+    """The tables' own bisection (each point's kinematics and capsule pairs computed once) gives
+    the motion of first_motion_collision (the plain bisection) on every plan pair of two arms
+    that start 3.5 cm apart and move at the world's step: contacts, near misses, clear pairs."""
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.95, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
+    start = np.stack([ur5.HOME, ur5.HOME])
+    heading = rng.uniform(-1, 1, (2, 12, 1, 6))
+    steps = np.clip(0.02 * heading + rng.normal(0, 0.005, (2, 12, 16, 6)), -0.02, 0.02)
+    plans = start[:, None, None] + np.cumsum(steps, axis=2)
+    checker = collision.PairwiseChecker(start, bases, horizon=16, margin=margin)
+    for i in range(2):
+        checker.add_plans(i, plans[i])
+    table = checker.table(0, 1)
+    near_misses = 0
+    for bi, bj in np.ndindex(table.shape):
+        path = np.stack([np.concatenate([start[i][None], plans[i, b]])
+                         for i, b in ((0, bi), (1, bj))])
+        want = collision.first_motion_collision(path, bases, margin)
+        assert want is None or want.kind == "arm"
+        assert table[bi, bj] == (collision.NO_HIT if want is None else want.step), (bi, bj)
+        if want is None:
+            segs = collision.arm_segments(path, bases[:, None])
+            near_misses += min(collision.arm_distance(a, b) for a, b in zip(*segs)) < margin + 0.01
+    assert 0.2 < (table != collision.NO_HIT).mean() < 0.8 and near_misses > 0
+
+
+def test_the_pybullet_checkers_hold_the_capsule_arms_where_the_kits_kinematics_put_them(rng):
+    """Both PyBullet checkers (the reference and the released code's way) load the capsule URDF,
+    whose root is the DH base, at sim.dh_base_pose: every link's frame is the kit's forward
+    kinematics, for bases in any pose."""
+    bases = random_poses(rng, 3)
+    q = rng.uniform(-np.pi, np.pi, (3, 6))
+    for scene in (sim.PyBulletChecker(bases), sim.PyBulletPairChecker(bases, horizon=1)):
+        with scene:
+            scene.set_configs(q)
+            for i in range(3):
+                np.testing.assert_allclose(scene.link_frames(i),
+                                           kinematics.link_frames(q[i], bases[i]), atol=1e-6)
 
 
 def test_checker_caches_by_arm_and_plan_of_both_arms(rng):

@@ -16,7 +16,9 @@ Entry points:
   under the key (i, b_i, j, b_j); ``table(i, j)`` fills a whole B x B block in one kernel call.
 
 Speed comes from numba (cache=True, so a fresh clone compiles once), bounding-sphere culling per
-arm state and per capsule, and early exit at the first colliding step.
+arm state and per capsule, early exit at the first colliding step, and in the candidate tables a
+bisection of close motions that computes each of its points once (:func:`_arm_motion_hits`: the
+answers of the plain one, :func:`_motion_hits`, at a third of its cost near contacts).
 """
 
 from __future__ import annotations
@@ -80,29 +82,36 @@ def _segments_kernel(q, base, dh, cap_links, cap_a, cap_b, out):
 @numba.njit(cache=True)
 def _fk_segments(q, base, dh, cap_links, cap_a, cap_b, frames, nxt, out):
     """Capsule end points ``out`` (C, 2, 3) of one configuration ``q`` (6,) at ``base`` (4, 4);
-    ``frames`` (8, 4, 4) and ``nxt`` (4, 4) are scratch."""
-    cur = base.copy()
-    frames[0] = cur
+    ``frames`` (8, 4, 4) and ``nxt`` (4, 4) are scratch. Element by element, with no array made,
+    copied whole or viewed: the bisection of a motion calls it for every point it looks at."""
+    for r in range(4):
+        for col in range(4):
+            frames[0, r, col] = base[r, col]
+            nxt[r, col] = base[r, col]
     for k in range(6):
         c, s = math.cos(q[k]), math.sin(q[k])
-        for r in range(4):  # cur = cur @ Rz(q_k)
-            x, y = cur[r, 0], cur[r, 1]
-            cur[r, 0] = x * c + y * s
-            cur[r, 1] = y * c - x * s
-        frames[k + 1] = cur
-        for r in range(4):  # cur = cur @ dh[k], by hand (numba's @ needs scipy's BLAS)
+        for r in range(4):  # frame k + 1 = nxt @ Rz(q_k)
+            x, y = nxt[r, 0], nxt[r, 1]
+            frames[k + 1, r, 0] = x * c + y * s
+            frames[k + 1, r, 1] = y * c - x * s
+            frames[k + 1, r, 2] = nxt[r, 2]
+            frames[k + 1, r, 3] = nxt[r, 3]
+        for r in range(4):  # nxt = frame k + 1 @ dh[k], by hand (numba's @ needs scipy's BLAS)
             for col in range(4):
-                nxt[r, col] = (cur[r, 0] * dh[k, 0, col] + cur[r, 1] * dh[k, 1, col]
-                               + cur[r, 2] * dh[k, 2, col] + cur[r, 3] * dh[k, 3, col])
-        cur[:, :] = nxt
-    frames[7] = cur
+                nxt[r, col] = (frames[k + 1, r, 0] * dh[k, 0, col]
+                               + frames[k + 1, r, 1] * dh[k, 1, col]
+                               + frames[k + 1, r, 2] * dh[k, 2, col]
+                               + frames[k + 1, r, 3] * dh[k, 3, col])
+    for r in range(4):
+        for col in range(4):
+            frames[7, r, col] = nxt[r, col]
     for ci in range(cap_links.shape[0]):
-        f = frames[cap_links[ci]]
+        f = cap_links[ci]
         for r in range(3):
-            out[ci, 0, r] = (f[r, 0] * cap_a[ci, 0] + f[r, 1] * cap_a[ci, 1]
-                             + f[r, 2] * cap_a[ci, 2] + f[r, 3])
-            out[ci, 1, r] = (f[r, 0] * cap_b[ci, 0] + f[r, 1] * cap_b[ci, 1]
-                             + f[r, 2] * cap_b[ci, 2] + f[r, 3])
+            out[ci, 0, r] = (frames[f, r, 0] * cap_a[ci, 0] + frames[f, r, 1] * cap_a[ci, 1]
+                             + frames[f, r, 2] * cap_a[ci, 2] + frames[f, r, 3])
+            out[ci, 1, r] = (frames[f, r, 0] * cap_b[ci, 0] + frames[f, r, 1] * cap_b[ci, 1]
+                             + frames[f, r, 2] * cap_b[ci, 2] + frames[f, r, 3])
 
 
 # --------------------------------------------------------------------------------------------
@@ -117,9 +126,24 @@ def _clamp01(x):
 @numba.njit(cache=True)
 def segment_distance(p1, q1, p2, q2):
     """Distance between segments p1-q1 and p2-q2 (Ericson, Real-Time Collision Detection 5.1.9)."""
-    d1x, d1y, d1z = q1[0] - p1[0], q1[1] - p1[1], q1[2] - p1[2]
-    d2x, d2y, d2z = q2[0] - p2[0], q2[1] - p2[1], q2[2] - p2[2]
-    rx, ry, rz = p1[0] - p2[0], p1[1] - p2[1], p1[2] - p2[2]
+    return _segment_distance(p1[0], p1[1], p1[2], q1[0], q1[1], q1[2],
+                             p2[0], p2[1], p2[2], q2[0], q2[1], q2[2])
+
+
+@numba.njit(cache=True, inline="always")
+def _axis_distance(sa, i, sb, j):
+    """:func:`segment_distance` of capsule i's axis in state ``sa`` (C, 2, 3) and capsule j's in
+    ``sb``, read in place: a view of each end point would cost a reference count apiece."""
+    return _segment_distance(sa[i, 0, 0], sa[i, 0, 1], sa[i, 0, 2], sa[i, 1, 0], sa[i, 1, 1],
+                             sa[i, 1, 2], sb[j, 0, 0], sb[j, 0, 1], sb[j, 0, 2], sb[j, 1, 0],
+                             sb[j, 1, 1], sb[j, 1, 2])
+
+
+@numba.njit(cache=True, inline="always")
+def _segment_distance(p1x, p1y, p1z, q1x, q1y, q1z, p2x, p2y, p2z, q2x, q2y, q2z):
+    d1x, d1y, d1z = q1x - p1x, q1y - p1y, q1z - p1z
+    d2x, d2y, d2z = q2x - p2x, q2y - p2y, q2z - p2z
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
     a = d1x * d1x + d1y * d1y + d1z * d1z
     e = d2x * d2x + d2y * d2y + d2z * d2z
     f = d2x * rx + d2y * ry + d2z * rz
@@ -223,7 +247,7 @@ def _arm_arm_distance(sa, ca, ra, sb, cb, rb, stop_below, cull_above):
             lower = math.sqrt(dx * dx + dy * dy + dz * dz) - ca[i + 1, 3] - cb[j + 1, 3]
             if lower >= best or lower >= cull_above:
                 continue
-            d = segment_distance(sa[i, 0], sa[i, 1], sb[j, 0], sb[j, 1]) - ra[i] - rb[j]
+            d = _axis_distance(sa, i, sb, j) - ra[i] - rb[j]
             if d < best:
                 best = d
                 if best < stop_below:
@@ -246,7 +270,7 @@ def _self_distance(seg, radii, pairs, stop_below, grow=None):
     best = np.inf
     for k in range(pairs.shape[0]):
         a, b = pairs[k, 0], pairs[k, 1]
-        d = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+        d = _axis_distance(seg, a, seg, b) - radii[a] - radii[b]
         if grow is not None:
             d -= grow[k]
         if d < best:
@@ -359,11 +383,11 @@ def _state_distances(segs, radii, pairs, caps):
 # clear with every radius grown by mu_c / 2, the whole motion is. When that test fails but the
 # end states themselves are clear, the motion is bisected (forward kinematics of the midpoint)
 # until each piece passes, a state in between collides, or a piece moves less than
-# _MOTION_TOL (then it counts as a collision: conservative by at most that much).
+# MOTION_TOL (then it counts as a collision: conservative by at most that much).
 
-_MOTION_TOL = 1e-4
+MOTION_TOL = 1e-4
 """Metres: a motion piece whose capsules move less than this and still cannot be cleared counts
-as a collision."""
+as a collision, so a motion reported as colliding comes closer than ``margin + MOTION_TOL``."""
 _MOTION_VISITS = 512
 """Bisection pieces per motion before it counts as a collision (never reached in practice)."""
 
@@ -467,7 +491,7 @@ def _motion_hits(kind, qa0, qa1, ba, qb0, qb1, bb, sa0, sa1, sb0, sb1, margin, m
                 break
         if clear:
             continue
-        if w * mu_max < _MOTION_TOL or top + 2 > lo.shape[0]:
+        if w * mu_max < MOTION_TOL or top + 2 > lo.shape[0]:
             return True
         mid = 0.5 * (s0 + s1)
         lo[top], hi[top] = mid, s1  # the later half waits; the earlier one is looked at first
@@ -563,7 +587,7 @@ def _solo_gap(seg, radii, pairs, k, gap, exact):
     """Self pair k's surface distance in state ``seg``: exact, computed once."""
     if not exact[k]:
         a, b = pairs[k, 0], pairs[k, 1]
-        gap[k] = segment_distance(seg[a, 0], seg[a, 1], seg[b, 0], seg[b, 1]) - radii[a] - radii[b]
+        gap[k] = _axis_distance(seg, a, seg, b) - radii[a] - radii[b]
         exact[k] = True
     return gap[k]
 
@@ -643,6 +667,299 @@ def _swept_motion(sph, mu_max):
     return out
 
 
+# --------------------------------------------------------------------------------------------
+# The arm-arm motion test of the candidate tables
+#
+# It takes the decisions of _motion_hits (kind 0) in the same order -- the same pieces, the same
+# end points, the same sums, the same visit and stack limits -- so its answers are that
+# function's; only the cost of an end point falls. Near a contact most of a table's time goes to
+# bisecting motions that pass within a few centimetres (at the world's step the motion bounds
+# grow a wrist capsule by 2-4 cm), and there the same work was done over and over: two pieces
+# share each midpoint, every test recomputed the forward kinematics of both arms and summed the
+# capsule pairs again, and arm a's motion is bisected anew against each plan of arm b. Here
+# a point's forward kinematics are computed once per table, and the short list of capsule pairs
+# that could touch there (sphere bounds, at the widest growth the point is tested with) once per
+# motion test, with their axis distances; a narrower test, and the test of the state itself, only
+# go down that list. A point that cleared a width clears every narrower one and one that failed
+# fails every wider one (the grown distances fall as the width grows), so no test is summed
+# twice. The helpers index their arrays in place: numba counts a reference for every view, and
+# those counts were half of the time.
+
+_POINTS = _MOTION_VISITS + 4
+"""Points one arm-arm motion test may look at: the two end states as given, the bisection's end
+at 1 and first midpoint, and one midpoint per piece split."""
+_POINT_PAIRS = 1 << 15
+"""Capsule pairs listed over all points of one motion test; a point whose list no longer fits
+is tested the long way (the sums of :func:`_kind_distance`), with the same answers."""
+_FK_SLOTS = 16
+"""Bisection points per plan and motion whose forward kinematics a table keeps (arm a's motion t
+of plan b is bisected against every plan of arm b, mostly at the same points)."""
+_P_S, _P_LIST, _P_CLEARED, _P_FAILED, _P_START, _P_END, _P_READY, _P_WIDEST, _P_STATE = range(9)
+"""Columns of a point's row in ``pt``: where on the motion; the width its pair list holds (-inf:
+none; nan: tested the long way); the widest width it cleared; the narrowest it failed; its
+list's slice of the pair buffer; whether its forward kinematics are done; the widest piece it can
+end (its list is made for that one, whichever piece asks first); whether the state itself
+collides (-1: not known yet). The row after the last point holds the buffer's fill level."""
+_V_MU_A, _V_MU_B, _V_HALF, _V_RADII, _V_REACH_A, _V_REACH_B, _V_NEAR = range(7)
+"""Rows of ``vec``, one column per capsule: the motion bounds of arms a and b, the half length
+and radius, scratch for the sphere bounds of a and b, and a list of capsules of b."""
+
+
+@numba.njit(cache=True)
+def _motion_work(model, n_points):
+    """Scratch of :func:`_arm_motion_hits` for ``n_points`` points, allocated once per table
+    (few arrays: numba counts a reference for every array a function is handed): per arm and
+    point the capsules ``seg`` (2, P, C, 2, 3) and ``geo`` (2, P, C + 2, 3), their midpoints
+    then the low and high corners of the box of their end points; the points' rows ``pt``
+    (P + 1, 9); the pair buffer ``cand`` (3, K): capsule of a, capsule of b, axis distance;
+    ``vec`` (7, C); forward kinematics' scratch (joints, frames, one more frame); the stack of
+    pieces (lo, hi, lo's point, hi's point)."""
+    cap_a, cap_b, radii = model[2], model[3], model[4]
+    n = cap_a.shape[0]
+    vec = np.zeros((7, n))
+    for c in range(n):  # a capsule's axis is rigid in its link: its half length is fixed
+        dx, dy, dz = cap_b[c, 0] - cap_a[c, 0], cap_b[c, 1] - cap_a[c, 1], cap_b[c, 2] - cap_a[c, 2]
+        vec[_V_HALF, c] = 0.5 * math.sqrt(dx * dx + dy * dy + dz * dz)
+        vec[_V_RADII, c] = radii[c]
+    return (np.empty((2, n_points, n, 2, 3)), np.empty((2, n_points, n + 2, 3)),
+            np.zeros((n_points + 1, 9)), np.empty((3, _POINT_PAIRS if n_points else 0)), vec,
+            np.empty(6), np.empty((8, 4, 4)), np.empty((4, 4)), np.empty((4, 64)))
+
+
+@numba.njit(cache=True)
+def _fk_cache(n_a, n_b, horizon, n_caps):
+    """Forward kinematics kept over one table of arms a and b: the points ``s`` (nan: a free
+    slot) ``(2, B, T, K)`` of each arm's plans' motions and their capsules
+    ``(2, B, T, K, C, 2, 3)`` (B the larger plan count)."""
+    n = max(n_a, n_b)
+    return (np.full((2, n, horizon, _FK_SLOTS), np.nan),
+            np.empty((2, n, horizon, _FK_SLOTS, n_caps, 2, 3)))
+
+
+@numba.njit(cache=True, inline="always")
+def _point_new(p, s, widest, pt):
+    pt[p, _P_S], pt[p, _P_LIST], pt[p, _P_CLEARED], pt[p, _P_FAILED] = s, -np.inf, -1.0, np.inf
+    pt[p, _P_READY], pt[p, _P_WIDEST], pt[p, _P_STATE] = 0.0, widest, -1.0
+
+
+@numba.njit(cache=True, inline="always")
+def _point_geometry(a, p, seg, geo):
+    """Arm ``a``'s capsule midpoints and end-point box at point ``p``, from its capsules."""
+    n = seg.shape[2]
+    for k in range(3):
+        lo = hi = seg[a, p, 0, 0, k]
+        for c in range(n):
+            u, v = seg[a, p, c, 0, k], seg[a, p, c, 1, k]
+            geo[a, p, c, k] = 0.5 * (u + v)
+            if u > v:
+                u, v = v, u
+            if u < lo:
+                lo = u
+            if v > hi:
+                hi = v
+        geo[a, p, n, k], geo[a, p, n + 1, k] = lo, hi
+
+
+@numba.njit(cache=True, inline="always")
+def _box_gap(x, y, z, geo, a, p, n):
+    """Distance from the point (x, y, z) to arm ``a``'s end-point box at point ``p`` (0 inside)."""
+    dx = max(geo[a, p, n, 0] - x, 0.0, x - geo[a, p, n + 1, 0])
+    dy = max(geo[a, p, n, 1] - y, 0.0, y - geo[a, p, n + 1, 1])
+    dz = max(geo[a, p, n, 2] - z, 0.0, z - geo[a, p, n + 1, 2])
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@numba.njit(cache=True)
+def _point_list(p, w, margin, seg, geo, pt, cand, vec):
+    """List point ``p``'s capsule pairs that could be closer than ``margin`` at width ``w``
+    (radii grown by half ``w`` times each capsule's motion bound, and so at every narrower width
+    too), with their axis distances. False when the buffer is full."""
+    n = seg.shape[2]
+    ra_max = rb_max = 0.0
+    for c in range(n):  # how far each capsule's surface reaches from its axis' midpoint
+        ra = vec[_V_RADII, c] + (0.5 * w) * vec[_V_MU_A, c]
+        rb = vec[_V_RADII, c] + (0.5 * w) * vec[_V_MU_B, c]
+        vec[_V_REACH_A, c] = vec[_V_HALF, c] + ra
+        vec[_V_REACH_B, c] = vec[_V_HALF, c] + rb
+        ra_max, rb_max = max(ra_max, ra), max(rb_max, rb)
+    n_near = 0
+    for j in range(n):  # b's capsules that could reach a's box
+        if (_box_gap(geo[1, p, j, 0], geo[1, p, j, 1], geo[1, p, j, 2], geo, 0, p, n)
+                - vec[_V_REACH_B, j] - ra_max - _BOUND_SLACK < margin):
+            vec[_V_NEAR, n_near] = j
+            n_near += 1
+    start = end = int(pt[pt.shape[0] - 1, 0])
+    for i in range(n if n_near else 0):
+        if (_box_gap(geo[0, p, i, 0], geo[0, p, i, 1], geo[0, p, i, 2], geo, 1, p, n)
+                - vec[_V_REACH_A, i] - rb_max - _BOUND_SLACK >= margin):
+            continue
+        for m in range(n_near):
+            j = int(vec[_V_NEAR, m])
+            far = margin + vec[_V_REACH_A, i] + vec[_V_REACH_B, j] + _BOUND_SLACK
+            dx = geo[0, p, i, 0] - geo[1, p, j, 0]
+            dy = geo[0, p, i, 1] - geo[1, p, j, 1]
+            dz = geo[0, p, i, 2] - geo[1, p, j, 2]
+            if far > 0.0 and dx * dx + dy * dy + dz * dz >= far * far * (1.0 + 1e-12):
+                continue  # the midpoints' spheres are apart (squared, with room for rounding)
+            if end == cand.shape[1]:
+                return False
+            cand[0, end], cand[1, end] = i, j
+            cand[2, end] = _segment_distance(
+                seg[0, p, i, 0, 0], seg[0, p, i, 0, 1], seg[0, p, i, 0, 2], seg[0, p, i, 1, 0],
+                seg[0, p, i, 1, 1], seg[0, p, i, 1, 2], seg[1, p, j, 0, 0], seg[1, p, j, 0, 1],
+                seg[1, p, j, 0, 2], seg[1, p, j, 1, 0], seg[1, p, j, 1, 1], seg[1, p, j, 1, 2])
+            end += 1
+    pt[p, _P_LIST], pt[p, _P_START], pt[p, _P_END] = w, start, end
+    pt[pt.shape[0] - 1, 0] = end
+    return True
+
+
+@numba.njit(cache=True)
+def _point_clears(p, w, margin, seg, geo, pt, cand, vec):
+    """Whether point ``p`` clears width ``w``: every capsule pair ``margin`` apart with the radii
+    of :func:`_motion_hits` at that width (``radii + 0.5 * w * mu``; ``w`` 0: the state itself),
+    by its sums (``segment_distance(...) - ra[i] - rb[j]``)."""
+    if w <= pt[p, _P_CLEARED]:
+        return True
+    if w >= pt[p, _P_FAILED]:
+        return False
+    if pt[p, _P_LIST] < w and not _point_list(p, max(w, pt[p, _P_WIDEST]), margin, seg, geo,
+                                              pt, cand, vec):
+        pt[p, _P_LIST] = np.nan
+    clear = True
+    if np.isnan(pt[p, _P_LIST]):  # the long way: _kind_distance's sums, grown radii in vec
+        ra, rb, radii = vec[_V_REACH_A], vec[_V_REACH_B], vec[_V_RADII]
+        for c in range(radii.shape[0]):
+            ra[c] = radii[c] + (0.5 * w) * vec[_V_MU_A, c]
+            rb[c] = radii[c] + (0.5 * w) * vec[_V_MU_B, c]
+        sa, sb = seg[0, p], seg[1, p]
+        ca = _spheres(sa.reshape((1,) + sa.shape), ra)[0]
+        cb = _spheres(sb.reshape((1,) + sb.shape), rb)[0]
+        clear = _arm_arm_distance(sa, ca, ra, sb, cb, rb, margin, margin) >= margin
+    else:
+        for k in range(int(pt[p, _P_START]), int(pt[p, _P_END])):
+            i, j = int(cand[0, k]), int(cand[1, k])
+            if (cand[2, k] - (vec[_V_RADII, i] + (0.5 * w) * vec[_V_MU_A, i])
+                    - (vec[_V_RADII, j] + (0.5 * w) * vec[_V_MU_B, j]) < margin):
+                clear = False
+                break
+    if clear:
+        pt[p, _P_CLEARED] = w
+    else:
+        pt[p, _P_FAILED] = w
+    return clear
+
+
+@numba.njit(cache=True)
+def _point_test(p, w, margin, seg, geo, pt, cand, vec):
+    """Point ``p`` at width ``w``: 0 it clears, 1 it does not but its state is clear, 2 its
+    state collides (:func:`_motion_hits`' two tests of an end point, one call)."""
+    if _point_clears(p, w, margin, seg, geo, pt, cand, vec):
+        return 0
+    if pt[p, _P_STATE] < 0.0:
+        pt[p, _P_STATE] = 0.0 if _point_clears(p, 0.0, margin, seg, geo, pt, cand, vec) else 1.0
+    return 1 if pt[p, _P_STATE] == 0.0 else 2
+
+
+@numba.njit(cache=True)
+def _arm_motion_hits(qa0, qa1, ba, qb0, qb1, bb, sa0, sa1, sb0, sb1, margin, model, work,
+                     fk, plan_a, plan_b, t):
+    """Whether arm a's motion (qa0 -> qa1, base ``ba`` (4, 4), end capsules ``sa0``, ``sa1``)
+    collides with arm b's: the answer of ``_motion_hits(0, ...)`` with the same arguments, on
+    the scratch ``work`` of :func:`_motion_work`; the motions are motion ``t`` of ``plan_a`` and
+    ``plan_b`` in the forward kinematics ``fk`` kept over the table (:func:`_fk_cache`)."""
+    seg, geo, pt, cand, vec, q, frames, nxt, stack = work
+    keys, kept = fk
+    n = seg.shape[2]
+    _motion_mu(qa0, qa1, model[5], vec[_V_MU_A])
+    _motion_mu(qb0, qb1, model[5], vec[_V_MU_B])
+    pt[pt.shape[0] - 1, 0] = 0  # the pair buffer is empty
+    for p, s_a, s_b in ((0, sa0, sb0), (1, sa1, sb1)):  # the end states, as given
+        for c in range(n):
+            for e in range(2):
+                for x in range(3):
+                    seg[0, p, c, e, x] = s_a[c, e, x]
+                    seg[1, p, c, e, x] = s_b[c, e, x]
+        _point_geometry(0, p, seg, geo)
+        _point_geometry(1, p, seg, geo)
+        _point_new(p, np.nan, 1.0, pt)
+        pt[p, _P_READY] = 1.0
+    if (_point_clears(0, 1.0, margin, seg, geo, pt, cand, vec)
+            and _point_clears(1, 1.0, margin, seg, geo, pt, cand, vec)):
+        return False
+    if (not _point_clears(0, 0.0, margin, seg, geo, pt, cand, vec)
+            or not _point_clears(1, 0.0, margin, seg, geo, pt, cand, vec)):
+        return True
+    mu_max = 0.0
+    for c in range(vec.shape[1]):
+        mu_max = max(mu_max, vec[_V_MU_A, c], vec[_V_MU_B, c])
+    # The pieces of _motion_hits as (lo, hi, lo's point, hi's point). Its point at 0 is the start
+    # state as given (q0 + 0 * (q1 - q0) is q0); the one at 1 is not (q0 + (q1 - q0) may round
+    # off q1), so it is computed as there.
+    _point_new(2, 1.0, 0.5, pt)
+    _point_new(3, 0.5, 0.5, pt)
+    stack[0, 0], stack[1, 0], stack[2, 0], stack[3, 0] = 0.5, 1.0, 3, 2
+    stack[0, 1], stack[1, 1], stack[2, 1], stack[3, 1] = 0.0, 0.5, 0, 3
+    top, n_points, visits = 2, 4, 0
+    while top > 0:
+        top -= 1
+        s0, s1, p0, p1 = stack[0, top], stack[1, top], int(stack[2, top]), int(stack[3, top])
+        w = s1 - s0
+        visits += 1
+        if visits > _MOTION_VISITS:
+            return True
+        clear = True
+        for e in range(2):
+            p = p0 if e == 0 else p1
+            if pt[p, _P_READY] == 0.0:  # each arm's capsules there: kept, or computed and kept
+                s = pt[p, _P_S]
+                for a in range(2):
+                    plan = plan_a if a == 0 else plan_b
+                    slot = -1
+                    for k in range(_FK_SLOTS):
+                        if keys[a, plan, t, k] == s or np.isnan(keys[a, plan, t, k]):
+                            slot = k
+                            break
+                    if slot >= 0 and keys[a, plan, t, slot] == s:
+                        for c in range(n):
+                            for f in range(2):
+                                for x in range(3):
+                                    seg[a, p, c, f, x] = kept[a, plan, t, slot, c, f, x]
+                    else:
+                        for k in range(6):  # the forward kinematics of _motion_hits
+                            q[k] = (qa0[k] + s * (qa1[k] - qa0[k]) if a == 0
+                                    else qb0[k] + s * (qb1[k] - qb0[k]))
+                        _fk_segments(q, ba if a == 0 else bb, model[0], model[1], model[2],
+                                     model[3], frames, nxt, seg[a, p])
+                        if slot >= 0:
+                            keys[a, plan, t, slot] = s
+                            for c in range(n):
+                                for f in range(2):
+                                    for x in range(3):
+                                        kept[a, plan, t, slot, c, f, x] = seg[a, p, c, f, x]
+                    _point_geometry(a, p, seg, geo)
+                pt[p, _P_READY] = 1.0
+            test = _point_test(p, w, margin, seg, geo, pt, cand, vec)
+            if test == 2:
+                return True  # a state on the way collides
+            if test == 1:
+                clear = False
+                break
+        if clear:
+            continue
+        if w * mu_max < MOTION_TOL or top + 2 > stack.shape[1]:
+            return True
+        mid = 0.5 * (s0 + s1)
+        _point_new(n_points, mid, 0.5 * w, pt)
+        # the later half waits; the earlier one is looked at first
+        stack[0, top], stack[1, top], stack[2, top], stack[3, top] = mid, s1, n_points, p1
+        stack[0, top + 1], stack[1, top + 1] = s0, mid
+        stack[2, top + 1], stack[3, top + 1] = p0, n_points
+        n_points += 1
+        top += 2
+    return False
+
+
 @numba.njit(cache=True)
 def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j, mu_j,
                       margin, model, todo, out):
@@ -651,6 +968,8 @@ def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j
     sph_*: (B, T+1, C+1, 4); mu_*: (B, T) each motion's largest capsule bound."""
     horizon = q_i.shape[1] - 1
     swept_i, swept_j = _swept_motion(sph_i, mu_i), _swept_motion(sph_j, mu_j)
+    work = _motion_work(model, 0)  # (allocated in full when a motion needs a close look)
+    fk = _fk_cache(0, 0, 0, 0)
     for bi in range(q_i.shape[0]):
         for bj in range(q_j.shape[0]):
             if not todo[bi, bj]:
@@ -675,9 +994,13 @@ def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j
                                               sph_j[bj, t + 1], model[4], cull)
                 if min(d_prev, d_next) >= margin + 0.5 * (mu_i[bi, t] + mu_j[bj, t]):
                     continue
-                if _motion_hits(0, q_i[bi, t], q_i[bi, t + 1], base_i, q_j[bj, t],
-                                q_j[bj, t + 1], base_j, seg_i[bi, t], seg_i[bi, t + 1],
-                                seg_j[bj, t], seg_j[bj, t + 1], margin, model):
+                if fk[0].shape[1] == 0:
+                    work = _motion_work(model, _POINTS)
+                    fk = _fk_cache(q_i.shape[0], q_j.shape[0], horizon, seg_i.shape[2])
+                if _arm_motion_hits(q_i[bi, t], q_i[bi, t + 1], base_i, q_j[bj, t],
+                                    q_j[bj, t + 1], base_j, seg_i[bi, t], seg_i[bi, t + 1],
+                                    seg_j[bj, t], seg_j[bj, t + 1], margin, model, work,
+                                    fk, bi, bj, t):
                     hit = t
                     break
             out[bi, bj] = hit
@@ -844,6 +1167,7 @@ class PairwiseChecker:
         self._mu = [np.empty((0, self.horizon)) for _ in range(n)]
         self._solo = [np.empty((0, 2), np.int64) for _ in range(n)]
         self.cache: dict[tuple[int, int, int, int], int] = {}
+        self._blocks: set[tuple[int, int]] = set()  # arm pairs (i < j) with an entry in the cache
         self.checks = 0
         self.hits = 0
 
@@ -899,6 +1223,7 @@ class PairwiseChecker:
         self._run(i, slice(bi, bi + 1), j, slice(bj, bj + 1), np.ones((1, 1), np.bool_), out)
         self.checks += 1
         self.cache[key] = int(out[0, 0])
+        self._blocks.add((i, j))
         return int(out[0, 0])
 
     def table(self, i: int, j: int) -> np.ndarray:
@@ -909,17 +1234,20 @@ class PairwiseChecker:
         bi_n, bj_n = self.n_plans(i), self.n_plans(j)
         out = np.full((bi_n, bj_n), NO_HIT, np.int64)
         todo = np.ones((bi_n, bj_n), np.bool_)
-        for bi in range(bi_n):
-            for bj in range(bj_n):
-                hit = self.cache.get((i, bi, j, bj))
-                if hit is not None:
-                    out[bi, bj] = hit
-                    todo[bi, bj] = False
+        if (i, j) in self._blocks:  # (a fresh block, the common case, skips B_i x B_j look-ups)
+            for bi in range(bi_n):
+                for bj in range(bj_n):
+                    hit = self.cache.get((i, bi, j, bj))
+                    if hit is not None:
+                        out[bi, bj] = hit
+                        todo[bi, bj] = False
         n_todo = int(todo.sum())
         if n_todo:
             self._run(i, slice(None), j, slice(None), todo, out)
-            for bi, bj in zip(*np.nonzero(todo)):
-                self.cache[(i, int(bi), j, int(bj))] = int(out[bi, bj])
+            rows, cols = np.nonzero(todo)
+            self.cache.update(zip([(i, bi, j, bj) for bi, bj in zip(rows.tolist(), cols.tolist())],
+                                  out[rows, cols].tolist()))
+            self._blocks.add((i, j))
         self.checks += n_todo
         self.hits += out.size - n_todo
         return out
