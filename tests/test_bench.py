@@ -54,3 +54,38 @@ def test_bench_planning_reads_its_extra_columns():
         mod.parse_column("ddim3")
     with pytest.raises(SystemExit, match="not PlannerConfig fields"):
         mod.parse_column("x:beam=3")
+
+
+def test_bench_collision_loads_every_candidate_where_the_kits_kinematics_put_it():
+    """Its one-pass PyBullet pattern holds every candidate's links at the kit's forward
+    kinematics, for any base pose: the capsule URDF's root is the DH base, not base_link, and a
+    bench that loads it at base_link sees contacts that are not there."""
+    import numpy as np
+    from conftest import random_poses
+
+    from dgmap.world import kinematics
+
+    rng = np.random.default_rng(0)
+    bases = random_poses(rng, 3)
+    bullet = load("collision").BulletPattern(bases, n_plans=2)
+    try:
+        for i in range(3):
+            for b in range(2):
+                q = rng.uniform(-np.pi, np.pi, 6)
+                bullet.set_state(i, b, q)
+                np.testing.assert_allclose(bullet.link_frames(i, b),
+                                           kinematics.link_frames(q, bases[i]), atol=1e-6)
+    finally:
+        bullet.close()
+
+
+def test_bench_collision_finds_contacts_and_agrees_with_pybullet_on_every_entry(capsys):
+    """At a small size: the table with contacts has at least 5% of its plan pairs colliding, the
+    one from the start none, and the fast tables agree with PyBullet's on every entry."""
+    result = {}
+    assert load("collision").main(["--arms", "3", "--plans", "3", "--reps", "1"], result) == 0
+    contacts, clear = result["with contacts"], result["without contacts"]
+    assert contacts["colliding"] >= 0.05 * contacts["entries"] and clear["colliding"] == 0
+    assert contacts["differ"] == clear["differ"] == 0
+    assert contacts["pybullet_ways_equal"] and clear["pybullet_ways_equal"]
+    assert "PyBullet pair by pair" in capsys.readouterr().out
