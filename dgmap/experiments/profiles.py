@@ -367,8 +367,9 @@ CPU = Profile(
     # on the first 8 tasks of each of notebook 04's cells (144) and 20 pick-and-place trials.
     # Table 5's grid runs four planners on those 144 (BC / QL actors x the critic's 5 of 25 / the
     # first 5 of 5, all at DDIM-4), and the control critics are trained against the new actors
-    # (131 + 177 s at 5837c21): an estimated 10 minutes more than the one QL planner of the run
-    # at f6c298a (10.1 min for the stage), within its 45.
+    # (131 + 177 s at 5837c21). On 1 worker beside other work the grid's planners took 4.2, 5.1,
+    # 20.2 and 20.1 min (docs/ql.md, Table 5 like for like): with 2 workers about 11 minutes more
+    # than the stage's 10.1 at f6c298a, so about 21 of its 45.
     # eta 0.01, 150 joint steps: the Q term at Wang et al.'s eta 1 (and at 0.1) turns the actor
     # into one that exploits the critic and no longer reaches (0 of 4 probe tasks after 150 steps
     # at 0.1, 2 of 4 at 0.03, 4 of 4 at 0.01 and at 0), and its Q keeps climbing: fewer steps
