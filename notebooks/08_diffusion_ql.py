@@ -158,9 +158,11 @@ task_dir = benchmark.make_task_set(Path(data_dir) / "tasks" / ("test" if per_cel
 bench_dir = Path(benchmark_dir) if benchmark_dir else out.parent / "04_benchmark"
 grid_models = benchmark.ql_grid_checkpoints(out / "grid-models", init,
                                             {m: paths[m] for m in ("single-ql", "dual-ql")}, prof.models)
+columns = ("dgmap-ddim4", "dgmap-ql")   # Table 5's; the other two cells: prof.ql.grid_tasks
 runs = {name: benchmark.run_benchmark(task_dir, name, out / name, workers, bp.backend, grid_models,
                                       prof.models, world={"max_steps": bp.max_steps},
-                                      options={"ql_pool": prof.ql.pool} if pick == "critic" else {})
+                                      options={"ql_pool": prof.ql.pool} if pick == "critic" else {},
+                                      limit=None if name in columns else prof.ql.grid_tasks or None)
         for name, (_, pick) in benchmark.QL_GRID.items()}
 bc = bench_dir / "dgmap" / "results.jsonl"
 runs["dgmap"] = bc if bc.exists() else benchmark.run_benchmark(

@@ -66,6 +66,10 @@ class QLProfile:
     best B (the paper: 50 of which 10; here 5 x the default B = 5)."""
     pickplace_trials: int = 0
     """Trials of the pick-and-place variant (0: notebook 07's)."""
+    grid_tasks: int = 0
+    """The two cells of Table 5's grid that are not its columns (BC actors with the critic's
+    pick, QL actors with the first B) on only the first this many of its tasks (0: all of them,
+    as the comparisons need; smoke: a budget)."""
 
     def config(self, model: str) -> QLConfig:
         if model not in ("single", "dual"):
@@ -315,7 +319,7 @@ SMOKE = Profile(
                                         "Rebranch only", "Repair only", "position control")),
     pickplace=PickPlaceProfile(trials=1, dgmap_options=(("timeout", 5.0),)),
     ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
-                   for _ in range(2))),
+                   for _ in range(2)), grid_tasks=2),
     beyond=BeyondProfile(arms=(3,), per_arms=1, settings=(DEFAULT,
                          "Repair with the single-arm model", "no search"), costly=(),
                          workers=1, team_arms=(10,),
