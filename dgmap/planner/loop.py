@@ -442,10 +442,13 @@ class DGMAP:
         repair, search = self._repair_fn(world, fixed), self.config.search
         excluded = {i: root.pruned[i] | blocked.get(i, set()) for i in range(world.n_arms)}
         result = dg_search(cands, repair, search, root.plans, excluded)
-        if blocked and not result.collision_free:
+        nodes_left = search.max_nodes - result.stats["expanded"]
+        # with no node left the second search could only remake the root, which the first
+        # search's best already is at least as good as
+        if blocked and not result.collision_free and nodes_left > 0:
             # within the call's one budget (nodes, and seconds when capped); the better of the
             # two results, the first (which keeps the breaker's rule) on a tie
-            left = replace(search, max_nodes=max(0, search.max_nodes - result.stats["expanded"]),
+            left = replace(search, max_nodes=nodes_left,
                            timeout=None if search.timeout is None
                            else max(0.0, search.timeout - result.stats["seconds"]))
             again = dg_search(cands, repair, left, root.plans, root.pruned)

@@ -50,11 +50,12 @@ class SearchConfig:
     margin: float = 0.0
 
     def __post_init__(self):
-        # 0 of either: the deadlock breaker's second search when the first spent the call's budget
+        # a timeout of 0: the deadlock breaker's second search when the first spent the call's
+        # seconds (with no node left it does not run)
         if self.timeout is not None and not self.timeout >= 0:
             raise ValueError(f"timeout must be at least 0 seconds or None, got {self.timeout}")
-        if self.max_nodes < 0:
-            raise ValueError(f"max_nodes must be at least 0, got {self.max_nodes}")
+        if self.max_nodes < 1:
+            raise ValueError(f"max_nodes must be at least 1, got {self.max_nodes}")
         if self.margin < 0:
             raise ValueError(f"margin must be at least 0, got {self.margin}")
         if not (self.rebranch or self.repair):
