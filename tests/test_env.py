@@ -78,8 +78,9 @@ def test_success_is_the_first_step_with_every_arm_at_target(task3):
 
 def test_an_end_effector_2_cm_from_its_target_is_at_it_and_5_cm_or_0_15_rad_away_is_not(task3):
     # the world's tolerances are 0.03 m and 0.1 rad; each arm's target moved off its EE pose
-    # along another axis
-    with World(task3) as world:
+    # along another axis (on a copy: the world's targets are its task's, and task3 is shared)
+    task = tasks.Task(**{**task3.__dict__, "target_eff_poses": task3.target_eff_poses.copy()})
+    with World(task) as world:
         ee = kinematics.ee_pose(world.q, world.base_poses)
         for metres, at in ((0.02, True), (0.05, False)):
             world.targets[:] = ee
