@@ -140,13 +140,7 @@ class BulletPattern:
     def link_frames(self, i: int, b: int) -> np.ndarray:
         """``(L, 4, 4)`` world frames of arm i's candidate b as PyBullet places them: its root,
         then every link after a joint (PyBullet link = kit link - 1)."""
-        body, c = self.bodies[i][b], self.client
-        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        poses = [np.array([*pos, *orn])]
-        for link in range(pb.getNumJoints(body, physicsClientId=c)):
-            s = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=c)
-            poses.append(np.array([*s[4], *s[5]]))
-        return kinematics.pose_to_matrix(np.stack(poses))
+        return sim.body_frames(self.bodies[i][b], self.client)
 
     def table(self, plans: np.ndarray, margin: float):
         """``{(i, j): (B, B)}`` first step whose state is in contact (NO_HIT if none), for plans

@@ -27,6 +27,17 @@ def dh_base_pose(base_pose: np.ndarray) -> np.ndarray:
     return kinematics.matrix_to_pose(kinematics.base_matrix(np.asarray(base_pose, dtype=np.float64)))
 
 
+def body_frames(body: int, client: int) -> np.ndarray:
+    """``(L, 4, 4)`` world frames of a PyBullet body's links as PyBullet places them: its base
+    first, then every link after a joint (PyBullet link = kit link - 1)."""
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=client)
+    poses = [np.array([*pos, *orn])]
+    for k in range(pb.getNumJoints(body, physicsClientId=client)):
+        s = pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=client)
+        poses.append(np.array([*s[4], *s[5]]))
+    return kinematics.pose_to_matrix(np.stack(poses))
+
+
 class DirectClient:
     """The lifetime of one PyBullet DIRECT client (``self.client``): closed by :meth:`close`, at
     the end of a ``with`` block, or when the object goes."""
@@ -91,13 +102,7 @@ class BulletScene(DirectClient):
     def link_frames(self, arm: int) -> np.ndarray:
         """``(L, 4, 4)`` world frames of arm ``arm``'s URDF links as PyBullet places them: the
         base first, then every link after a joint (PyBullet's own forward kinematics)."""
-        body, c = self.arms[arm], self.client
-        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=c)
-        poses = [np.array([*pos, *orn])]
-        for k in range(pb.getNumJoints(body, physicsClientId=c)):
-            s = pb.getLinkState(body, k, computeForwardKinematics=True, physicsClientId=c)
-            poses.append(np.array([*s[4], *s[5]]))
-        return kinematics.pose_to_matrix(np.stack(poses))
+        return body_frames(self.arms[arm], self.client)
 
     def joint_positions(self) -> np.ndarray:
         """``(N, 6)`` current joint values."""
