@@ -48,7 +48,7 @@ import pybullet as pb  # noqa: E402
 
 from dgmap.data import collect  # noqa: E402
 from dgmap.experiments import suites  # noqa: E402
-from dgmap.world import collision, kinematics, sim, tasks, ur5  # noqa: E402
+from dgmap.world import collision, sim, tasks, ur5  # noqa: E402
 from dgmap.world.config import WorldConfig  # noqa: E402
 
 DENSE = 64
