@@ -42,13 +42,13 @@ def main(argv=None) -> list[dict]:
     rows = beyond.paired_rows(results)
     print(f"suite seed {args.seed}: " + ", ".join(f"{n} arms {d['kept']} of {d['drawn']} draws"
                                                   for n, d in draws.items()))
-    for name, recs in results.items():
-        met = sum(benchmark.met_conflict(r) for r in recs) if name != "no search" else None
+    for row, (name, recs) in zip(rows, results.items()):
+        share = row["conflict_share"]   # None for a planner without DG-MAP's search
         calls = sum(r["calls"] for r in recs)
-        conflict_calls = sum(r.get("conflict_calls", 0) for r in recs)
+        conflict_calls = sum(r["conflict_calls"] for r in recs)
         print(f"{name}: {len(recs)} episodes, "
-              + (f"{met} with a conflict ({met / len(recs):.2f}), {conflict_calls} of {calls} calls"
-                 if met is not None else "no search: no root to count")
+              + (f"{share * len(recs):.0f} with a conflict ({share:.2f}), {conflict_calls} of {calls} calls"
+                 if share is not None else "no search: no root to count")
               + f"; {sum(r['success'] for r in recs)} solved")
     print(beyond.table(rows))
     return rows

@@ -33,6 +33,7 @@ import numpy as np
 import torch
 
 from dgmap.experiments import stats
+from dgmap.manifest import file_sha256
 from dgmap.models import ql
 from dgmap.planner import loop
 from dgmap.planner.search import Candidates
@@ -313,7 +314,7 @@ def train_control(data_path: str | Path, actor_path: str | Path, config: ql.QLCo
 
     out = Path(out) if out is not None else control_path(actor_path)
     history = ql.train_critic(data_path, actor_path, out, control_config(config), progress)
-    history["actor_sha256"] = _sha256(actor_path)
+    history["actor_sha256"] = file_sha256(Path(actor_path))
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
 
@@ -326,10 +327,5 @@ def trained_against(critic_path: str | Path, actor_path: str | Path) -> bool | N
 
     history = Path(f"{critic_path}.history.json")
     recorded = json.loads(history.read_text()).get("actor_sha256") if history.exists() else None
-    return None if recorded is None else recorded == _sha256(actor_path)
+    return None if recorded is None else recorded == file_sha256(Path(actor_path))
 
-
-def _sha256(path: str | Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.errors import DgmapError
-from dgmap.experiments.benchmark import met_conflict, read_results
+from dgmap.experiments.benchmark import QL_GRID, met_conflict, read_results
 from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world.tasks import Task, load_task
 
@@ -177,8 +177,8 @@ def ql_table(summary: dict, fmt: str = "md", bc: str = "dgmap-ddim4") -> str:
                                     f"our episodes]; {how}")
 
 
-QL_GRID_CELLS = (("dgmap-ddim4", "BC", "first 5 of 5"), ("dgmap-bc-critic", "BC", "critic keeps 5 of 25"),
-                 ("dgmap-ql-first", "QL", "first 5 of 5"), ("dgmap-ql", "QL", "critic keeps 5 of 25"))
+QL_GRID_CELLS = tuple((name, actor.upper(), {"first": "first 5 of 5", "critic": "critic keeps 5 of 25"}[pick])
+                      for name, (actor, pick) in QL_GRID.items())
 """Table 5's grid (:data:`dgmap.experiments.benchmark.QL_GRID`): planner, actor, pick; every
 cell samples by DDIM-4 without the student."""
 QL_GRID_PAIRS = (
