@@ -101,6 +101,16 @@ def fast_table(task, plans, margin):
     return checker.full_table()
 
 
+def fast_state_table(task, plans, margin):
+    """The kit's checker, fresh, states only (:meth:`PairwiseChecker.state_table`): what
+    PyBullet's two ways compute, with the same forward kinematics included as :func:`fast_table`."""
+    checker = collision.PairwiseChecker(task.start_config, task.base_poses, plans.shape[2], margin)
+    for i, p in enumerate(plans):
+        checker.add_plans(i, p)
+    n = len(plans)
+    return {(i, j): checker.state_table(i, j) for i in range(n) for j in range(i + 1, n)}
+
+
 def pair_by_pair_table(checker: sim.PyBulletPairChecker, n_plans: int):
     """The released code's way: every plan pair of every arm pair through
     ``checker.pair`` (its cache cleared first, so every pair is simulated)."""
@@ -225,7 +235,9 @@ def measure(task, plans, margin, reps) -> dict:
     answers."""
     n_plans, base_poses = plans.shape[1], task.base_poses
     fast_table(task, plans[:, :1, :2], margin)  # compile / load the numba kernels
+    fast_state_table(task, plans[:, :1, :2], margin)
     t_fast, fast = median_time(lambda: fast_table(task, plans, margin), reps)
+    t_states, states = median_time(lambda: fast_state_table(task, plans, margin), reps)
     pair = sim.PyBulletPairChecker(base_poses, plans.shape[2], margin)
     for i, p in enumerate(plans):
         pair.add_plans(i, p)
@@ -237,8 +249,9 @@ def measure(task, plans, margin, reps) -> dict:
     pair.close()
     return {"entries": sum(v.size for v in fast.values()),
             "colliding": sum(int((v != collision.NO_HIT).sum()) for v in fast.values()),
-            "fast_s": t_fast, "pair_s": t_pair, "pass_s": t_pass,
+            "fast_s": t_fast, "states_s": t_states, "pair_s": t_pair, "pass_s": t_pass,
             "pybullet_ways_equal": all(np.array_equal(ref[k], ref_pass[k]) for k in ref),
+            "states_differ": sum(int((states[k] != ref[k]).sum()) for k in ref),
             **counts}
 
 
@@ -303,7 +316,10 @@ def main(argv=None, result: dict | None = None) -> int:
         ("  ratio", lambda f: f"{f['pair_s'] / f['fast_s']:.1f}x"),
         ("PyBullet one pass per step", lambda f: f"{1e3 * f['pass_s']:.1f} ms"),
         ("  ratio", lambda f: f"{f['pass_s'] / f['fast_s']:.1f}x"),
-        ("entries equal", lambda f: f"{f['equal']}"),
+        ("fast, states only (like PyBullet)", lambda f: f"{1e3 * f['states_s']:.2f} ms"),
+        ("  PyBullet one pass / it", lambda f: f"{f['pass_s'] / f['states_s']:.1f}x"),
+        ("  its entries != PyBullet's", lambda f: f"{f['states_differ']}"),
+        ("continuous: entries equal", lambda f: f"{f['equal']}"),
         ("fast earlier: contact between*", lambda f: f"{f['between']}"),
         ("fast earlier: within 0.1 mm*", lambda f: f"{f['within_tol']}"),
         ("entries that differ", lambda f: f"{f['differ']}"),
@@ -315,7 +331,7 @@ def main(argv=None, result: dict | None = None) -> int:
           f"{1e3 * collision.MOTION_TOL:g} mm (the fast checker's tolerance for a motion it cannot "
           f"clear). Both PyBullet ways give the same tables: "
           f"{all(f['pybullet_ways_equal'] for f in figures.values())}")
-    return 0 if all(f["differ"] == 0 for f in figures.values()) else 1
+    return 0 if all(f["differ"] == 0 and f["states_differ"] == 0 for f in figures.values()) else 1
 
 
 if __name__ == "__main__":

@@ -225,6 +225,32 @@ def test_checker_tables_answer_as_the_all_arms_motion_check_on_close_motions(rng
     assert 0.2 < (table != collision.NO_HIT).mean() < 0.8 and near_misses > 0
 
 
+@pytest.mark.parametrize("margin", [0.0, 0.02])
+def test_checker_state_table_finds_the_first_state_in_contact_and_no_later_than_the_motions(rng, margin):
+    """states only (bench/collision.py's like-for-like row against PyBullet): the first plan
+    state closer than the margin by the exact distance, never the start; and never before the
+    continuous table's motion, which it must miss on some pairs (contacts between states)."""
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.95, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
+    start = np.stack([ur5.HOME, ur5.HOME])
+    heading = rng.uniform(-1, 1, (2, 12, 1, 6))
+    steps = np.clip(0.06 * heading + rng.normal(0, 0.01, (2, 12, 16, 6)), -0.06, 0.06)
+    plans = start[:, None, None] + np.cumsum(steps, axis=2)
+    checker = collision.PairwiseChecker(start, bases, horizon=16, margin=margin)
+    for i in range(2):
+        checker.add_plans(i, plans[i])
+    states, motions = checker.state_table(0, 1), checker.table(0, 1)
+    segs = [collision.arm_segments(plans[i], bases[i]) for i in range(2)]
+    for bi, bj in np.ndindex(states.shape):
+        close = [t for t in range(16) if collision.arm_distance(segs[0][bi, t], segs[1][bj, t]) < margin]
+        assert states[bi, bj] == (close[0] if close else collision.NO_HIT), (bi, bj)
+    hit = states != collision.NO_HIT
+    assert 0.1 < hit.mean() < 0.9
+    assert (motions[hit] != collision.NO_HIT).all() and (motions[hit] <= states[hit]).all()
+    assert ((motions != collision.NO_HIT) & (~hit | (motions < states))).any()
+    with pytest.raises(ValueError, match="needs i < j"):
+        checker.state_table(1, 0)
+
+
 def test_the_pybullet_checkers_hold_the_capsule_arms_where_the_kits_kinematics_put_them(rng):
     """Both PyBullet checkers (the reference and the released code's way) load the capsule URDF,
     whose root is the DH base, at sim.dh_base_pose: every link's frame is the kit's forward

@@ -1006,6 +1006,29 @@ def _pair_motion_hits(q_i, base_i, seg_i, sph_i, mu_i, q_j, base_j, seg_j, sph_j
             out[bi, bj] = hit
 
 
+@numba.njit(cache=True)
+def _pair_state_hits(seg_i, sph_i, seg_j, sph_j, radii, margin, out):
+    """First plan state in contact of every plan pair of two arms, states only (the motions
+    between them are not looked at): ``out[bi, bj]`` = t when state t + 1 (after action t) is
+    the first closer than ``margin``, else -1. seg_*: (B, T+1, C, 2, 3) from the shared start,
+    whose state 0 is not checked; sph_*: (B, T+1, C+1, 4)."""
+    horizon = seg_i.shape[1] - 1
+    swept_i, swept_j = _swept(sph_i[:, 1:]), _swept(sph_j[:, 1:])
+    for bi in range(seg_i.shape[0]):
+        for bj in range(seg_j.shape[0]):
+            out[bi, bj] = -1
+            dx = swept_i[bi, 0] - swept_j[bj, 0]
+            dy = swept_i[bi, 1] - swept_j[bj, 1]
+            dz = swept_i[bi, 2] - swept_j[bj, 2]
+            if math.sqrt(dx * dx + dy * dy + dz * dz) - swept_i[bi, 3] - swept_j[bj, 3] >= margin:
+                continue  # the plans' states are apart over the whole horizon
+            for t in range(horizon):
+                if _state_pair_distance(seg_i[bi, t + 1], sph_i[bi, t + 1], seg_j[bj, t + 1],
+                                        sph_j[bj, t + 1], radii, margin) < margin:
+                    out[bi, bj] = t
+                    break
+
+
 def _reach_table() -> np.ndarray:
     """``(C, 6)``: for capsule c and joint k, a bound on the distance from joint k's axis to any
     point of the capsule in every pose (0 where the joint does not move it): the joint's link
@@ -1250,6 +1273,19 @@ class PairwiseChecker:
             self._blocks.add((i, j))
         self.checks += n_todo
         self.hits += out.size - n_todo
+        return out
+
+    def state_table(self, i: int, j: int) -> np.ndarray:
+        """``(B_i, B_j)`` first plan **state** in contact of every plan pair of arms i < j (the
+        index of the action that reaches it; NO_HIT if none): states only, as a checker that
+        samples states sees them, without the motions between them and without the cache. Not
+        what the search uses (:meth:`table` covers the motions too); it is the like-for-like
+        row of ``bench/collision.py`` against PyBullet, which checks states only."""
+        if i >= j:
+            raise ValueError(f"state_table(i, j) needs i < j, got ({i}, {j})")
+        out = np.empty((self.n_plans(i), self.n_plans(j)), np.int64)
+        _pair_state_hits(self._segs[i], self._spheres[i], self._segs[j], self._spheres[j],
+                         _RADII, self.margin, out)
         return out
 
     def full_table(self) -> dict[tuple[int, int], np.ndarray]:
