@@ -251,7 +251,10 @@ def _cmd_conflicts(args) -> int:
 def _cmd_pickplace(args) -> int:
     from dgmap.pickplace import run
 
-    config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps, scene=args.scene)
+    config = run.PickPlaceConfig(seed=args.seed, max_steps=args.max_steps, scene=args.scene,
+                                 objects_per_arm=args.objects_per_arm,
+                                 **({} if args.no_progress_steps is None
+                                    else {"no_progress_steps": args.no_progress_steps}))
     options = dict(parse_option(item) for item in args.option or [])
     results = run.run_pickplace(args.planner, args.trials, args.out, args.workers, args.backend,
                                 args.checkpoints, args.profile, options=options, config=config,
@@ -417,7 +420,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",
                    help="which models: <model>_<profile>.*")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-steps", type=_positive_int, default=3000, help="control steps per trial")
+    p.add_argument("--max-steps", type=_positive_int, default=None,
+                   help="control steps per trial (default: 3000 per object of an arm)")
+    p.add_argument("--objects-per-arm", type=_positive_int, default=1,
+                   help="objects each arm bins, one cycle each, in a row (the paper's table: 1)")
+    p.add_argument("--no-progress-steps", type=_positive_int, default=None,
+                   help="end a trial as 'no progress' once no arm's phase advanced for this many "
+                        "control steps (default: dgmap.pickplace.run.NO_PROGRESS_STEPS)")
     from dgmap.pickplace.run import SCENES
 
     p.add_argument("--option", action="append", metavar="KEY=VALUE",

@@ -133,9 +133,9 @@ def test_dgmap_plans_around_fixed_arms_and_never_repairs_them():
     seg = np.tile(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.02]), (16, 1))  # turn the last wrist joint
     for _ in range(4):
         acts, steps, _ = planner.plan(world, fixed={2: seg})
-        assert np.array_equal(acts[2], seg) or not acts[2].any()  # its segment, or held
-        # its segment is its only candidate: no samples, no Repair (a zero plan only if held)
-        assert len(planner.last.candidates.actions[2]) <= 2
+        # its segment is its only candidate: no samples, no Repair, no zero plan (the waiting
+        # rule, outside the planner, decides whether it waits)
+        assert np.array_equal(acts[2], seg) and len(planner.last.candidates.actions[2]) == 1
         assert all(len(planner.last.candidates.actions[i]) > 2 for i in (0, 1, 3))
         world.rollout(np.swapaxes(acts[:, :steps], 0, 1))
 
@@ -168,16 +168,44 @@ def test_a_run_resumes_without_redoing_trials_and_names_bad_input(tmp_path):
     assert rrd.stat().st_size > 10_000
 
 
-def test_a_trial_that_starts_in_collision_fails_as_such_without_planning(tmp_path):
+def test_what_the_kit_guarantees_is_asserted_not_recorded_as_a_failure(tmp_path):
+    """make_trial draws only starts clear of collisions and exact grasp poses: a start in
+    collision, or fingers that close above the object (arm 0's grasp move replaced by its
+    pregrasp, 0.10 m higher), is a bug of the kit (InvariantError), not a trial's failure."""
     from dataclasses import replace
 
     trial = run.make_trial(0, 0)
     start = trial.start.copy()
     start[0] = [0.0, 0.4, 0.0, 0.0, 0.0, 0.0]      # arm 0's upper arm tilted below the floor
-    bad = replace(trial, start=start)
-    rec = run.run_trial(run.ScriptedPlanner(), bad, run.PickPlaceConfig(), tmp_path)
-    assert rec["failure"] == "start in collision" and not rec["success"]
-    assert rec["steps"] == 0 and rec["calls"] == 0 and rec["collision"] is not None
+    with pytest.raises(run.InvariantError, match="start is in collision"):
+        run.run_trial(run.ScriptedPlanner(), replace(trial, start=start), run.PickPlaceConfig(), tmp_path)
+    phases = {p.label: p for p in trial.cycles[0].phases}
+    phases["grasp"].q = phases["pregrasp"].q.copy()
+    with pytest.raises(run.InvariantError, match="not between them"):
+        run.run_trial(run.ScriptedPlanner(), trial, run.PickPlaceConfig(), tmp_path / "b")
+    assert "start in collision" not in run.FAILURES and "missed grasp" not in run.FAILURES
+
+
+def test_an_object_on_the_floor_is_not_in_the_tote_and_one_in_it_or_on_a_pile_in_it_is(tmp_path):
+    """Scene.in_tote could not say no before: every test's objects ended in the tote. Objects on
+    the floor where they were placed are out; one dropped into the tote is in, and so is one
+    resting on it (a pile higher than the walls); one dropped beside the tote is out."""
+    import pybullet as pb
+
+    from dgmap.pickplace.scene import Placement, Scene
+
+    places = [Placement("cube", (1.0, 0.0), 0.0), Placement("sugar_box", (0.0, -1.0), 0.0),
+              Placement("potted_meat_can", (0.0, 1.0), 0.0), Placement("cube", (-1.0, 0.0), 0.0)]
+    with Scene(run.base_poses(), places, tmp_path) as scene:
+        scene.simulate(60)
+        assert scene.in_tote_all() == set() and not any(scene.in_tote(k) for k in range(4))
+        for k, xyz in ((1, (0.1, 0.1, 0.2)), (2, (0.1, 0.1, 0.45)), (3, (0.0, 0.55, 0.3))):
+            pb.resetBasePositionAndOrientation(scene.objects[k], xyz, [0, 0, 0, 1],
+                                               physicsClientId=scene.client)
+            scene.simulate(240)
+        bottom = pb.getAABB(scene.objects[2], physicsClientId=scene.client)[0][2]
+        assert bottom > assets.TOTE_SIZE[2]              # the can lies on the box, above the walls
+        assert scene.in_tote_all() == {1, 2} and not scene.in_tote(0) and not scene.in_tote(3)
 
 
 def test_the_staggered_scene_needs_coordination_and_the_paper_scene_does_not(tmp_path):
@@ -225,3 +253,82 @@ def test_a_grasp_is_attached_only_with_the_object_between_the_fingers(tmp_path):
         assert not scene.between_fingers(0, 0)
         put(1.0, 0.0, top + 0.03)
         assert not scene.between_fingers(0, 0)
+
+
+def test_on_the_staggered_layout_the_scripted_control_waits_under_the_rule_and_passes(tmp_path):
+    """scripted-waits, the control that only waits: the same straight moves as the scripted
+    control, every arm under the waiting rule; on the draw where the blind one collides (its
+    arms 0 and 2 at step 8) it holds arms and bins all four objects."""
+    trial = run.make_trial(0, 3, scene="staggered")
+    config = run.PickPlaceConfig(scene="staggered")
+    blind = run.run_trial(run.ScriptedPlanner(), trial, config, tmp_path)
+    assert blind["failure"] == "collision" and sum(blind["held_steps"]) == 0
+    waits = run.run_trial(run.ScriptedPlanner(waits=True), run.make_trial(0, 3, scene="staggered"),
+                          config, tmp_path / "w")
+    assert waits["success"] and waits["binned"] == 4 and min(waits["held_steps"][2:]) > 0
+    for arm, (step, other, mine, theirs) in waits["last_waits"].items():
+        assert int(arm) != other and 0 <= step <= waits["steps"] and mine and theirs
+
+
+def test_every_arms_target_in_the_search_is_its_current_phases(tmp_path):
+    """Before every planner call each arm's goal (and so its cost and its goal-layout
+    observation) is its current phase's end: a scripted arm's the end of its scripted move, not
+    the approach it last planned to."""
+    seen = []
+
+    class Spy(run.ScriptedPlanner):
+        def plan(self, world, fixed=None):
+            seen.append([(c.phase.kind, np.array_equal(world.goal_config[c.arm], c.target_q),
+                          np.allclose(world.targets[c.arm], kinematics.ee_pose(c.target_q, world.base_poses[c.arm])))
+                         for c in trial.cycles])
+            return super().plan(world, fixed)
+
+    trial = run.make_trial(0, 0)
+    assert run.run_trial(Spy(), trial, run.PickPlaceConfig(), tmp_path)["success"]
+    kinds = {kind for call in seen for kind, _, _ in call}
+    assert {"plan", "move", "grip"} <= kinds
+    assert all(goal and target for call in seen for _, goal, target in call)
+
+
+def test_three_objects_per_arm_run_three_cycles_each_and_bin_twelve(tmp_path):
+    trial = run.make_trial(0, 1, objects_per_arm=3)
+    assert trial.id == "pickplace-k3-s0-00001" and len(trial.placements) == 12
+    rows = run.object_places("paper", 3)
+    assert [p.xy for p in trial.placements] == [xy for row in rows for xy in row]
+    # one object per arm draws the paper table's trial exactly
+    assert [p.name for p in run.make_trial(0, 1).placements] == [p.name for p in run.make_trial(0, 1, objects_per_arm=1).placements]
+    rec = run.run_trial(run.ScriptedPlanner(waits=True), trial, run.PickPlaceConfig(objects_per_arm=3), tmp_path)
+    assert rec["success"] and rec["binned"] == 12 and rec["objects_per_arm"] == 3
+    for log in rec["phase_log"]:
+        labels = [lab for _, lab in log]
+        assert labels.count("approach") == 3 and labels.count("open") == 3 and labels[-1] == "done"
+    assert rec["physics_steps"] == 12 * rec["steps"]
+    with pytest.raises(run.PickPlaceError, match="objects_per_arm"):
+        run.PickPlaceConfig(objects_per_arm=0)
+
+
+def test_an_object_knocked_by_a_dropped_one_ends_the_trial_as_knocked(tmp_path):
+    """An object no arm has picked yet that moves is knocked: here a bleach bottle standing in
+    the tote beside arm 0's dump point, hit by the can arm 0 drops."""
+    from dataclasses import replace
+
+    from dgmap.pickplace.scene import Placement
+
+    trial = run.make_trial(0, 0)
+    extra = replace(trial, placements=trial.placements + [Placement("bleach_cleanser", (0.26, 0.2), 0.0)])
+    rec = run.run_trial(run.ScriptedPlanner(waits=True), extra, run.PickPlaceConfig(), tmp_path)
+    assert rec["failure"] == "knocked" and rec["knocked"] == 4 and not rec["success"]
+    assert rec["phases"][0] == "open"                    # right after arm 0 let go
+
+
+def test_a_deadlock_ends_as_no_progress_and_says_who_waits_for_whom(tmp_path):
+    """Straight moves that block each other (the scripted-waits control, three objects per arm
+    on the staggered layout, draw 0): the trial ends once no arm's phase has advanced for
+    no_progress_steps, with the two arms waiting for each other named."""
+    config = run.PickPlaceConfig(scene="staggered", objects_per_arm=3, no_progress_steps=100)
+    rec = run.run_trial(run.ScriptedPlanner(waits=True), run.make_trial(0, 0, scene="staggered", objects_per_arm=3),
+                        config, tmp_path)
+    assert rec["failure"] == "no progress"
+    assert rec["steps"] - rec["last_progress"]["step"] == 100
+    waits = {int(a): w for a, w in rec["last_waits"].items() if w[0] >= rec["steps"] - 16}
+    assert any(waits.get(j, [None, None])[1] == i for i, (_, j, _, _) in waits.items())  # a pair

@@ -307,21 +307,28 @@ def test_the_hold_plan_is_never_the_roots_choice_even_where_it_is_the_cheapest_p
     assert root == (0,)
 
 
-def test_two_scripted_arms_whose_segments_cross_take_turns_instead_of_both_holding():
-    """Pick-and-place's fixed arms (a scripted phase): the search may make one wait. Without the
-    wait as a candidate, two facing arms whose scripted segments meet at step 4 could only run
-    into each other or both hold, call after call (the deadlock of the staggered layout)."""
+def test_fixed_arms_keep_their_segments_and_the_waiting_rule_not_the_search_holds_one():
+    """Pick-and-place's fixed arms (a scripted phase): their segment is their only candidate and
+    the search never changes or holds it, even when two of them meet (facing arms whose segments
+    meet at step 4); whether one waits is the waiting rule's, the same for every planner: the
+    lower index goes, the other stands until the way is clear."""
+    from dgmap.pickplace.run import wait_rule
+
     planner = DGMAP(Scripted([[GO], [GO]]), None, PlannerConfig(samples=1))
     world = row_world((0.0, 1.4), (1,))
     actions, steps, record = planner.plan(world, fixed={0: GO, 1: GO})
-    assert record.collision_free and steps == T and record.held == ""
-    moved = [i for i in range(2) if np.array_equal(actions[i], GO)]
-    assert len(moved) == 1 and not actions[1 - moved[0]].any()     # one goes, the other waits
-    roll = world.rollout(np.swapaxes(actions[:, :steps], 0, 1))
-    assert roll.collision is None and np.allclose(world.q[moved[0]], LEAN)
-    # the waiting arm may wait again (the deadlock breaker does not bar a scripted arm's wait)
-    actions, steps, record = planner.plan(world, fixed={moved[0]: np.zeros((T, 6)), 1 - moved[0]: GO})
-    assert record.collision_free and not actions[1 - moved[0]].any()
+    assert np.array_equal(actions[0], GO) and np.array_equal(actions[1], GO)
+    assert [len(planner.last.candidates.actions[i]) for i in range(2)] == [1, 1]
+    assert not record.collision_free and record.held == ""
+    # an arm outside the rule (a planner's) is never changed: the scripted one waits for it
+    acts, held = wait_rule(world.q, world.base_poses, actions, subject=[0])
+    assert held == {0: 1} and np.array_equal(acts[1], GO) and not acts[0].any()
+    acts, held = wait_rule(world.q, world.base_poses, actions, subject=[0, 1])
+    assert held == {1: 0} and np.array_equal(acts[0], GO) and not acts[1].any()
+    assert world.rollout(np.swapaxes(acts, 0, 1)).collision is None
+    # an arm whose way is clear goes (no contact on its way: nothing held)
+    apart = row_world((0.0, 3.0), (1,))
+    assert wait_rule(apart.q, apart.base_poses, actions, subject=[0, 1])[1] == {}
 
 
 def test_an_episode_ends_unsolved_when_its_planning_time_passes_the_budget():

@@ -171,16 +171,22 @@ class PickPlaceProfile:
     """The 4-arm pick-and-place trials (notebook 07, ``dgmap pickplace``)."""
 
     trials: int
-    planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted")
-    """DG-MAP, the paper's baselines and two controls on the same draws: no search (each arm's
-    first single-model sample) and scripted (straight joint moves, blind to the other arms)."""
+    planners: tuple[str, ...] = ("dgmap", "baseline-ed", "baseline-ld", "no-search", "scripted",
+                                 "scripted-waits")
+    """DG-MAP, the paper's baselines and three controls on the same draws: no search (each arm's
+    first single-model sample), scripted (straight joint moves, blind to the other arms) and
+    scripted-waits (the same moves, every arm under the waiting rule: what waiting alone does)."""
     scenes: tuple[str, ...] = ("paper", "staggered")
     """The layouts (:data:`dgmap.pickplace.run.SCENES`) notebook 07 runs: Ha et al.'s, and
     ``staggered``, where the arms of a side cross on their approach (the scripted control
     collides there; docs/pickplace.md)."""
-    dgmap_options: tuple[tuple[str, object], ...] = ()
-    """Planner options of the DG-MAP planners here (as ``dgmap benchmark --option``)."""
+    dgmap_options: tuple[tuple[str, object], ...] = (("max_nodes", CALL_NODES),)
+    """Planner options of the DG-MAP planners here (as ``dgmap benchmark --option``): the
+    per-call budget in nodes, as notebooks 05 and 09 (the same search on a busy machine as on an
+    idle one)."""
     workers: int = 1
+    several: tuple[tuple[str, int, int], ...] = (("staggered", 3, 20),)
+    """The tables beyond the paper's: (layout, objects per arm, trials), every planner on them."""
 
 
 @dataclass(frozen=True)
@@ -317,7 +323,7 @@ SMOKE = Profile(
     ablations=AblationProfile(arms=(4,), tasks=1,
                               settings=(DEFAULT, "B=10", "DDIM-10",
                                         "Rebranch only", "Repair only", "position control")),
-    pickplace=PickPlaceProfile(trials=1, dgmap_options=(("timeout", 5.0),)),
+    pickplace=PickPlaceProfile(trials=1, several=(("staggered", 3, 1),)),
     ql=QLProfile(*(QLConfig(windows=300, critic_steps=30, steps=4, batch_size=32, q_batch=8)
                    for _ in range(2)), grid_tasks=2),
     beyond=BeyondProfile(arms=(3,), per_arms=1, settings=(DEFAULT,
@@ -360,11 +366,9 @@ CPU = Profile(
                               costly=("DDPM-100", "the paper as written"), costly_tasks=3),
     # 50 trials per planner (the paper ran 100): DG-MAP's 100 took 17 min in the run at 6a316de,
     # and the three planners must fit #13's 45 minutes. `dgmap pickplace --trials 100` for more.
-    # DG-MAP's calls here are capped at 5 s, not the paper's 60: before a scripted arm could wait,
-    # calls in the staggered layout searched to the cap for thousands of steps (docs/pickplace.md);
-    # with the wait, both layouts' 50 trials binned everything at 5 s (2026-12-20). 60 s is not
-    # measured on the staggered layout; the paper layout's earlier run at 60 s also binned 50/50.
-    pickplace=PickPlaceProfile(trials=50, workers=2, dgmap_options=(("timeout", 5.0),)),
+    # DG-MAP's calls here have 150 nodes (CALL_NODES), not the paper's 60 s: on 12 staggered
+    # trials of seed 0 that bins all 12, the slowest trial 22 s of wall time (docs/pickplace.md).
+    pickplace=PickPlaceProfile(trials=50, workers=2),
     # A fine-tune of the cpu models: the critic alone, then 150 joint steps (each
     # samples 64 segments with gradient through DDIM-4; README, DiffusionQL). Then DG-MAP on
     # them: the pool of 25 samples per arm costs about 5x the default's sampling, so Table 5 runs

@@ -183,6 +183,10 @@ class Phase:
     """plan: the target configuration (its EE pose is the planner's target); move: the end."""
     close: bool = False
     """grip: close and attach (True) or detach and open (False)."""
+    obj: int = 0
+    """The object this phase's cycle bins (its index in the trial's placements)."""
+    cycle: int = 0
+    """Which of the arm's cycles the phase belongs to (0 for its first object)."""
 
 
 def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
@@ -264,26 +268,60 @@ def cycle_phases(base_pose: np.ndarray, placement: Placement, dump_xy,
     ], g
 
 
+def arm_phases(base_pose: np.ndarray, placements: list[Placement], objects: list[int], dumps,
+               step: float) -> tuple[list[Phase], list[Grasp]]:
+    """The phases of one arm's cycles, one per object of ``placements`` in turn (their indices in
+    the trial: ``objects``; their dump points ``dumps``), each from home to home
+    (:func:`cycle_phases`), with one ``done`` at the end; and each cycle's grasp. GraspError
+    when an object has no grasp that works."""
+    phases, grasps = [], []
+    for k, (p, obj, dump_xy) in enumerate(zip(placements, objects, dumps)):
+        own, grasp = cycle_phases(base_pose, p, dump_xy, step)
+        phases += [Phase(ph.kind, ph.label, ph.q, ph.close, obj, k) for ph in own[:-1]]
+        grasps.append(grasp)
+    return phases + [Phase("done", "done", obj=objects[-1], cycle=len(objects) - 1)], grasps
+
+
 @dataclass
 class Cycle:
-    """One arm's progress through its phases."""
+    """One arm's progress through its phases (one cycle per object, :func:`arm_phases`)."""
 
     arm: int
     phases: list[Phase]
-    grasp: Grasp
+    grasps: list[Grasp]
     index: int = 0
     grip_steps: int = 0
     log: list[tuple[int, str]] = field(default_factory=list)
     """(world step, phase label) at every phase start."""
 
     def __post_init__(self):
-        # the indices of the closing and of the opening phase
-        self.grips = (next(k for k, p in enumerate(self.phases) if p.kind == "grip" and p.close),
-                      next(k for k, p in enumerate(self.phases) if p.kind == "grip" and not p.close))
+        if isinstance(self.grasps, Grasp):
+            self.grasps = [self.grasps]
+        # per cycle, the indices of its closing and of its opening phase
+        self.grips = [(next(k for k, p in enumerate(self.phases)
+                            if p.kind == "grip" and p.close and p.cycle == c),
+                       next(k for k, p in enumerate(self.phases)
+                            if p.kind == "grip" and not p.close and p.cycle == c))
+                      for c in range(len(self.grasps))]
 
     @property
     def phase(self) -> Phase:
         return self.phases[self.index]
+
+    @property
+    def grasp(self) -> Grasp:
+        """The grasp of the cycle the arm is in."""
+        return self.grasps[self.phase.cycle]
+
+    @property
+    def target_q(self) -> np.ndarray:
+        """The configuration the arm's current phase ends at: a planner or scripted phase's own,
+        the last move's while the fingers move, home once done. What the search is told is the
+        arm's target, whichever kind of phase it is in."""
+        for ph in self.phases[self.index::-1]:
+            if ph.q is not None:
+                return ph.q
+        raise ValueError(f"arm {self.arm}: no phase up to {self.index} has a configuration")
 
     @property
     def done(self) -> bool:
@@ -330,7 +368,7 @@ class Cycle:
         """The finger gap now: open before the grasp, closing on the object, holding it, and
         opening again from the release."""
         ph = self.phase
-        held_from, released = self.grips
+        held_from, released = self.grips[ph.cycle]
         frac = self.grip_steps / GRIP_STEPS
         if ph.kind == "grip" and ph.close:
             return self.grasp.opening + (self.grasp.width - self.grasp.opening) * frac
@@ -338,4 +376,6 @@ class Cycle:
             return self.grasp.width + (assets.MAX_OPENING - self.grasp.width) * frac
         if held_from < self.index < released:
             return self.grasp.width
-        return self.grasp.opening if self.index < held_from else assets.MAX_OPENING
+        if self.index < held_from:
+            return self.grasp.opening
+        return assets.MAX_OPENING

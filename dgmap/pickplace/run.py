@@ -1,15 +1,24 @@
-"""Pick-and-place trials (the paper's Table 4): four UR5 arms bin one object each into a shared
-tote, all at once, each in its own phase of its cycle.
+"""Pick-and-place trials (the paper's Table 4): four UR5 arms bin K objects each into a shared
+tote, all at once, each in its own phase of its cycles.
 
 The scene is Ha et al.'s demo: arms at (+-0.6, +-0.6, 0.01), yaw 0 where x > 0 and pi
-otherwise; one object per arm on the floor at (1, 0), (0, -1), (0, 1), (-1, 0); the tote in the
-middle; the grasp point released 0.5 m over (+-0.2, +-0.2). A trial draws each arm's object
-(of seven) and its yaw and the arms' start configurations (home + U(-0.4, 0.4) per joint,
-redrawn while any arm collides or has its EE below 0.2 m) from ``(seed, trial)``.
+otherwise; each arm's first object on the floor at (1, 0), (0, -1), (0, 1), (-1, 0), the others
+(``objects_per_arm`` K > 1) in a row 0.2 m apart from there (:func:`object_places`); the tote in
+the middle; the grasp point released 0.5 m over (+-0.2, +-0.2). A trial draws each object (of
+seven) and its yaw and the arms' start configurations (home + U(-0.4, 0.4) per joint, redrawn
+while any arm collides or has its EE below 0.2 m) from ``(seed, trial)``.
+
+One waiting rule for every planner (:func:`wait_rule`): an arm that follows a script (any arm in
+a scripted phase; every arm of ``scripted-waits``) holds while its next actions would run into
+another arm's, the lower index going first. No planner may pause a scripted arm otherwise.
 
 Success: every cycle ends and every object lies in the tote. Failures: ``collision`` (arm-arm,
-self or floor, by the world's capsule checks, as in the benchmark), ``outside`` (an object
-ended outside the tote), ``timeout`` (the step limit), ``error`` (the planner raised).
+self or floor, by the world's capsule checks, as in the benchmark), ``knocked`` (an object not
+yet picked moved: its grasp point more than :data:`KNOCK_TOL` from where it lay), ``outside``
+(an object ended outside the tote), ``no progress`` (no arm's phase advanced for
+``no_progress_steps``), ``timeout`` (the step limit), ``error`` (the planner raised). What the
+kit itself guarantees (a start clear of collisions, the object between the fingers when they
+close, the object over the tote when released) is asserted: :class:`InvariantError`.
 """
 
 from __future__ import annotations
@@ -27,8 +36,8 @@ import numpy as np
 
 from dgmap.errors import DgmapError
 from dgmap.pickplace import assets
-from dgmap.pickplace.cycle import Cycle, GraspError, cycle_phases, joint_line
-from dgmap.pickplace.scene import Placement, Scene
+from dgmap.pickplace.cycle import Cycle, GraspError, arm_phases, joint_line
+from dgmap.pickplace.scene import PHYSICS_PER_STEP, Placement, Scene
 from dgmap.runner import Runner, check_request, claim_folder
 from dgmap.world import collision, kinematics, ur5
 from dgmap.world.env import World, WorldConfig
@@ -48,18 +57,44 @@ SCENES = {
     # are collision-free in trials 0-9 of seed 0); the dump points are the paper's.
     "staggered": (((-0.1, 0.95), (-0.1, -0.95), (0.1, 0.55), (0.1, -0.55)), DUMP_XY),
 }
-"""Pick-and-place layouts by name (``dgmap pickplace --scene``): per arm its object's place and
-its dump point over the tote."""
+"""Pick-and-place layouts by name (``dgmap pickplace --scene``): per arm its first object's place
+and its dump point over the tote."""
+ROW_STEP = 0.2
+"""Metres between the objects of one arm's row (Ha et al.'s ``create_target_xyss``: 0.2 m)."""
+ROWS = {
+    # Ha et al.'s rows run outwards along the same lines from 1.0 m (1.0, 1.2, 1.4); at 1.4 m arm
+    # 0 has no approach IK for three of the seven objects, so the kit's rows run inwards from
+    # 1.0 m (1.0, 0.8, 0.6): every object has a grasp at every place of them
+    # (tools/pickplace_rows.py; docs/pickplace.md).
+    "paper": ((-1.0, 0.0), (0.0, 1.0), (0.0, -1.0), (1.0, 0.0)),
+    # the far arm's row runs back towards it along its far line, the near arm's towards it along
+    # its near line: the first objects cross as before, the later ones less
+    "staggered": ((1.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (-1.0, 0.0)),
+}
+"""Per layout and arm, the direction of its row of objects from its first."""
+KNOCK_TOL = 0.005
+"""Metres: an object not yet picked whose grasp point moved more than this since it settled
+was knocked (by a carried or a dropped object; the arms and grippers touch nothing)."""
+NO_PROGRESS_STEPS = 300
+"""Control steps (15 s) without any arm's phase advancing before a trial ends as ``no
+progress``: a deadlock then costs seconds, not the step limit's minutes. The longest phase of a
+successful trial in notebook 07's runs is in docs/pickplace.md."""
 PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "baseline-ed-bc", "baseline-ld-bc",
-            "no-search", "scripted")
-"""``scripted``: no learned planner, the planner phases are straight joint moves too (the
-stand-in for tests; it knows nothing of the other arms)."""
-FAILURES = ("collision", "outside", "timeout", "error", "start in collision", "missed grasp")
-"""``missed grasp``: the fingers closed with the object not between them (:meth:`Scene.between_fingers`)."""
+            "no-search", "scripted", "scripted-waits")
+"""``scripted``: no learned planner, the planner phases are straight joint moves too, blind to
+the other arms (only the arms in scripted phases wait, under the rule, as with every planner).
+``scripted-waits``: the same straight moves, every arm under the waiting rule in every phase:
+the control that only waits."""
+FAILURES = ("collision", "knocked", "outside", "no progress", "timeout", "error")
 
 
 class PickPlaceError(DgmapError):
     pass
+
+
+class InvariantError(PickPlaceError):
+    """Something the kit guarantees by construction was false: a bug of the kit, not a failure
+    of the planner (never recorded as a trial's failure)."""
 
 
 def base_poses() -> np.ndarray:
@@ -76,8 +111,8 @@ class PickPlaceConfig:
     """What a pick-and-place run is; two runs with equal configs give the same trials."""
 
     seed: int = 0
-    max_steps: int = 3000
-    """Control steps (20 Hz) before a trial times out (150 s)."""
+    max_steps: int | None = None
+    """Control steps (20 Hz) before a trial times out; None: 3000 (150 s) per object of an arm."""
     pos_tolerance: float = 0.2
     """Metres: a planner phase is over within this of its target (the paper's DG-MAP: 0.2)."""
     rot_tolerance: float = 0.5
@@ -85,13 +120,27 @@ class PickPlaceConfig:
     """Physics steps (1 s) after the last cycle, before the objects are judged."""
     scene: str = "paper"
     """The layout (:data:`SCENES`): ``paper`` (Ha et al.'s) or ``staggered`` (approaches that cross)."""
+    objects_per_arm: int = 1
+    """K: objects per arm, binned in K cycles one after the other (the paper's table: 1)."""
+    no_progress_steps: int = NO_PROGRESS_STEPS
 
     def __post_init__(self):
         _scene(self.scene)
+        if int(self.objects_per_arm) != self.objects_per_arm or self.objects_per_arm < 1:
+            raise PickPlaceError(f"objects_per_arm must be a whole number of at least 1, got "
+                                 f"{self.objects_per_arm!r}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise PickPlaceError(f"max_steps must be at least 1, got {self.max_steps}")
+        if self.no_progress_steps < 1:
+            raise PickPlaceError(f"no_progress_steps must be at least 1, got {self.no_progress_steps}")
+
+    @property
+    def step_limit(self) -> int:
+        return self.max_steps or 3000 * self.objects_per_arm
 
     def world(self) -> WorldConfig:
         return WorldConfig(pos_tolerance=self.pos_tolerance, rot_tolerance=self.rot_tolerance,
-                           max_steps=self.max_steps)
+                           max_steps=self.step_limit)
 
 
 @dataclass
@@ -102,9 +151,33 @@ class Trial:
     cycles: list[Cycle] = field(default_factory=list)
 
 
-def trial_id(seed: int, k: int, scene: str = "paper") -> str:
-    """The name of trial ``k`` of ``seed`` in ``scene`` (its files' stem)."""
-    return f"pickplace-s{seed}-{k:05d}" if scene == "paper" else f"pickplace-{scene}-s{seed}-{k:05d}"
+def trial_id(seed: int, k: int, scene: str = "paper", objects_per_arm: int = 1) -> str:
+    """The name of trial ``k`` of ``seed`` in ``scene`` with ``objects_per_arm`` (its files' stem)."""
+    parts = ["pickplace"] + ([scene] if scene != "paper" else []) + (
+        [f"k{objects_per_arm}"] if objects_per_arm != 1 else []) + [f"s{seed}", f"{k:05d}"]
+    return "-".join(parts)
+
+
+DUMP_SHIFTS = ((0.0, 0.0), (0.1, 0.0), (0.0, 0.1))
+"""Metres towards the tote's centre (in x, in y) of an arm's dump point in its cycles 0, 1, 2
+(then again): with several objects per arm each lands beside the last rather than on it."""
+
+
+def dump_points(scene: str, objects_per_arm: int = 1) -> list[list[tuple[float, float]]]:
+    """Per arm, the dump point of each of its cycles in ``scene``: its own (:data:`SCENES`),
+    shifted by :data:`DUMP_SHIFTS` towards the tote's centre from the second cycle on."""
+    return [[(round(float(x - np.sign(x) * DUMP_SHIFTS[m % 3][0]), 6),
+              round(float(y - np.sign(y) * DUMP_SHIFTS[m % 3][1]), 6))
+             for m in range(objects_per_arm)] for x, y in _scene(scene)[1]]
+
+
+def object_places(scene: str, objects_per_arm: int = 1) -> list[list[tuple[float, float]]]:
+    """Per arm, the places of its objects in ``scene``: its first (:data:`SCENES`), then along
+    its row (:data:`ROWS`) every :data:`ROW_STEP` metres."""
+    first = _scene(scene)[0]
+    return [[(round(x + m * ROW_STEP * dx, 6), round(y + m * ROW_STEP * dy, 6))
+             for m in range(objects_per_arm)]
+            for (x, y), (dx, dy) in zip(first, ROWS[scene])]
 
 
 def _scene(scene: str) -> tuple:
@@ -113,20 +186,26 @@ def _scene(scene: str) -> tuple:
     return SCENES[scene]
 
 
-def make_trial(seed: int, k: int, step: float = 0.02, scene: str = "paper") -> Trial:
-    """Trial ``k`` of ``seed`` in ``scene`` (:data:`SCENES`): objects, yaws and start
-    configurations drawn from ``SeedSequence([seed, 4, k])`` (the same draws in every scene),
-    redrawn (same stream) until every arm has a grasp and a dump pose that work."""
-    object_xy, dump_xy = _scene(scene)
+def make_trial(seed: int, k: int, step: float = 0.02, scene: str = "paper",
+               objects_per_arm: int = 1) -> Trial:
+    """Trial ``k`` of ``seed`` in ``scene`` (:data:`SCENES`) with ``objects_per_arm`` objects per
+    arm: objects, yaws and start configurations drawn from ``SeedSequence([seed, 4, k])`` (the
+    same draws in every scene; with one object per arm, the draws of the paper's table),
+    redrawn (same stream) until every arm has a grasp and a dump pose that work for each of its
+    objects. The placements run arm by arm: arm i's objects are ``i * K`` to ``i * K + K - 1``."""
+    dumps = dump_points(scene, objects_per_arm)
+    places = object_places(scene, objects_per_arm)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 4, k]))
     bases = base_poses()
     names = sorted(assets.OBJECTS)
+    K = objects_per_arm
     for _ in range(100):
         placements = [Placement(str(rng.choice(names)), xy, float(rng.uniform(0, np.pi)))
-                      for xy in object_xy]
+                      for row in places for xy in row]
         try:
-            cycles = [Cycle(i, *cycle_phases(bases[i], p, dump_xy[i], step))
-                      for i, p in enumerate(placements)]
+            cycles = [Cycle(i, *arm_phases(bases[i], placements[i * K:(i + 1) * K],
+                                           list(range(i * K, (i + 1) * K)), dumps[i], step))
+                      for i in range(len(bases))]
         except GraspError:
             continue
         break
@@ -138,22 +217,23 @@ def make_trial(seed: int, k: int, step: float = 0.02, scene: str = "paper") -> T
         segs = collision.arm_segments(start, bases)
         if (ee[:, 2] > 0.2).all() and collision.first_collision(segs[:, None]) is None:
             break
-    return Trial(trial_id(seed, k, scene), start, placements, cycles)
+    return Trial(trial_id(seed, k, scene, objects_per_arm), start, placements, cycles)
 
 
-def shared_trial(seed: int, k: int, folder: str | Path | None, scene: str = "paper") -> Trial:
+def shared_trial(seed: int, k: int, folder: str | Path | None, scene: str = "paper",
+                 objects_per_arm: int = 1) -> Trial:
     """:func:`make_trial`, made once per ``folder`` for every planner that runs trial ``k``
     (``folder``/``<id>.pkl``, written atomically before the trial runs: a trial mutates its
     cycles). Drawing a trial's grasps and IK costs 2-20 s (mean 6.6 over trials 3-12 of seed 0:
     ``python bench/pickplace_draws.py``), as much as a DG-MAP trial itself; the three planners of notebook 07 share the draws.
     ``folder`` None: made here, not kept."""
     if folder is None:
-        return make_trial(seed, k, scene=scene)
-    path = Path(folder) / f"{trial_id(seed, k, scene)}.pkl"
+        return make_trial(seed, k, scene=scene, objects_per_arm=objects_per_arm)
+    path = Path(folder) / f"{trial_id(seed, k, scene, objects_per_arm)}.pkl"
     if path.exists():
         with open(path, "rb") as f:
             return pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
-    trial = make_trial(seed, k, scene=scene)
+    trial = make_trial(seed, k, scene=scene, objects_per_arm=objects_per_arm)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
@@ -170,17 +250,70 @@ def trial_task(trial: Trial) -> Task:
 
 
 def _set_targets(world: World, cycles: list[Cycle]) -> None:
-    """Each arm in a planner phase aims at its phase's target (the goal-layout observation's
-    q_goal - q too)."""
+    """Every arm aims at its current phase's target (:attr:`Cycle.target_q`: a scripted arm at
+    the end of its scripted phase), in the search's costs and the goal-layout observation
+    (q_goal - q) alike. Set before every planner call."""
     for c in cycles:
-        if c.planned:
-            world.goal_config[c.arm] = c.phase.q
-            world.targets[c.arm] = kinematics.ee_pose(c.phase.q, world.base_poses[c.arm])
+        q = c.target_q
+        world.goal_config[c.arm] = q
+        world.targets[c.arm] = kinematics.ee_pose(q, world.base_poses[c.arm])
+
+
+def wait_rule(q: np.ndarray, base_poses: np.ndarray, plans: np.ndarray, subject,
+              margin: float = 0.0) -> tuple[np.ndarray, dict[int, int]]:
+    """The waiting rule, the same for every planner: each arm of ``subject`` (the arms that
+    follow a script), in index order, holds still when its next actions would run into another
+    arm (continuous arm-arm check over ``plans`` ``(N, H, 6)``, every arm's next actions from
+    ``q`` ``(N, 6)`` as announced: a scripted arm's segment, a planner's plan, zeros past its
+    end): into the motion of an arm not in ``subject`` or of one already decided, or into an arm
+    of ``subject`` not yet decided standing where it is. So the lower index goes first, unless
+    its way is blocked even by the other standing still. Returns the plans with the holds
+    applied (a held arm's all zeros) and ``{arm: the arm it waits for}``. The plans of the arms
+    not in ``subject`` are never changed."""
+    plans = np.array(plans, dtype=np.float64)
+    subject = sorted(set(subject))
+    n = len(q)
+    decided = [i for i in range(n) if i not in subject]
+    held: dict[int, int] = {}
+    states = np.concatenate([q[:, None], q[:, None] + np.cumsum(plans, axis=1)], axis=1)
+    for i in subject:
+        if plans[i].any():
+            first = None
+            for j in range(n):
+                if j == i:
+                    continue
+                path = states[j] if j in decided else np.broadcast_to(q[j], states[j].shape)
+                t = int(collision.pair_table(states[i][None], base_poses[i], path[None],
+                                             base_poses[j], margin)[0, 0])
+                if t != collision.NO_HIT and (first is None or t < first[0]):
+                    first = (t, j)
+            if first is not None:
+                plans[i] = 0.0
+                states[i] = q[i]
+                held[i] = first[1]
+        decided.append(i)
+    return plans, held
+
+
+def _announced(acts: np.ndarray, fixed: dict[int, np.ndarray], horizon: int) -> np.ndarray:
+    """``(N, horizon, 6)`` every arm's next actions as the rule sees them: a fixed arm's whole
+    segment, a planner's plan padded with zeros (the arm stands at its plan's end)."""
+    out = np.zeros((len(acts), horizon, 6))
+    m = min(horizon, acts.shape[1])
+    out[:, :m] = acts[:, :m]
+    for i, seg in fixed.items():
+        out[i] = seg[:horizon]
+    return out
 
 
 class ScriptedPlanner:
     """The planner phases as straight joint moves to their targets (no models, no knowledge of
-    the other arms): the stand-in planner of the tests."""
+    the other arms). ``waits``: every arm is under the waiting rule in every phase
+    (``scripted-waits``, the control that only waits); otherwise, as with every planner, only
+    the arms in scripted phases are."""
+
+    def __init__(self, waits: bool = False):
+        self.waits = waits
 
     def reset(self, seed: int) -> None:
         pass
@@ -194,12 +327,17 @@ class ScriptedPlanner:
         return acts, horizon, None
 
 
-def _plan(planner, world: World, fixed: dict[int, np.ndarray]):
-    """One call: DG-MAP plans around the fixed arms; a planner that knows nothing of fixed plans
-    plans every arm and the fixed ones execute their script instead."""
+def _takes_segments(planner) -> bool:
+    """Does ``planner`` plan around the scripted arms' segments (DG-MAP, the scripted controls)?"""
     from dgmap.planner import DGMAP
 
-    if isinstance(planner, (DGMAP, ScriptedPlanner)):
+    return isinstance(planner, (DGMAP, ScriptedPlanner))
+
+
+def _plan(planner, world: World, fixed: dict[int, np.ndarray]):
+    """One call: DG-MAP plans around the fixed arms' segments; a planner that knows nothing of
+    fixed plans plans every arm and the fixed ones execute their script instead."""
+    if _takes_segments(planner):
         return planner.plan(world, fixed)
     acts, steps, record = planner.plan(world)
     acts = np.array(acts)
@@ -208,33 +346,80 @@ def _plan(planner, world: World, fixed: dict[int, np.ndarray]):
     return acts, steps, record
 
 
+def _grasp_points(trial: Trial) -> np.ndarray:
+    """``(M, 3)`` each object's planned grasp point (world frame, where it was placed; the top of
+    one no arm picks)."""
+    out = np.array([[p.xy[0], p.xy[1], p.spec.height] for p in trial.placements])  # unpicked: its top
+    for c in trial.cycles:
+        for k, ph in enumerate(c.phases):
+            if ph.kind == "grip" and ph.close:
+                out[ph.obj] = c.grasps[ph.cycle].point
+    return out
+
+
+def _moved(pose_then: np.ndarray, pose_now: np.ndarray, point: np.ndarray) -> float:
+    """How far ``point`` (fixed to an object) moved from the object's pose ``pose_then`` to
+    ``pose_now`` (both ``(7,)``), metres."""
+    local = kinematics.transform_points(kinematics.invert_pose(pose_then), point[None])
+    return float(np.linalg.norm(kinematics.transform_points(pose_now, local)[0] - point))
+
+
 def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | Path) -> dict:
     """Run one trial; returns its record and, under ``"arrays"``, what a recording needs
     (trajectory, object poses and finger gaps per step, phase starts)."""
     task = trial_task(trial)
     cycles = trial.cycles
     horizon = 16
+    everyone = isinstance(planner, ScriptedPlanner) and planner.waits
     if hasattr(planner, "reset"):
         planner.reset(zlib.crc32(trial.id.encode()))
-    calls, failure, t0 = [], None, time.perf_counter()
+    calls, failure, hit, t0 = [], None, None, time.perf_counter()
+    held_steps = np.zeros(len(cycles), np.int64)
+    last_wait: dict[int, list] = {}
+    progress = {"step": 0, "arm": None, "from": None, "to": None}
+    points = _grasp_points(trial)
+    picked: set[int] = set()                    # objects attached once (no longer on the floor)
+    knocked = None
     with World(task, config.world()) as world, Scene(task.base_poses, trial.placements, asset_dir) as scene:
         step = world.config.max_joint_step
         scene.openings = np.array([c.opening() for c in cycles])
         scene.set_arms(world.q)
         scene.simulate(60)  # objects settle on the floor
-        poses, gaps = [scene.object_poses()], [scene.openings.copy()]
+        settled = scene.object_poses()
+        poses, gaps = [settled], [scene.openings.copy()]
         for c in cycles:
             c.log.append((0, c.phase.label))
-        hit = world.in_collision()
-        if hit is not None:
-            failure = "start in collision"   # a failure of the draw, not of the planner
+        start_hit = world.in_collision()
+        if start_hit is not None:
+            raise InvariantError(f"{trial.id}: the start is in collision ({start_hit}); make_trial "
+                                 f"draws only starts clear of collisions")
         try:
             while failure is None and not all(c.done for c in cycles):
+                _set_targets(world, cycles)
                 fixed = {c.arm: c.segment(world.q[c.arm], horizon, step) for c in cycles if not c.planned}
-                acts, k, record = _plan(planner, world, fixed)
-                if record is not None:
-                    calls.append(record.seconds)
-                for t in range(max(1, min(k, acts.shape[1]))):
+                subject = range(len(cycles)) if everyone else list(fixed)
+                waits: dict[int, int] = {}
+                while True:
+                    # the planner is told the scripted arms' segments as the rule leaves them (a
+                    # held arm's: standing still); one that takes no segments plans the same
+                    acts, k, record = _plan(planner, world, fixed)
+                    if record is not None:
+                        calls.append(record.seconds)
+                    k = max(1, min(k, acts.shape[1]))
+                    acts = np.asarray(acts, dtype=np.float64)
+                    _, new = wait_rule(world.q, world.base_poses, _announced(acts, fixed, horizon), subject)
+                    acts = acts[:, :k].copy()
+                    for i in {**waits, **new}:
+                        acts[i] = 0.0
+                    fresh = {i: j for i, j in new.items() if i not in waits}
+                    waits.update(new)
+                    if not fresh or not _takes_segments(planner):
+                        break
+                    fixed.update({i: np.zeros((horizon, 6)) for i in fresh if i in fixed})
+                for i, j in waits.items():
+                    held_steps[i] += k
+                    last_wait[i] = [int(world.steps), j, cycles[i].phase.label, cycles[j].phase.label]
+                for t in range(k):
                     result = world.step(acts[:, t])
                     at = world.at_target()
                     changed = False
@@ -242,35 +427,57 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
                         before = c.index
                         event = c.advance(world.q[c.arm], bool(at[c.arm]) and c.planned, world.steps)
                         if event == "attach":
-                            if not scene.between_fingers(c.arm, c.arm):
-                                failure = "missed grasp"
-                                break
-                            scene.attach(c.arm, c.arm)
+                            obj = c.phases[before].obj
+                            if not scene.between_fingers(c.arm, obj):
+                                raise InvariantError(
+                                    f"{trial.id}: arm {c.arm} closed its fingers with object {obj} "
+                                    f"not between them (its grasp pose is exact, the object unmoved)")
+                            scene.attach(c.arm, obj)
+                            picked.add(obj)
                         elif event == "detach":
+                            obj = scene.held[c.arm][0]
+                            x, y, _ = assets.TOTE_SIZE
+                            centre = scene.object_pose(obj)[:3]
+                            if not (abs(centre[0]) < x / 2 and abs(centre[1]) < y / 2):
+                                raise InvariantError(f"{trial.id}: arm {c.arm} released object {obj} "
+                                                     f"at {centre.round(3).tolist()}, not over the tote")
                             scene.detach(c.arm)
-                        changed |= c.index != before
-                    if failure is not None:
-                        break
+                        if c.index != before:
+                            changed = True
+                            progress = {"step": int(world.steps), "arm": c.arm,
+                                        "from": c.phases[before].label, "to": c.phase.label}
                     scene.openings = np.array([c.opening() for c in cycles])
                     scene.set_arms(world.q)
                     scene.simulate()
-                    poses.append(scene.object_poses())
+                    now = scene.object_poses()
+                    poses.append(now)
                     gaps.append(scene.openings.copy())
                     if result.collision is not None:
                         failure, hit = "collision", result.collision
                         break
-                    if world.steps >= config.max_steps:
+                    for obj in range(len(points)):
+                        if obj not in picked and _moved(settled[obj], now[obj], points[obj]) > KNOCK_TOL:
+                            failure, knocked = "knocked", obj
+                            break
+                    if failure is not None:
+                        break
+                    if world.steps >= config.step_limit:
                         failure = "timeout"
                         break
-                    if changed:
-                        _set_targets(world, cycles)
+                    if world.steps - progress["step"] >= config.no_progress_steps:
+                        failure = "no progress"
                         break
+                    if changed:
+                        break
+        except InvariantError:
+            raise
         except Exception as e:  # noqa: BLE001 - recorded, the run goes on
             failure, hit = "error", f"{type(e).__name__}: {e}"
         if failure is None:
             scene.simulate(config.settle_steps)
             poses[-1] = scene.object_poses()
-        binned = [scene.in_tote(k) for k in range(len(trial.placements))]
+        inside = scene.in_tote_all()
+        binned = [k in inside for k in range(len(trial.placements))]
         if failure is None and not all(binned):
             failure = "outside"
         arrays = {"trajectory": world.trajectory, "object_poses": np.array(poses),
@@ -279,11 +486,16 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
         "trial": trial.id, "success": failure is None, "failure": failure,
         "collision": None if not isinstance(hit, collision.Collision) else hit._asdict(),
         "error": hit if failure == "error" else None,
-        "steps": int(world.steps), "binned": int(sum(binned)),
+        "knocked": knocked,
+        "steps": int(world.steps), "physics_steps": int(world.steps) * PHYSICS_PER_STEP,
+        "binned": int(sum(binned)), "objects_per_arm": config.objects_per_arm,
         "objects": [p.name for p in trial.placements],
         "phases": [c.phase.label for c in cycles], "calls": len(calls),
         "plan_seconds_median": float(np.median(calls)) if calls else None,
         "wall_seconds": round(time.perf_counter() - t0, 3),
+        "held_steps": held_steps.tolist(),
+        "last_progress": progress,
+        "last_waits": {str(i): w for i, w in sorted(last_wait.items())},
         "phase_log": [[[int(s), lab] for s, lab in c.log] for c in cycles],
     }
     return record | {"arrays": arrays}
@@ -297,8 +509,8 @@ _WORKER: dict = {}
 def _planner(spec: dict):
     key = json.dumps(spec, sort_keys=True)
     if _WORKER.get("key") != key:
-        if spec["planner"] == "scripted":
-            _WORKER["planner"] = ScriptedPlanner()
+        if spec["planner"] in ("scripted", "scripted-waits"):
+            _WORKER["planner"] = ScriptedPlanner(waits=spec["planner"] == "scripted-waits")
         else:
             from dgmap.experiments.benchmark import make_planner
 
@@ -311,7 +523,7 @@ def _planner(spec: dict):
 def run_one(spec: dict, k: int, trials_dir: str | None = None) -> dict:
     """Trial ``k`` of a run: its arrays into ``out/trials/<id>.npz``, its record returned."""
     config = PickPlaceConfig(**spec["config"])
-    trial = shared_trial(config.seed, k, trials_dir, config.scene)
+    trial = shared_trial(config.seed, k, trials_dir, config.scene, config.objects_per_arm)
     out = Path(spec["out"])
     rec = run_trial(_planner(spec), trial, config, out / "assets")
     arrays = rec.pop("arrays")
@@ -346,7 +558,7 @@ def run_pickplace(planner: str, trials: int, out: str | Path, workers: int = 1,
 
     spec = {"planner": planner, "checkpoints": str(checkpoint_folder(checkpoints)), "profile": profile,
             "options": dict(options or {}), "config": asdict(config), "out": str(out.resolve())}
-    if planner != "scripted":
+    if not planner.startswith("scripted"):
         _planner(spec)  # bad names and missing checkpoints fail here, before any trial
     claim_folder(out, "run.json", {k: v for k, v in spec.items() if k != "out"},
                  "pick-and-place run", PickPlaceError)
@@ -380,32 +592,98 @@ def summarise(records: list[dict]) -> dict:
 PAPER_TABLE4 = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED (DAgger)", 0.714, 6018),
                 "baseline-ld": ("Baseline-LD (DAgger)", 0.375, 4479),
                 "no-search": ("control: no search", None, None),
-                "scripted": ("control: scripted", None, None)}
+                "scripted": ("control: scripted", None, None),
+                "scripted-waits": ("control: scripted, waits", None, None)}
 """Table 4's rows: our label, and the paper's success and mean steps (its layout only)."""
 
 
-def table4(results: dict[str, str | Path], trials: int, scene: str = "paper") -> tuple[str, dict]:
+def paired(records_a: list[dict], records_b: list[dict]) -> dict:
+    """Paired successes of two planners on the same trials (by ``k``): both, only a, only b,
+    neither, and the exact two-sided p of only a against only b (:func:`stats.exact_paired`)."""
+    from dgmap.experiments.stats import exact_paired
+
+    a = {r["k"]: r["success"] for r in records_a}
+    b = {r["k"]: r["success"] for r in records_b}
+    common = sorted(set(a) & set(b))
+    if len(common) != len(a) or len(common) != len(b):
+        raise PickPlaceError(f"paired counts need the same trials: {len(a)} and {len(b)} records, "
+                             f"{len(common)} in common")
+    only_a = sum(a[k] and not b[k] for k in common)
+    only_b = sum(b[k] and not a[k] for k in common)
+    both = sum(a[k] and b[k] for k in common)
+    return {"trials": len(common), "both": both, "only_a": only_a, "only_b": only_b,
+            "neither": len(common) - both - only_a - only_b, "p": exact_paired(only_a, only_b)}
+
+
+def table4(results: dict[str, str | Path], trials: int, scene: str = "paper",
+           objects_per_arm: int = 1, against: str = "scripted-waits") -> tuple[str, dict]:
     """Table 4 of the runs ``results`` (planner -> run folder or results file), their first
-    ``trials`` trials, in Markdown (the paper's numbers beside ours on its own layout only),
-    and each planner's :func:`summarise`."""
+    ``trials`` trials, in Markdown (the paper's numbers beside ours on its own layout with one
+    object per arm only), each planner's :func:`summarise`, and under ``"paired"`` every other
+    planner's paired counts against ``against`` (the control that only waits) when it ran."""
     from dgmap.experiments.benchmark import read_results
 
     rows, lines = {}, [
-        "| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | "
+        "| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz; 240 Hz) | "
         "Failures: " + " / ".join(FAILURES) + " | Paper: success | Paper: steps |",
         "|---|---|---|---|---|---|---|"]
-    for name, path in results.items():
-        s = rows[name] = summarise([r for r in read_results(path) if r["k"] < trials])
+    records = {name: [r for r in read_results(path) if r["k"] < trials] for name, path in results.items()}
+    for name, recs in records.items():
+        s = rows[name] = summarise(recs)
         label, p_success, p_steps = PAPER_TABLE4.get(name, (name, None, None))
-        if scene != "paper":
+        if scene != "paper" or objects_per_arm != 1:
             p_success = p_steps = None
-        steps = f"{s['mean_steps']:.0f}" if s["mean_steps"] else "n/a"
+        steps = (f"{s['mean_steps']:.0f}; {s['mean_steps'] * PHYSICS_PER_STEP:.0f}"
+                 if s["mean_steps"] else "n/a")
         lines.append(f"| {label} | {s['success']}/{s['trials']} = {s['rate']:.3f} | "
                      f"{s['wilson95'][0]:.3f}-{s['wilson95'][1]:.3f} | {steps} | "
                      + " / ".join(str(s["failures"][f]) for f in FAILURES) + " | "
                      f"{'' if p_success is None else f'{p_success:.3f}'} | {p_steps or ''} |")
-    title = "four-arm pick-and-place" + ("" if scene == "paper" else f", the {scene} layout")
+    pairs = {}
+    if against in records:
+        lines += ["", f"Paired against {PAPER_TABLE4.get(against, (against,))[0]} on the same trials:", "",
+                  "| Method | both | only it | only the control | neither | exact p |",
+                  "|---|---|---|---|---|---|"]
+        for name, recs in records.items():
+            if name == against:
+                continue
+            c = pairs[name] = paired(recs, records[against])
+            lines.append(f"| {PAPER_TABLE4.get(name, (name,))[0]} | {c['both']} | {c['only_a']} | "
+                         f"{c['only_b']} | {c['neither']} | {c['p']:.2g} |")
+    rows = {**rows, "paired": pairs} if pairs else rows
+    title = "four-arm pick-and-place" + ("" if scene == "paper" else f", the {scene} layout") + (
+        "" if objects_per_arm == 1 else f", {objects_per_arm} objects per arm")
     return f"**Table 4: {title}**\n\n" + "\n".join(lines) + "\n", rows
+
+
+def table_folder(out: str | Path, scene: str, objects_per_arm: int = 1) -> Path:
+    """Notebook 07's folder of one table's runs: ``out`` for the paper's layout with one object
+    per arm, ``out/<scene>`` for another layout, ``out/<scene>-k<K>`` with K objects per arm."""
+    out = Path(out)
+    if objects_per_arm == 1:
+        return out if scene == "paper" else out / scene
+    return out / f"{scene}-k{objects_per_arm}"
+
+
+def table_stem(scene: str, objects_per_arm: int = 1) -> str:
+    """The file stem of one table of notebook 07 (``table4``, ``table4-staggered``, ...)."""
+    return "table4" + ("" if scene == "paper" else f"-{scene}") + (
+        "" if objects_per_arm == 1 else f"-k{objects_per_arm}")
+
+
+def longest_stall(results: dict[str, str | Path]) -> int:
+    """The longest stretch of control steps without any arm's phase advancing in a successful
+    trial of the runs ``results`` (planner -> results file): how close the successes came to
+    the no-progress limit."""
+    from dgmap.experiments.benchmark import read_results
+
+    longest = 0
+    for path in results.values():
+        for r in read_results(path):
+            if r["success"]:
+                steps = sorted({s for log in r["phase_log"] for s, _ in log})
+                longest = max([longest] + [b - a for a, b in zip(steps, steps[1:])])
+    return longest
 
 
 def object_counts(records: list[dict]) -> dict[str, int]:

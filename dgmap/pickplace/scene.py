@@ -148,16 +148,34 @@ class Scene:
         return np.stack([self.object_pose(k) for k in range(len(self.objects))])
 
     def in_tote(self, obj: int) -> bool:
-        """Does the object lie in the tote: its centre of mass within the inner faces of the walls
-        and its lowest point (PyBullet's bounding box) below their top? A tall object standing in
-        the tote counts although its centre of mass may lie above the walls (an upright bleach
-        bottle's is at 0.135 m, the walls' top at 0.11), and so does one fallen against a wall
-        (its bounding box then reaches into the wall)."""
+        """Does the object lie in the tote: its centre of mass within the inner faces of the walls,
+        and either its lowest point (PyBullet's bounding box) below their top or a contact with an
+        object that lies in the tote (a pile)? A tall object standing in the tote counts although
+        its centre of mass may lie above the walls (an upright bleach bottle's is at 0.135 m, the
+        walls' top at 0.11), and so does one fallen against a wall (its bounding box then reaches
+        into the wall). An object on the floor lies outside the walls' inner faces."""
+        return obj in self.in_tote_all()
+
+    def in_tote_all(self) -> set[int]:
+        """The objects that lie in the tote (:meth:`in_tote`'s rule, piles followed down)."""
         x, y, z = assets.TOTE_SIZE
         w = assets.TOTE_WALL
-        centre = self.object_pose(obj)[:3]
-        bottom = pb.getAABB(self.objects[obj], physicsClientId=self.client)[0][2]
-        return bool(abs(centre[0]) < x / 2 - w and abs(centre[1]) < y / 2 - w and bottom < z)
+        c = self.client
+        inside, low = set(), set()
+        for k, body in enumerate(self.objects):
+            centre = self.object_pose(k)[:3]
+            if abs(centre[0]) < x / 2 - w and abs(centre[1]) < y / 2 - w:
+                inside.add(k)
+                if pb.getAABB(body, physicsClientId=c)[0][2] < z:
+                    low.add(k)
+        found, todo = set(low), list(low)
+        while todo:
+            k = todo.pop()
+            for m in inside - found:
+                if pb.getContactPoints(self.objects[k], self.objects[m], physicsClientId=c):
+                    found.add(m)
+                    todo.append(m)
+        return found
 
     def close(self) -> None:
         if self.client is not None:

@@ -216,8 +216,6 @@ class _Root:
     """Per arm, the index of its zero plan (arms without one are absent until one is made)."""
     escaped: tuple[int, ...]
     """The arms whose one kept candidate is their solo escape."""
-    waits: dict[int, int]
-    """Per fixed arm (a scripted phase), the index of its zero plan: the search may make it wait."""
 
 
 class DGMAP:
@@ -254,9 +252,10 @@ class DGMAP:
     def plan(self, world: World, fixed: dict[int, np.ndarray] | None = None
              ) -> tuple[np.ndarray, int, CallRecord]:
         """One replanning call from the world's current state. ``fixed``: arms whose next
-        segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it and waiting (a zero
-        plan) are their only candidates, so the search plans the other arms around it, may make
-        it wait for another (Rebranch) and never Repairs it."""
+        segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it is their only
+        candidate, so the search plans the other arms around it and never Repairs or holds it
+        (whether a scripted arm waits is pick-and-place's waiting rule, the same for every
+        planner: :func:`dgmap.pickplace.run.wait_rule`)."""
         t0 = time.perf_counter()
         self._times = {"observe": 0.0, "observe_repair": 0.0, "solo": 0.0, "escape": 0.0}
         fixed = {} if fixed is None else fixed
@@ -271,9 +270,7 @@ class DGMAP:
             result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
             if result.safe_steps == 0:
-                holds = {**root.hold, **root.waits}
-                plan, held, in_collision = _hold_first_step(cands, result.plan, holds)
-                root.hold.update({i: b for i, b in holds.items() if i not in root.waits})
+                plan, held, in_collision = _hold_first_step(cands, result.plan, root.hold, set(fixed))
         finally:
             cands.close()
         steps = result.safe_steps or 1
@@ -324,17 +321,13 @@ class DGMAP:
         segment alone; prune the samples that hit the arm itself or the floor; give an arm none
         of whose samples is kept its solo escape (:meth:`_escape`); choose the root's plans."""
         cfg = self.config
-        plans, hold, pruned, escaped, waits = [], {}, {}, [], {}
+        plans, hold, pruned, escaped = [], {}, {}, []
         for i in range(cands.n_arms):
             if i in fixed:
-                # its segment, and waiting: the search may hold a scripted arm (Rebranch) so that
-                # another passes, but never changes its path. Not a hold plan of the breaker's:
-                # a scripted arm that waited may wait again (two scripted arms whose segments
-                # cross would otherwise both hold at every call, or take turns into a collision)
-                idx = cands.add(i, np.stack([np.asarray(fixed[i], dtype=np.float64),
-                                             np.zeros((cands.horizon, 6))]))
+                # its segment alone: the search plans the other arms around it and never changes
+                # or holds it (pick-and-place's waiting rule decides that, for every planner alike)
+                idx = cands.add(i, np.asarray(fixed[i], dtype=np.float64)[None])
                 plans.append(idx[0])
-                waits[i] = idx[1]
                 pruned[i] = set()
                 continue
             samples_i = acts[i]
@@ -367,7 +360,7 @@ class DGMAP:
             # leads away from it); the search reaches it through Rebranch when an arm has to
             # give way. No sample kept: hold.
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
-        return _Root(tuple(plans), pruned, hold, tuple(escaped), waits)
+        return _Root(tuple(plans), pruned, hold, tuple(escaped))
 
     def _escape(self, world: World, i: int) -> np.ndarray | None:
         """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
@@ -496,25 +489,30 @@ def _first_step_contacts(cands: Candidates, plan: tuple[int, ...]) -> list[set[i
     return out
 
 
-def _hold_first_step(cands: Candidates, plan: tuple[int, ...],
-                     hold: dict[int, int]) -> tuple[tuple[int, ...], tuple[int, ...], bool]:
+def _hold_first_step(cands: Candidates, plan: tuple[int, ...], hold: dict[int, int],
+                     fixed=frozenset()) -> tuple[tuple[int, ...], tuple[int, ...], bool]:
     """A plan that collides at its first action, made safe for one step: the arms of every
     first-step contact switch to their hold plan (a zero plan joins ``cands`` for an arm without
     one, and ``hold`` learns its index) until no first-step contact is left but those of the
     current state itself (arms or pairs within the search's margin already, which every plan of
     theirs meets at step 0 and no holding undoes: those arms go ahead with their plans).
+    The arms of ``fixed`` (a given segment, their only candidate) are never held: a contact
+    between two of them is left as it is (pick-and-place's waiting rule settles it).
     Returns (the safe plan, the arms held, whether the current state has such a contact)."""
     for i in range(cands.n_arms):
-        if i not in hold:
+        if i not in hold and i not in fixed:
             hold[i] = cands.add(i, np.zeros((1, cands.horizon, 6)))[0]
-    standing = {frozenset(c) for c in _first_step_contacts(cands, tuple(hold[i] for i in range(cands.n_arms)))}
+    still = tuple(hold.get(i, b) for i, b in enumerate(plan))
+    standing = {frozenset(c) for c in _first_step_contacts(cands, still)}
     held: set[int] = set()
     safe = plan
     while True:
         new = [c for c in _first_step_contacts(cands, safe) if frozenset(c) not in standing]
-        if not new:
+        movable = [set(c) - set(fixed) for c in new]
+        standing |= {frozenset(c) for c, m in zip(new, movable) if not m}
+        if not any(movable):
             return safe, tuple(sorted(held)), bool(standing)
-        for arms in new:
+        for arms in movable:
             held |= arms
         safe = tuple(hold[i] if i in held else b for i, b in enumerate(plan))
 
