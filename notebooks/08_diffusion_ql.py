@@ -208,14 +208,17 @@ pp = prof.pickplace
 trials = prof.ql.pickplace_trials or pp.trials
 pp_dir = Path(pickplace_dir) if pickplace_dir else out.parent / "07_pick_and_place"
 draws = pp_dir / "trial_draws"   # notebook 07's trials, drawn once for every planner
+# both rows with notebook 07's budget per call (nodes), the same for DG-MAP and DG-MAP-QL
 pp_runs = {"dgmap-ql": pickplace.run_pickplace("dgmap-ql", trials, out / "pickplace-ql", pp.workers,
                                                checkpoints=ckpt, profile=prof.models,
+                                               options=dict(pp.dgmap_options),
                                                config=pickplace.PickPlaceConfig(seed=seed),
                                                trials_dir=draws)}
 own = pp_dir / "dgmap" / "results.jsonl"
 pp_runs["dgmap"] = own if own.exists() else pickplace.run_pickplace(
     "dgmap", trials, out / "pickplace", pp.workers, checkpoints=profiles.shipped_checkpoints(),
-    profile=prof.models, config=pickplace.PickPlaceConfig(seed=seed), trials_dir=draws)
+    profile=prof.models, options=dict(pp.dgmap_options), config=pickplace.PickPlaceConfig(seed=seed),
+    trials_dir=draws)
 paper = {"dgmap": (0.890, 5390), "dgmap-ql": tables.PAPER_QL_PICKPLACE}
 lines = ["| Method | Success (ours) | Wilson 95% | Mean steps of successes (ours, 20 Hz) | Paper: success | Paper: steps |",
          "|---|---|---|---|---|---|"]

@@ -77,6 +77,9 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     suite = (runs / "09_beyond_the_paper" / "suite.md").read_text()
     assert all(name in suite for name in profiles.SMOKE.beyond.settings)
     assert (runs / "07_pick_and_place" / "table4-staggered.md").exists()
+    several = (runs / "07_pick_and_place" / "table4-staggered-k3.md").read_text()
+    assert "3 objects per arm" in several and "control: scripted, waits" in several
+    assert "Paired against control: scripted, waits" in table4
     images = {p.stem: sum("image/png" in o.get("data", {}) for c in json.loads((runs / p.name).read_text())["cells"]
                           for o in c.get("outputs", [])) for p in NOTEBOOKS}
     assert all(images.values()), images          # every executed notebook shows a figure

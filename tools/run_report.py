@@ -5,7 +5,7 @@
 RUNS_DIR is a run's folder (``runs/cpu``): the time per stage (``stages.tsv``) against the
 stages' budgets, Tables 1-2 in one (``tables.headline_table`` on notebook 04's results), then
 each notebook's tables as the notebook wrote them (06's Tables 1-2 and
-ablations, 07's Table 4 on both layouts, 08's Table 5, its paired comparison and its critics,
+ablations, 07's Table 4 on both layouts and with three objects per arm, 08's Table 5, its paired comparison and its critics,
 09's conflict-dense suite and teams). With ``--figures`` the notebooks' main figures are copied
 there and linked. A table the run has not written yet is named as missing, so a page made
 mid-run says how far the run got.
@@ -33,6 +33,8 @@ TABLES = [
     ("Ablations (notebook 05)", "06_tables/ablations.md"),
     ("Table 4: pick-and-place, the paper's layout (notebook 07)", "07_pick_and_place/table4.md"),
     ("Table 4: pick-and-place, the staggered layout (notebook 07)", "07_pick_and_place/table4-staggered.md"),
+    ("Table 4 beyond the paper: three objects per arm, the staggered layout (notebook 07)",
+     "07_pick_and_place/table4-staggered-k3.md"),
     ("Table 5: DiffusionQL (notebook 08)", "08_diffusion_ql/table5.md"),
     ("Table 5, episode by episode (notebook 08)", "08_diffusion_ql/paired.md"),
     ("Table 5 on pick-and-place (notebook 08)", "08_diffusion_ql/table5_pickplace.md"),
