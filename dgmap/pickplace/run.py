@@ -75,10 +75,11 @@ ROWS = {
 KNOCK_TOL = 0.005
 """Metres: an object not yet picked whose grasp point moved more than this since it settled
 was knocked (by a carried or a dropped object; the arms and grippers touch nothing)."""
-NO_PROGRESS_STEPS = 300
-"""Control steps (15 s) without any arm's phase advancing before a trial ends as ``no
-progress``: a deadlock then costs seconds, not the step limit's minutes. The longest phase of a
-successful trial in notebook 07's runs is in docs/pickplace.md."""
+NO_PROGRESS_STEPS = 600
+"""Control steps (30 s) without any arm's phase advancing before a trial ends as ``no
+progress``: a deadlock then costs seconds, not the step limit's minutes. At 300, Baseline-LD's
+slowest successes were cut (2 of its 4 such trials on the paper's layout finish at 904 and 935
+steps with no limit; at 600 both do): docs/pickplace.md."""
 PLANNERS = ("dgmap", "dgmap-ql", "baseline-ed", "baseline-ld", "baseline-ed-bc", "baseline-ld-bc",
             "no-search", "scripted", "scripted-waits")
 """``scripted``: no learned planner, the planner phases are straight joint moves too, blind to
@@ -232,7 +233,10 @@ def shared_trial(seed: int, k: int, folder: str | Path | None, scene: str = "pap
     path = Path(folder) / f"{trial_id(seed, k, scene, objects_per_arm)}.pkl"
     if path.exists():
         with open(path, "rb") as f:
-            return pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
+            kept = pickle.load(f)  # the run's own file (a cache; delete the folder to redraw)
+        if all(hasattr(c, "grasps") for c in kept.cycles):
+            return kept
+        # drawn by a kit before cycles of several objects: drawn again (the same draw) below
     trial = make_trial(seed, k, scene=scene, objects_per_arm=objects_per_arm)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
