@@ -207,7 +207,10 @@ def write_assets(folder: str | Path) -> dict[str, Path]:
     for name, text in texts.items():
         path = folder / f"{name}.urdf"
         if not path.exists() or path.read_text() != text:
-            tmp = path.with_name(f".{path.name}.tmp")
+            # a name of this process's own: two workers writing the same folder at once each
+            # replace the file with their own complete copy (a shared name raced: one worker's
+            # replace took the other's temporary file away)
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
             tmp.write_text(text)
             os.replace(tmp, path)
         paths[name] = path
