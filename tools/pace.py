@@ -60,10 +60,12 @@ STAGES = {
                      "(6.2 + 4.5 min measured on 2 workers at about 2.4 steps/s)"),
     "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
     "06 tables": (0.1, "measured"),
-    "07 pick-and-place": (20.9 * 3.17 / REFERENCE_PACE,
-                          "both layouts x five planners x 50 trials: 20.9 min measured on a clone at "
-                          "542b5bd (2026-12-20) on 1 worker beside two other jobs (the profile runs 2), "
-                          "this machine's pace that morning 3.17 steps/s"),
+    "07 pick-and-place": (19.1 * 3.37 / REFERENCE_PACE,
+                          "both layouts x six planners x 50 trials and the staggered layout with three "
+                          "objects per arm x six planners x 20 trials: 19.1 min measured on a clone at "
+                          "3315b28 (2026-12-24, 2 workers, 12.0 min until an asset-writing race stopped "
+                          "it, 7.1 min resumed; a whole run at 72ba5ae took 11.9), this script reading "
+                          "3.37 steps/s right after"),
 }
 LATER = {
     # stages with budgets of their own, after 01-07
@@ -76,6 +78,8 @@ LATER = {
                             "machine's of that morning was 3.17 steps/s"),
 }
 LATER_BUDGETS = {"08 DiffusionQL": 45.0, "09 beyond the paper": 60.0}
+STAGE_BUDGETS = {"07 pick-and-place": 40.0}
+"""Stages of 01-07 with a budget of their own (minutes on 2 cores; issue 39: stage 07)."""
 BUDGET = 165.0
 """Minutes for stages 01-07 on a 2-core machine (150, then 165 once the DAgger baselines and
 Table 4's controls joined them)."""
@@ -108,6 +112,10 @@ def main(argv=None) -> float:
     else:
         verdict = f"does not fit (over by {total - BUDGET:.0f} min)"
     print(f"  {'estimate, 01-07':<24} {total:6.1f} min: {verdict} the {BUDGET:.0f}-minute budget")
+    for stage, budget in STAGE_BUDGETS.items():
+        minutes = STAGES[stage][0] * scale
+        fits = "fits" if minutes <= MARGIN * budget else "is near or over"
+        print(f"  {stage:<24} {minutes:6.1f} min: {fits} its own {budget:.0f}-minute budget")
     for stage, (minutes, source) in LATER.items():
         fits = "fits" if minutes * scale <= MARGIN * LATER_BUDGETS[stage] else "is near or over"
         print(f"  {stage:<24} {minutes * scale:6.1f} min   ({source}): {fits} its "
