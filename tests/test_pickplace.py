@@ -332,3 +332,16 @@ def test_a_deadlock_ends_as_no_progress_and_says_who_waits_for_whom(tmp_path):
     assert rec["steps"] - rec["last_progress"]["step"] == 100
     waits = {int(a): w for a, w in rec["last_waits"].items() if w[0] >= rec["steps"] - 16}
     assert any(waits.get(j, [None, None])[1] == i for i, (_, j, _, _) in waits.items())  # a pair
+
+
+def test_the_cli_runs_the_control_that_only_waits_with_three_objects_for_a_seed_of_ones_own(tmp_path, capsys):
+    from dgmap import cli
+
+    out = tmp_path / "mine"
+    assert cli.main(["pickplace", "--planner", "scripted-waits", "--scene", "staggered",
+                     "--objects-per-arm", "3", "--trials", "1", "--seed", "5", "--out", str(out),
+                     "--quiet"]) == 0
+    rec = json.loads((out / "results.jsonl").read_text())
+    assert rec["trial"] == "pickplace-staggered-k3-s5-00000" and len(rec["objects"]) == 12
+    printed = capsys.readouterr().out
+    assert f"{int(rec['success'])}/1 trials binned every object" in printed and "no progress" in printed
