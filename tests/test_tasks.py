@@ -161,7 +161,7 @@ def good_raw():
 @pytest.mark.parametrize("key, value, message", [
     ("start_config", KeyError, "missing"),
     ("base_poses", KeyError, "missing"),
-    ("ur5_count", KeyError, "missing"),
+    ("ur5_count", 4, "says 4 arms, but the arrays hold 3"),
     ("start_config", [[0.0] * 6] * 2, r"expected shape \(3, 6\)"),
     ("goal_config", [[0.0] * 5] * 3, r"expected shape \(3, 6\)"),
     ("start_config", [[float("nan")] * 6] * 3, "NaN"),
@@ -374,3 +374,51 @@ def test_the_conflict_suite_keeps_test_tasks_whose_own_expert_plans_collide():
     assert again.kept[0].id == task.id and again.drawn == draw.drawn
     with pytest.raises(TaskError, match="at least 2 arms"):
         suites.conflict_tasks(1, "easy", 1)
+
+
+def test_ha_et_al_files_load_as_their_loader_reads_them_and_the_run_names_what_it_ignored(tmp_path):
+    """Their loader reads four keys (and start_goal_config, difficulty, dynamic_speed when
+    present), takes the id from the file's name and ignores every other key; their TaskLoader
+    skips names with "config". A folder of such files without ur5_count or id, with a key of
+    their fork, a symlinked file and a symlinked folder loads, each id its link's own name, and
+    names the ignored key once; a key that changes the world (obstacles) is refused by name."""
+    import warnings
+
+    folder = tmp_path / "theirs"
+    folder.mkdir()
+    path, task, _ = _ha_file(folder, "7", ur5_count=KeyError, id=KeyError, difficulty=KeyError,
+                             camera_seed=3)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    other, _, _ = _ha_file(elsewhere, "target", ur5_count=KeyError, id="not-its-name")
+    (folder / "linked.json").symlink_to(other)
+    (folder / "sub").symlink_to(elsewhere, target_is_directory=True)
+    (folder / "env_config.json").write_text("{}")          # not a task, by their rule
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        loaded = tasks.load_tasks(folder)
+    assert [t.id for t in loaded] == ["7", "linked", "sub-target"]
+    assert loaded[0].n_arms == 3 and loaded[0].difficulty == pytest.approx(task.difficulty)
+    named = [str(w.message) for w in caught if "ignored keys" in str(w.message)]
+    assert len(named) == 1 and "'camera_seed' (1 file)" in named[0] and "task_path" not in named[0]
+    assert loaded[0].ignored == ("camera_seed",) and loaded[1].ignored == ()
+    bad, _, _ = _ha_file(tmp_path, "with_obstacles", obstacles=[{"urdf": "box.urdf"}])
+    with pytest.raises(TaskError, match="'obstacles'.*not supported"):
+        tasks.load_task(bad)
+    assert tasks.load_task(_ha_file(tmp_path, "empty_obstacles", obstacles=[])[0]).n_arms == 3
+    moving, _, _ = _ha_file(tmp_path, "moving", dynamic_speed=0.1)
+    with pytest.raises(TaskError, match="'dynamic_speed'"):
+        tasks.load_task(moving)
+
+
+def test_the_benchmark_loads_their_folder_and_names_what_it_ignored_once(tmp_path):
+    from dgmap.experiments import benchmark
+
+    folder = tmp_path / "theirs"
+    folder.mkdir()
+    for name in ("0", "1"):
+        _ha_file(folder, name, ur5_count=KeyError, id=KeyError, rendering=True)
+    with pytest.warns(UserWarning, match=r"'rendering' \(2 files\)") as record:
+        ids = benchmark.check_task_files(tasks.task_files(folder), folder)
+    assert sorted(ids.values()) == ["0", "1"]
+    assert sum("ignored keys" in str(w.message) for w in record) == 1

@@ -413,12 +413,16 @@ def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[
     """Load every task file before the first episode; returns each file's task id. One
     BenchmarkError names every file that does not load (and what is wrong) and every task id
     used twice (a resumed run would skip the second)."""
-    ids, bad = {}, []
+    ids, bad, ignored = {}, [], []
     for f in files:
         try:
-            ids[f] = tasks_mod.load_task(f, root).id
+            task = tasks_mod.load_task(f, root)
         except TaskError as e:
             bad.append(str(e))
+            continue
+        ids[f] = task.id
+        ignored.append(task.ignored)
+    tasks_mod.warn_ignored(ignored, str(root or "the task files"))
     seen: dict[str, Path] = {}
     for f, task_id in ids.items():
         if task_id in seen:

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -147,6 +148,9 @@ class Task:
     sampler: dict = field(default_factory=dict)
     start_in_collision: bool = False
     """Only for foreign files: our capsule model finds the start in collision (see load_task)."""
+    ignored: tuple[str, ...] = ()
+    """Keys of its file that neither Ha et al.'s loader nor the kit reads (ignored; named once
+    per run by :func:`load_tasks` and the benchmark's check of its files)."""
 
     @property
     def n_arms(self) -> int:
@@ -180,6 +184,19 @@ def save_task(task: Task, folder: str | Path) -> Path:
 
 
 _ALIASES = {"target_eef_poses": "target_eff_poses", "arm_count": "ur5_count"}
+READ_KEYS = ("start_config", "base_poses", "goal_config", "target_eff_poses", "start_goal_config",
+             "difficulty", "dynamic_speed")
+"""The keys Ha et al.'s loader reads (``Task.from_file`` in their environment/tasks.py); the first
+four are required, ``difficulty`` is computed when absent."""
+KIT_KEYS = ("ur5_count", "id", "sampler", "frames", "task_path")
+"""Keys also known here: written by Ha et al.'s ``to_json`` or the kit's, never required (the id
+comes from the file's name, the arm count from the arrays)."""
+REFUSED_KEYS = {
+    "obstacles": "static obstacles are not in the kit's world (its capsule checker and mesh check "
+                 "know only the arms and the floor), so the task cannot be judged as its authors "
+                 "meant; remove the key only if the obstacles do not matter",
+}
+"""Keys of forks' files that change the world: refused by name rather than ignored."""
 
 
 def _array(raw: dict, key: str, shape: tuple[int, ...], path: str) -> np.ndarray:
@@ -268,22 +285,50 @@ def _from_earlier_frames(base: np.ndarray, goal: np.ndarray | None,
     return base, kinematics.ee_pose(goal, base)
 
 
-def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None) -> Task:
+def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None,
+               task_id: str | None = None) -> Task:
     """Validate a task dictionary (ours, Ha et al.'s or DG-MAP's spelling) into a :class:`Task`.
 
     Every problem raises :class:`TaskError` naming ``path`` and the field. A start in collision
     is an error for our own files (they carry ``sampler``) and with ``strict_start`` (a caller's
     own arrays, :func:`dgmap.api.plan`); a foreign file loads with a warning and
     ``start_in_collision=True``, since its authors' collision model is not ours.
+
+    As Ha et al.'s loader reads: ``start_config``, ``base_poses``, ``goal_config`` and
+    ``target_eff_poses`` required, ``start_goal_config`` (nulls allowed), ``difficulty``
+    (computed when absent) and ``dynamic_speed`` (a moving target: refused) optional; the arm
+    count from the arrays (``ur5_count``, when given, must agree); ``task_id`` (a file's name)
+    over the ``id`` key. Keys that change the world (:data:`REFUSED_KEYS`) are refused by
+    name; every other key is ignored and listed in the task's ``ignored``.
     """
     if not isinstance(raw, dict):
         raise TaskError("not a JSON object", path=path)
     raw = {_ALIASES.get(k, k): v for k, v in raw.items()}
+    for key, why in REFUSED_KEYS.items():
+        if raw.get(key):  # an empty list changes nothing
+            raise TaskError(f"not supported: {why}", path=path, field=key)
+    speed = raw.get("dynamic_speed")
+    if speed not in (None, 0, 0.0):
+        raise TaskError(f"a moving target ({speed!r}) is not supported by the static benchmark",
+                        path=path, field="dynamic_speed")
+    ignored = tuple(sorted(k for k in raw if k not in READ_KEYS and k not in KIT_KEYS))
     n = raw.get("ur5_count")
-    if n is None:
-        raise TaskError("missing", path=path, field="ur5_count")
-    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+    if n is not None and (not isinstance(n, int) or isinstance(n, bool) or n < 1):
         raise TaskError(f"must be a positive integer, got {n!r}", path=path, field="ur5_count")
+    if "start_config" not in raw:
+        raise TaskError("missing", path=path, field="start_config")
+    counted = raw["start_config"]
+    if not isinstance(counted, list) or not counted:
+        raise TaskError("must be a non-empty list of joint configurations", path=path,
+                        field="start_config")
+    if n is None:
+        n = len(counted)  # Ha et al.'s loader takes the arm count from the arrays
+    else:
+        lengths = {len(v) for k in ("start_config", "base_poses", "target_eff_poses")
+                   if isinstance(v := raw.get(k), list)}
+        if len(lengths) == 1 and n not in lengths:  # the arrays agree with each other, not with it
+            raise TaskError(f"says {n} arms, but the arrays hold {lengths.pop()}", path=path,
+                            field="ur5_count")
     base = _array(raw, "base_poses", (n, 7), path)
     start = _array(raw, "start_config", (n, 6), path)
     target = _array(raw, "target_eff_poses", (n, 7), path)
@@ -305,8 +350,9 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
     if sampler and frames is None:
         base, target = _from_earlier_frames(base, goal, path)
     goal = _goal_config(start_goal, goal, base, target, path)
-    task = Task(id=str(raw.get("id", Path(path).stem)), base_poses=base, start_config=start,
-                goal_config=goal, target_eff_poses=target, difficulty=float(d), sampler=sampler)
+    task = Task(id=str(raw.get("id", Path(path).stem)) if task_id is None else task_id,
+                base_poses=base, start_config=start, goal_config=goal, target_eff_poses=target,
+                difficulty=float(d), sampler=sampler, ignored=ignored)
     hit = collision.first_collision(collision.arm_segments(start, base)[:, None])
     if hit is not None:
         what = f"arm {hit.i} in {hit.kind} collision" + (f" with arm {hit.j}" if hit.kind == "arm" else "")
@@ -323,7 +369,7 @@ def load_task(path: str | Path, root: str | Path | None = None) -> Task:
     it, a file in a subfolder of ``root`` has the subfolders in its id (``sub-<id>``): Ha et al.'s
     benchmark download repeats ids across its folders."""
     if root is not None:
-        sub = Path(path).resolve().relative_to(Path(root).resolve()).parent.parts
+        sub = _relative(Path(path), Path(root)).parent.parts
         task = load_task(path)
         return Task(**{**task.__dict__, "id": "-".join((*sub, task.id))}) if sub else task
     path = str(path)
@@ -334,13 +380,49 @@ def load_task(path: str | Path, root: str | Path | None = None) -> Task:
         raise TaskError("no such file", path=path) from None
     except json.JSONDecodeError as e:
         raise TaskError(f"not valid JSON ({e})", path=path) from None
-    return parse_task(raw, path)
+    return parse_task(raw, path, task_id=Path(path).stem)  # the id of the file's (or link's) name
+
+
+def _relative(path: Path, root: Path) -> Path:
+    """``path`` below ``root`` as written (a symlinked file or folder keeps its link's name;
+    resolving would give its target's, or fail outside ``root``)."""
+    try:
+        return path.relative_to(root)
+    except ValueError:
+        pass
+    try:  # the same folder spelt another way (relative, through a link above it)
+        return Path(os.path.abspath(path)).relative_to(os.path.abspath(root))
+    except ValueError:
+        raise TaskError(f"not inside the task folder {root}", path=str(path)) from None
 
 
 def task_files(folder: str | Path) -> list[Path]:
-    """The ``*.json`` files in ``folder`` and its subfolders, sorted by relative path."""
+    """The ``*.json`` files in ``folder`` and its subfolders, symlinked ones followed (each folder
+    once), sorted by relative path; as Ha et al.'s ``TaskLoader``, names containing ``config``
+    are not tasks and are skipped."""
     folder = Path(folder)
-    return sorted(folder.rglob("*.json"), key=lambda f: f.relative_to(folder).parts)
+    out, seen = [], set()
+    for here, dirs, files in os.walk(folder, followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen:  # a link back up the tree
+            dirs[:] = []
+            continue
+        seen.add(real)
+        out += [Path(here) / f for f in files if f.endswith(".json") and "config" not in f]
+    return sorted(out, key=lambda f: f.relative_to(folder).parts)
+
+
+def warn_ignored(tasks_or_ignored, where: str) -> None:
+    """One warning naming every key ignored over a run's task files (``Task.ignored``) and in
+    how many files, if any."""
+    counts: dict[str, int] = {}
+    for item in tasks_or_ignored:
+        for key in (item.ignored if isinstance(item, Task) else item):
+            counts[key] = counts.get(key, 0) + 1
+    if counts:
+        keys = ", ".join(f"{k!r} ({v} file{'s' if v > 1 else ''})" for k, v in sorted(counts.items()))
+        warnings.warn(f"{where}: ignored keys that neither Ha et al.'s loader nor the kit reads: "
+                      f"{keys}", stacklevel=3)
 
 
 def load_tasks(folder: str | Path) -> list[Task]:
@@ -359,6 +441,7 @@ def load_tasks(folder: str | Path) -> list[Task]:
                             field="id")
         seen[task.id] = f
         out.append(task)
+    warn_ignored(out, str(folder))
     return out
 
 
