@@ -272,15 +272,18 @@ def test_every_task_file_is_checked_before_the_first_episode(task_dir, ckpts, tm
     raw = json.loads(good[0].read_text())
     del raw["start_config"]
     (folder / "zz-no-start.json").write_text(json.dumps(raw))
-    (folder / "zz-twin.json").write_text(good[1].read_text())  # the same id as another file
+    # ids come from file names (as Ha et al.'s loader), a subfolder's in front: sub/twin.json
+    # and sub-twin.json are both 'sub-twin'
+    (folder / "sub").mkdir()
+    (folder / "sub" / "twin.json").write_text(good[1].read_text())
+    (folder / "sub-twin.json").write_text(good[1].read_text())
     with pytest.raises(benchmark.BenchmarkError) as err:
         _run(folder, tmp_path / "run", ckpts)
     msg = str(err.value)
-    assert "3 problem(s) in the 6 task files; nothing was run" in msg
+    assert "3 problem(s) in the 7 task files; nothing was run" in msg
     assert f"{folder / 'zz-broken.json'}: not valid JSON" in msg
     assert f"{folder / 'zz-no-start.json'}: field 'start_config': missing" in msg
-    twin = json.loads(good[1].read_text())["id"]
-    assert f"{folder / 'zz-twin.json'}: task id '{twin}' is also the id of {good[1]}" in msg
+    assert f"{folder / 'sub-twin.json'}: task id 'sub-twin' is also the id of {folder / 'sub' / 'twin.json'}" in msg
     assert not (tmp_path / "run").exists()  # no episode ran, no run folder was made
 
 

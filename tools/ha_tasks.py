@@ -1,6 +1,7 @@
 """Task files in Ha et al.'s frames and layout, made apart from the kit's kinematics and checks.
 
     python tools/ha_tasks.py --out DIR [--arms 4 --difficulty hard --count 4 --seed 7]
+                             [--recipe theirs|converged]
 
 Each arm is ur_description's UR5 with Ha et al.'s ``ee_link`` and its box (the mesh URDF, whose
 chain and end effector are transcribed from their URDFs), loaded by PyBullet at a ``base_link``
@@ -13,6 +14,19 @@ Three configurations: ``start_config``, ``goal_config`` (an unrelated sample) an
 ``start_goal_config``; ``target_eff_poses`` is ``ee_link``'s pose at the last. The layout (base
 positions and yaws in a difficulty bucket) is the kit's random walk: plain numbers, no frames.
 The files carry their keys only (no ``sampler``, no ``frames``): the kit reads them as foreign.
+
+Two recipes (``--recipe``):
+
+* ``theirs`` (the default): their ``randomize_configs`` line by line: every arm back to home,
+  one ``calculateInverseKinematics`` call each from there (their ``inverse_kinematics``: PyBullet's
+  defaults, ``residualThreshold=1e-3``; the pose it reaches is taken whether or not it reached
+  the point: the target is recorded from the configuration afterwards), 50 physics steps under
+  gravity with the motors holding those joint values, then the whole draw is kept only if no
+  arm violates its limits or touches the floor, itself or another arm; otherwise every arm draws
+  again.
+* ``converged``: the kit's first reading of it (until 2026-12-24): IK iterated 20 times and kept
+  only within 1 mm of the point, the arms drawn one after the other, each redrawn alone. The
+  figures of docs/results.md that cite this script were made with it.
 """
 
 from __future__ import annotations
@@ -77,8 +91,42 @@ class Arms:
         s = pb.getLinkState(self.arms[i], EE, computeForwardKinematics=True, physicsClientId=self.c)
         return [list(s[4]), list(s[5])]
 
+    def point(self, rng, base):
+        """A point of the arm's upper half ball (their ``HemisphereWorkspace``, r = 0.85 sqrt(u))."""
+        r, az, el = 0.85 * math.sqrt(rng.uniform()), 2 * math.pi * rng.uniform(), math.pi / 2 * rng.uniform()
+        local = np.array([r * math.cos(el) * math.cos(az), r * math.cos(el) * math.sin(az), r * math.sin(el)])
+        rot = np.array(pb.getMatrixFromQuaternion(base[3:].tolist())).reshape(3, 3)
+        return base[:3] + rot @ local
+
+    def sample_theirs(self, rng, bases, tries=2000):
+        """Their ``randomize_configs``: every arm from home, one IK call, 50 physics steps holding
+        it under gravity, the draw kept when every arm is within its limits and clear; else all
+        again. None after ``tries`` draws."""
+        c = self.c
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        for _ in range(tries):
+            targets = []
+            for i in range(len(bases)):
+                self.set(i, HOME)
+                q = pb.calculateInverseKinematics(self.arms[i], EE, self.point(rng, bases[i]).tolist(),
+                                                  residualThreshold=1e-3, physicsClientId=c)[:6]
+                self.set(i, q)
+                targets.append(q)
+            for i, q in enumerate(targets):
+                pb.setJointMotorControlArray(self.arms[i], list(range(6)), pb.POSITION_CONTROL,
+                                             targetPositions=list(q), physicsClientId=c)
+            for _ in range(50):
+                pb.stepSimulation(physicsClientId=c)
+            out = np.array([[pb.getJointState(a, k, physicsClientId=c)[0] for k in range(6)]
+                            for a in self.arms])
+            if all(all(abs(v) <= lim for v, lim in zip(q, LIMITS)) for q in out) and all(
+                    self.clear(i, [j for j in range(len(bases)) if j != i]) for i in range(len(bases))):
+                return out
+        return None
+
     def sample(self, rng, bases, tries=400):
-        """One configuration per arm, all together, Ha et al.'s way; None if some arm finds none."""
+        """One configuration per arm, the kit's first reading (``--recipe converged``): IK
+        iterated and kept within 1 mm, arm after arm; None if some arm finds none."""
         out = []
         for i in range(len(bases)):
             for j, q in enumerate(out):
@@ -96,14 +144,15 @@ class Arms:
         return np.array(out)
 
 
-def make(n, bucket, index, seed):
+def make(n, bucket, index, seed, recipe="theirs"):
     rng = np.random.default_rng([seed, n, index])
     lo, hi = tasks.BUCKETS[bucket]
     while True:
         bases, d = tasks.sample_layout(rng, n, lo, hi, tasks.step_scale(n, bucket))
         arms = Arms(bases)
         try:
-            configs = [arms.sample(rng, bases) for _ in range(3)]
+            draw = arms.sample_theirs if recipe == "theirs" else arms.sample
+            configs = [draw(rng, bases) for _ in range(3)]
             if any(c is None for c in configs):
                 continue
             start, goal, start_goal = configs
@@ -125,11 +174,12 @@ def main(argv=None) -> int:
     ap.add_argument("--difficulty", choices=list(tasks.BUCKETS), default="hard")
     ap.add_argument("--count", type=int, default=4)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--recipe", choices=["theirs", "converged"], default="theirs")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for k in range(args.count):
-        raw = make(args.arms, args.difficulty, k, args.seed)
+        raw = make(args.arms, args.difficulty, k, args.seed, args.recipe)
         (out / f"{raw['id']}.json").write_text(json.dumps(raw))
         print(out / f"{raw['id']}.json")
     return 0
