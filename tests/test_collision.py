@@ -198,19 +198,26 @@ def test_checker_solo_answers_as_the_one_arm_motion_check_on_plans_that_hit_and_
     assert kinds >= {None, "self", "ground"}  # all three answers were asked for
 
 
+def _facing_plans(rng, margin, step, noise):
+    """Two arms at home 3.5 cm apart, face to face, 12 plans each of 16 steps of at most
+    ``step`` per joint (a random heading plus noise), in a fresh checker."""
+    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.95, 0, 0, 0, 0, 1.0, 0.0]])
+    start = np.stack([ur5.HOME, ur5.HOME])
+    heading = rng.uniform(-1, 1, (2, 12, 1, 6))
+    steps = np.clip(step * heading + rng.normal(0, noise, (2, 12, 16, 6)), -step, step)
+    plans = start[:, None, None] + np.cumsum(steps, axis=2)
+    checker = collision.PairwiseChecker(start, bases, horizon=16, margin=margin)
+    for i in range(2):
+        checker.add_plans(i, plans[i])
+    return bases, start, plans, checker
+
+
 @pytest.mark.parametrize("margin", [0.0, 0.02])
 def test_checker_tables_answer_as_the_all_arms_motion_check_on_close_motions(rng, margin):
     """The tables' own bisection (each point's kinematics and capsule pairs computed once) gives
     the motion of first_motion_collision (the plain bisection) on every plan pair of two arms
     that start 3.5 cm apart and move at the world's step: contacts, near misses, clear pairs."""
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.95, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
-    start = np.stack([ur5.HOME, ur5.HOME])
-    heading = rng.uniform(-1, 1, (2, 12, 1, 6))
-    steps = np.clip(0.02 * heading + rng.normal(0, 0.005, (2, 12, 16, 6)), -0.02, 0.02)
-    plans = start[:, None, None] + np.cumsum(steps, axis=2)
-    checker = collision.PairwiseChecker(start, bases, horizon=16, margin=margin)
-    for i in range(2):
-        checker.add_plans(i, plans[i])
+    bases, start, plans, checker = _facing_plans(rng, margin, step=0.02, noise=0.005)
     table = checker.table(0, 1)
     near_misses = 0
     for bi, bj in np.ndindex(table.shape):
@@ -230,14 +237,7 @@ def test_checker_state_table_finds_the_first_state_in_contact_and_no_later_than_
     """states only (bench/collision.py's like-for-like row against PyBullet): the first plan
     state closer than the margin by the exact distance, never the start; and never before the
     continuous table's motion, which it must miss on some pairs (contacts between states)."""
-    bases = np.array([[0, 0, 0, 0, 0, 0, 1.0], [-0.95, 0, 0, 0, 0, 1.0, 0.0]])  # face to face
-    start = np.stack([ur5.HOME, ur5.HOME])
-    heading = rng.uniform(-1, 1, (2, 12, 1, 6))
-    steps = np.clip(0.06 * heading + rng.normal(0, 0.01, (2, 12, 16, 6)), -0.06, 0.06)
-    plans = start[:, None, None] + np.cumsum(steps, axis=2)
-    checker = collision.PairwiseChecker(start, bases, horizon=16, margin=margin)
-    for i in range(2):
-        checker.add_plans(i, plans[i])
+    bases, start, plans, checker = _facing_plans(rng, margin, step=0.06, noise=0.01)
     states, motions = checker.state_table(0, 1), checker.table(0, 1)
     segs = [collision.arm_segments(plans[i], bases[i]) for i in range(2)]
     for bi, bj in np.ndindex(states.shape):
