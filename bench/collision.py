@@ -95,19 +95,21 @@ def make_plans(task, n_plans: int, horizon: int, max_step: float, rng) -> np.nda
 def fast_table(task, plans, margin):
     """The kit's checker, fresh, from ``task``'s start: ``{(i, j): (B, B)}`` first colliding
     motions (NO_HIT if none) of plans ``(N, B, T, 6)``."""
+    return _fresh_checker(task, plans, margin).full_table()
+
+
+def _fresh_checker(task, plans, margin) -> collision.PairwiseChecker:
+    """A new checker (no cache) from ``task``'s start holding the plans ``(N, B, T, 6)``."""
     checker = collision.PairwiseChecker(task.start_config, task.base_poses, plans.shape[2], margin)
     for i, p in enumerate(plans):
         checker.add_plans(i, p)
-    return checker.full_table()
+    return checker
 
 
 def fast_state_table(task, plans, margin):
     """The kit's checker, fresh, states only (:meth:`PairwiseChecker.state_table`): what
     PyBullet's two ways compute, with the same forward kinematics included as :func:`fast_table`."""
-    checker = collision.PairwiseChecker(task.start_config, task.base_poses, plans.shape[2], margin)
-    for i, p in enumerate(plans):
-        checker.add_plans(i, p)
-    n = len(plans)
+    checker, n = _fresh_checker(task, plans, margin), len(plans)
     return {(i, j): checker.state_table(i, j) for i in range(n) for j in range(i + 1, n)}
 
 

@@ -295,8 +295,6 @@ class Cycle:
     """(world step, phase label) at every phase start."""
 
     def __post_init__(self):
-        if isinstance(self.grasps, Grasp):
-            self.grasps = [self.grasps]
         # per cycle, the indices of its closing and of its opening phase
         self.grips = [(next(k for k, p in enumerate(self.phases)
                             if p.kind == "grip" and p.close and p.cycle == c),
@@ -376,6 +374,4 @@ class Cycle:
             return self.grasp.width + (assets.MAX_OPENING - self.grasp.width) * frac
         if held_from < self.index < released:
             return self.grasp.width
-        if self.index < held_from:
-            return self.grasp.opening
-        return assets.MAX_OPENING
+        return self.grasp.opening if self.index < held_from else assets.MAX_OPENING

@@ -276,26 +276,21 @@ def wait_rule(q: np.ndarray, base_poses: np.ndarray, plans: np.ndarray, subject,
     not in ``subject`` are never changed."""
     plans = np.array(plans, dtype=np.float64)
     subject = sorted(set(subject))
-    n = len(q)
-    decided = [i for i in range(n) if i not in subject]
+    n, horizon = plans.shape[:2]
+    # each arm's two ways, computed once: plan 0 as announced, plan 1 standing where it is
+    checker = collision.PairwiseChecker(q, base_poses, horizon, margin)
+    for i in range(n):
+        checker.add_plans(i, np.stack([q[i] + np.cumsum(plans[i], axis=0), np.broadcast_to(q[i], (horizon, 6))]))
+    way = {i: 0 for i in range(n) if i not in subject}    # decided: moving as announced
     held: dict[int, int] = {}
-    states = np.concatenate([q[:, None], q[:, None] + np.cumsum(plans, axis=1)], axis=1)
     for i in subject:
         if plans[i].any():
-            first = None
-            for j in range(n):
-                if j == i:
-                    continue
-                path = states[j] if j in decided else np.broadcast_to(q[j], states[j].shape)
-                t = int(collision.pair_table(states[i][None], base_poses[i], path[None],
-                                             base_poses[j], margin)[0, 0])
-                if t != collision.NO_HIT and (first is None or t < first[0]):
-                    first = (t, j)
-            if first is not None:
+            hits = [(t, j) for j in range(n) if j != i
+                    if (t := checker.pair(i, 0, j, way.get(j, 1))) != collision.NO_HIT]
+            if hits:
                 plans[i] = 0.0
-                states[i] = q[i]
-                held[i] = first[1]
-        decided.append(i)
+                held[i] = min(hits)[1]
+        way[i] = 1 if i in held else 0
     return plans, held
 
 
@@ -361,11 +356,16 @@ def _grasp_points(trial: Trial) -> np.ndarray:
     return out
 
 
-def _moved(pose_then: np.ndarray, pose_now: np.ndarray, point: np.ndarray) -> float:
-    """How far ``point`` (fixed to an object) moved from the object's pose ``pose_then`` to
-    ``pose_now`` (both ``(7,)``), metres."""
-    local = kinematics.transform_points(kinematics.invert_pose(pose_then), point[None])
-    return float(np.linalg.norm(kinematics.transform_points(pose_now, local)[0] - point))
+def _in_own_frames(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(M, 3)`` each point of ``points`` in the frame of its object at ``poses`` ``(M, 7)``."""
+    return np.stack([kinematics.transform_points(kinematics.invert_pose(pose), pt[None])[0]
+                     for pose, pt in zip(poses, points)])
+
+
+def _moved(pose_now: np.ndarray, local: np.ndarray, point: np.ndarray) -> float:
+    """How far a point fixed to an object (``local`` in its frame, ``point`` where it was) is
+    from where it was, the object now at ``pose_now`` ``(7,)``, metres."""
+    return float(np.linalg.norm(kinematics.transform_points(pose_now, local[None])[0] - point))
 
 
 def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | Path) -> dict:
@@ -390,6 +390,7 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
         scene.set_arms(world.q)
         scene.simulate(60)  # objects settle on the floor
         settled = scene.object_poses()
+        local = _in_own_frames(settled, points)
         poses, gaps = [settled], [scene.openings.copy()]
         for c in cycles:
             c.log.append((0, c.phase.label))
@@ -460,7 +461,7 @@ def run_trial(planner, trial: Trial, config: PickPlaceConfig, asset_dir: str | P
                         failure, hit = "collision", result.collision
                         break
                     for obj in range(len(points)):
-                        if obj not in picked and _moved(settled[obj], now[obj], points[obj]) > KNOCK_TOL:
+                        if obj not in picked and _moved(now[obj], local[obj], points[obj]) > KNOCK_TOL:
                             failure, knocked = "knocked", obj
                             break
                     if failure is not None:
@@ -604,19 +605,18 @@ PAPER_TABLE4 = {"dgmap": ("DG-MAP", 0.890, 5390), "baseline-ed": ("Baseline-ED (
 def paired(records_a: list[dict], records_b: list[dict]) -> dict:
     """Paired successes of two planners on the same trials (by ``k``): both, only a, only b,
     neither, and the exact two-sided p of only a against only b (:func:`stats.exact_paired`)."""
+    from dgmap.experiments.beyond import discordant
     from dgmap.experiments.stats import exact_paired
 
-    a = {r["k"]: r["success"] for r in records_a}
-    b = {r["k"]: r["success"] for r in records_b}
-    common = sorted(set(a) & set(b))
-    if len(common) != len(a) or len(common) != len(b):
+    a = {r["k"]: r for r in records_a}
+    b = {r["k"]: r for r in records_b}
+    d = discordant(b, a)
+    if d["paired_tasks"] != len(a) or d["paired_tasks"] != len(b):
         raise PickPlaceError(f"paired counts need the same trials: {len(a)} and {len(b)} records, "
-                             f"{len(common)} in common")
-    only_a = sum(a[k] and not b[k] for k in common)
-    only_b = sum(b[k] and not a[k] for k in common)
-    both = sum(a[k] and b[k] for k in common)
-    return {"trials": len(common), "both": both, "only_a": only_a, "only_b": only_b,
-            "neither": len(common) - both - only_a - only_b, "p": exact_paired(only_a, only_b)}
+                             f"{d['paired_tasks']} in common")
+    only_a, only_b, both = d["only_this"], d["only_ref"], d["ref_on_these"] - d["only_ref"]
+    return {"trials": d["paired_tasks"], "both": both, "only_a": only_a, "only_b": only_b,
+            "neither": d["paired_tasks"] - both - only_a - only_b, "p": exact_paired(only_a, only_b)}
 
 
 def table4(results: dict[str, str | Path], trials: int, scene: str = "paper",

@@ -499,6 +499,7 @@ def _hold_first_step(cands: Candidates, plan: tuple[int, ...], hold: dict[int, i
     The arms of ``fixed`` (a given segment, their only candidate) are never held: a contact
     between two of them is left as it is (pick-and-place's waiting rule settles it).
     Returns (the safe plan, the arms held, whether the current state has such a contact)."""
+    fixed = frozenset(fixed)
     for i in range(cands.n_arms):
         if i not in hold and i not in fixed:
             hold[i] = cands.add(i, np.zeros((1, cands.horizon, 6)))[0]
@@ -508,7 +509,7 @@ def _hold_first_step(cands: Candidates, plan: tuple[int, ...], hold: dict[int, i
     safe = plan
     while True:
         new = [c for c in _first_step_contacts(cands, safe) if frozenset(c) not in standing]
-        movable = [set(c) - set(fixed) for c in new]
+        movable = [set(c) - fixed for c in new]
         standing |= {frozenset(c) for c, m in zip(new, movable) if not m}
         if not any(movable):
             return safe, tuple(sorted(held)), bool(standing)

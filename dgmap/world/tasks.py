@@ -412,12 +412,12 @@ def task_files(folder: str | Path) -> list[Path]:
     return sorted(out, key=lambda f: f.relative_to(folder).parts)
 
 
-def warn_ignored(tasks_or_ignored, where: str) -> None:
-    """One warning naming every key ignored over a run's task files (``Task.ignored``) and in
-    how many files, if any."""
+def warn_ignored(ignored, where: str) -> None:
+    """One warning naming every key ignored over a run's task files (their ``Task.ignored``,
+    one tuple per file) and in how many files, if any."""
     counts: dict[str, int] = {}
-    for item in tasks_or_ignored:
-        for key in (item.ignored if isinstance(item, Task) else item):
+    for keys in ignored:
+        for key in keys:
             counts[key] = counts.get(key, 0) + 1
     if counts:
         keys = ", ".join(f"{k!r} ({v} file{'s' if v > 1 else ''})" for k, v in sorted(counts.items()))
@@ -441,7 +441,7 @@ def load_tasks(folder: str | Path) -> list[Task]:
                             field="id")
         seen[task.id] = f
         out.append(task)
-    warn_ignored(out, str(folder))
+    warn_ignored([t.ignored for t in out], str(folder))
     return out
 
 
