@@ -345,3 +345,11 @@ def test_the_cli_runs_the_control_that_only_waits_with_three_objects_for_a_seed_
     assert rec["trial"] == "pickplace-staggered-k3-s5-00000" and len(rec["objects"]) == 12
     printed = capsys.readouterr().out
     assert f"{int(rec['success'])}/1 trials binned every object" in printed and "no progress" in printed
+
+
+def test_mutual_waits_names_only_arms_waiting_for_each_other_at_the_end():
+    rec = {"steps": 600, "last_waits": {"0": [590, 2, "approach", "approach"],
+                                        "2": [590, 0, "approach", "approach"],
+                                        "1": [595, 3, "lift", "home"], "3": [100, 1, "home", "lift"]}}
+    assert run.mutual_waits(rec) == [(0, 2, "approach", "approach")]   # 3's wait is long over
+    assert run.mutual_waits({"steps": 600, "last_waits": {"1": [599, 3, "a", "b"]}}) == []

@@ -675,6 +675,15 @@ def table_stem(scene: str, objects_per_arm: int = 1) -> str:
         "" if objects_per_arm == 1 else f"-k{objects_per_arm}")
 
 
+def mutual_waits(record: dict, within: int = 20) -> list[tuple[int, int, str, str]]:
+    """The arm pairs of a trial's record that were waiting for each other at its end (each one's
+    last wait under the rule, in its ``last_waits``, within ``within`` steps of the end and
+    naming the other): ``(i, j, i's phase, j's phase)`` with i < j."""
+    last = {int(a): w for a, w in record["last_waits"].items() if w[0] >= record["steps"] - within}
+    return [(i, j, w[2], w[3]) for i, w in sorted(last.items()) if (j := w[1]) > i
+            and last.get(j, [None, None])[1] == i]
+
+
 def longest_stall(results: dict[str, str | Path]) -> int:
     """The longest stretch of control steps without any arm's phase advancing in a successful
     trial of the runs ``results`` (planner -> results file): how close the successes came to
