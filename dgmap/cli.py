@@ -295,7 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tasks", help="generate benchmark tasks (Ha et al.'s generator)")
     p.add_argument("--arms", type=_positive_int, required=True, help="arms per task")
-    p.add_argument("--difficulty", choices=list(tasks.BUCKETS), required=True)
+    p.add_argument("--difficulty", choices=[*tasks.BUCKETS, *tasks.EVAL_BUCKETS], required=True,
+                   help="a paper bucket, or crowded (0.5, 1]: for evaluation only, never in the "
+                        "training data")
     p.add_argument("--count", type=_positive_int, required=True, help="tasks to make")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", choices=tasks.SPLITS, default="test",

@@ -157,3 +157,32 @@ fig = beyond.latency_plot(earlier + team_results["dgmap"],
                           f"DG-MAP ({'3-8 arms: notebook 04; ' if earlier else ''}teams: above)")
 fig.savefig(out / "latency_arms.png", dpi=110, bbox_inches="tight")
 plt.show()
+
+# %% [markdown]
+# ## The crowded bucket: layouts above the paper's difficulties
+#
+# The paper's buckets stop at difficulty 0.5; Ha et al.'s generator with its plain walk (step
+# scale 1) makes mostly layouts above that from 3 arms on. The kit's `crowded` bucket, (0.5, 1],
+# is drawn that way, for **evaluation only**: no stage that makes training data or DAgger rollouts
+# draws from it. Every planner on the same tasks: DG-MAP (with the suite's budgets in nodes above),
+# the decentralised policy without search, centralized BiRRT at its default 1500 iterations and at
+# ten times that, and the DAgger baselines. A task that no row solves, not even BiRRT at 10x, is
+# counted apart as possibly unsolvable; each cell is solved of the others, with its Wilson 95%
+# interval. Below it: how the failures fell (collision / step limit / node budget / BiRRT's "no
+# path" / another error), and each row against DG-MAP task by task.
+
+# %%
+chosen_crowded = [r for r in beyond.CROWDED_ROWS if bp.crowded_rows is None or r[0] in bp.crowded_rows]
+crowded_dir, crowded_runs = beyond.run_crowded(
+    data_dir, out / "crowded", bp.crowded_arms, bp.crowded_per_arms, workers, ckpt,
+    checkpoints_profile or prof.models, prof.benchmark.max_steps, seed, rows=chosen_crowded,
+    dgmap_options=options, node_budget=bp.episode_nodes)
+crowded_results = {label: benchmark.read_results(path) for label, path in crowded_runs.items()}
+crowded = beyond.crowded_rows(crowded_results, bp.crowded_arms)
+crowded_md = beyond.crowded_table(crowded)
+(out / "crowded.md").write_text(crowded_md)
+(out / "crowded.json").write_text(json.dumps(crowded, indent=1))
+if record_in:
+    mf.record(record_in, f"run-crowded-{profile}", "run", out / "crowded.md")
+    mf.record(record_in, f"tasks-crowded-{profile}", "tasks", crowded_dir)
+display(Markdown(crowded_md))

@@ -63,3 +63,22 @@ def test_team_rows_pair_the_other_planners_with_dgmap_per_arm_count():
     assert by["birrt-centralized", 16]["only_this"] == 1
     text = beyond.team_table(rows)
     assert "| dgmap | 2/2" in text and "(DG-MAP 1 on these)" in text
+
+
+def test_crowded_rows_count_the_tasks_no_row_solves_apart_and_name_each_failure():
+    dg = [_rec("a", True, arms=3), _rec("b", False, arms=3), _rec("c", False, arms=3)]
+    dg[1] |= {"collision": {"step": 3, "i": 0, "j": 1, "kind": "arm"}}
+    rrt = [_rec("a", True, arms=3), dict(_rec("b", True, arms=3)), _rec("c", False, arms=3)]
+    rrt[2] |= {"error": "PlanningFailed: BiRRT found no path in 1500 iterations (2.0 s)"}
+    dg[2] |= {"plan_budget_spent": True}
+    rows = {(r["row"], r["arms"]): r for r in beyond.crowded_rows({"DG-MAP": dg, "BiRRT": rrt}, (3,))}
+    d, b = rows["DG-MAP", 3], rows["BiRRT", 3]
+    # c: no row solved it, so it is counted apart; DG-MAP solved 1 of the 2 some row solved
+    assert (d["solvable"], d["unsolved_by_all"], d["success"]) == (2, 1, 1)
+    assert d["rate_solvable"] == 0.5 and b["rate_solvable"] == 1.0
+    assert d["failures"]["collision"] == 1 and d["failures"]["budget"] == 1
+    assert b["failures"]["no path"] == 1 and sum(b["failures"].values()) == 1
+    assert (b["only_ref"], b["only_this"]) == (0, 1) and b["p"] == 1.0
+    text = beyond.crowded_table(list(rows.values()))
+    assert "| DG-MAP | 1/2 " in text and "| possibly unsolvable (no row solves them) | 1 |" in text
+    assert beyond.crowded_failure(_rec("x", False)) == "step limit"

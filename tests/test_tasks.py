@@ -50,7 +50,17 @@ def test_buckets_follow_ha_et_al():
     assert tasks.bucket_of(0.0) == "easy" and tasks.bucket_of(0.35) == "easy"
     assert tasks.bucket_of(0.36) == "medium" and tasks.bucket_of(0.45) == "medium"
     assert tasks.bucket_of(0.46) == "hard" and tasks.bucket_of(0.5) == "hard"
-    assert tasks.bucket_of(0.51) is None
+    assert tasks.bucket_of(0.51) == "crowded" and tasks.bucket_of(1.0) == "crowded"
+    assert "crowded" not in tasks.BUCKETS  # what the training data and DAgger rollouts draw from
+
+
+def test_the_crowded_bucket_is_ha_et_als_plain_walk_above_the_papers_buckets():
+    made = list(tasks.generate_tasks(4, "crowded", 2, seed=3))
+    for t in made:
+        assert 0.5 < t.difficulty <= 1.0 and t.bucket == "crowded"
+        assert t.sampler == {"name": "random_walk", "step_scale": 1.0, "bucket": "crowded"}
+    with pytest.raises(TaskError, match="unknown difficulty 'packed'.*crowded"):
+        next(tasks.generate_tasks(4, "packed", 1, seed=3))
 
 
 def _check_task(task, n, bucket):

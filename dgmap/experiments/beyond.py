@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -226,6 +227,121 @@ def team_table(rows: list[dict]) -> str:
                 cell += f" (DG-MAP {r['dgmap_on_these']} on these)"
             cells.append(cell)
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+CROWDED_ROWS: tuple[tuple[str, str, dict], ...] = (
+    ("DG-MAP", "dgmap", {}),
+    ("no search", "no-search", {}),
+    ("centralized BiRRT", "birrt-centralized", {}),
+    ("centralized BiRRT, 10x iterations", "birrt-centralized", {"max_iters": 15000}),
+    ("Baseline-ED (DAgger)", "baseline-ed", {}),
+    ("Baseline-LD (DAgger)", "baseline-ld", {}),
+)
+"""The crowded table's rows: (label, planner, options). BiRRT's default is 1500 iterations
+(:class:`dgmap.experiments.baselines.CentralizedBiRRT`); its second row has ten times that."""
+CROWDED_FAILURES = ("collision", "step limit", "budget", "no path", "error")
+
+
+def crowded_failure(r: dict) -> str | None:
+    """How an episode of the crowded table failed (None: it did not): a collision, the step
+    limit, the search's node budget per episode, BiRRT giving up within its iterations, or
+    another error (a start in collision included)."""
+    if r["success"]:
+        return None
+    if r.get("collision"):
+        return "collision"
+    if r.get("plan_budget_spent"):
+        return "budget"
+    if r.get("error"):
+        return "no path" if "found no path" in r["error"] else "error"
+    return "step limit"
+
+
+def _slug(label: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+
+
+def run_crowded(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: str,
+                max_steps: int, seed: int = 0, rows=CROWDED_ROWS, dgmap_options=None,
+                node_budget: int | None = None) -> tuple[Path, dict[str, Path]]:
+    """The crowded bucket (difficulty in (0.5, 1], Ha et al.'s plain walk, for evaluation only):
+    ``per_arms`` test tasks per arm count of ``arms`` into ``data_dir/tasks/crowded``, every row
+    of ``rows`` a benchmark run of its own in ``out/<label>``. DG-MAP's rows take
+    ``dgmap_options`` and the per-episode ``node_budget`` (BiRRT's budget is its iterations, the
+    policies' the step limit). Returns (the task folder, ``{label: results file}``)."""
+    from dgmap.experiments import benchmark
+
+    folder = benchmark.make_task_set(Path(data_dir) / "tasks" / "crowded", arms, per_arms, seed,
+                                     buckets=("crowded",))
+    runs = {}
+    for label, planner, options in rows:
+        searched = planner.startswith("dgmap")
+        runs[label] = benchmark.run_benchmark(
+            folder, planner, Path(out) / _slug(label), workers,
+            checkpoints=checkpoints, profile=models,
+            options={**(dict(dgmap_options or {}) if searched else {}), **options},
+            world={"max_steps": max_steps}, node_budget=node_budget if searched else None)
+    return folder, runs
+
+
+def crowded_rows(results: dict[str, list[dict]], arms, reference: str = "DG-MAP") -> list[dict]:
+    """Per row and arm count: successes of all tasks and of the tasks some row solved (a task
+    no row solves, BiRRT at 10x included, is possibly unsolvable and counted apart), the failure
+    kinds (:data:`CROWDED_FAILURES`), and against ``reference`` the tasks only one of the two
+    solved with the exact test on them."""
+    solved_by_some = {r["task_id"] for recs in results.values() for r in recs if r["success"]}
+    ref = {r["task_id"]: r for r in results.get(reference, [])}
+    out = []
+    for label, records in results.items():
+        for n in arms:
+            recs = {r["task_id"]: r for r in records if r["arms"] == n}
+            solvable = [t for t in recs if t in solved_by_some]
+            ok = sum(bool(r["success"]) for r in recs.values())
+            kinds = [crowded_failure(r) for r in recs.values()]
+            lo, hi = wilson(ok, len(solvable))
+            row = {"row": label, "arms": n, "episodes": len(recs), "success": ok,
+                   "solvable": len(solvable), "unsolved_by_all": len(recs) - len(solvable),
+                   "rate_solvable": ok / len(solvable) if solvable else float("nan"),
+                   "wilson_solvable": [round(lo, 3), round(hi, 3)],
+                   "failures": {k: kinds.count(k) for k in CROWDED_FAILURES}}
+            if label != reference and ref:
+                d = discordant({t: r for t, r in ref.items() if r["arms"] == n}, recs)
+                row |= {"only_ref": d["only_ref"], "only_this": d["only_this"],
+                        "p": exact_paired(d["only_ref"], d["only_this"])}
+            out.append(row)
+    return out
+
+
+def crowded_table(rows: list[dict], reference: str = "DG-MAP") -> str:
+    """The crowded table in markdown: per row and arm count, solved of the tasks some row
+    solved, with the Wilson interval; then the failure kinds and the pairing with the reference."""
+    arms = list(dict.fromkeys(r["arms"] for r in rows))
+    first = next(r for r in rows)
+    lines = ["| row | " + " | ".join(f"{n} arms" for n in arms) + " |", "|---|" + "---|" * len(arms)]
+    by = {(r["row"], r["arms"]): r for r in rows}
+    labels = list(dict.fromkeys(r["row"] for r in rows))
+    for label in labels:
+        cells = []
+        for n in arms:
+            r = by[label, n]
+            cells.append(f"{r['success']}/{r['solvable']} [{r['wilson_solvable'][0]:.2f}, "
+                         f"{r['wilson_solvable'][1]:.2f}]")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines.append("| possibly unsolvable (no row solves them) | "
+                 + " | ".join(str(by[first["row"], n]["unsolved_by_all"]) for n in arms) + " |")
+    lines += ["", "Failures (" + " / ".join(CROWDED_FAILURES) + ") and, against " + reference
+              + ", the tasks only " + reference + " / only this row solved (exact p):", "",
+              "| row | " + " | ".join(f"{n} arms" for n in arms) + " |", "|---|" + "---|" * len(arms)]
+    for label in labels:
+        cells = []
+        for n in arms:
+            r = by[label, n]
+            cell = " / ".join(str(r["failures"][k]) for k in CROWDED_FAILURES)
+            if "only_ref" in r:
+                cell += f"; {r['only_ref']} / {r['only_this']} (p {r['p']:.2g})"
+            cells.append(cell)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 

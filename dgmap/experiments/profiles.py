@@ -219,6 +219,11 @@ class BeyondProfile:
     team_birrt_per_cell: int = 5
     """Centralized BiRRT on the first this many tasks of each (arms, bucket) cell: all of them
     at the cpu profile (its 9 episodes of the first cpu run took 0.05-0.5 s of wall clock each)."""
+    crowded_arms: tuple[int, ...] = (2, 3, 4, 5, 6)
+    """The crowded bucket's table (difficulty in (0.5, 1], evaluation only): these arm counts."""
+    crowded_per_arms: int = 34
+    crowded_rows: tuple[str, ...] | None = None
+    """Labels of :data:`dgmap.experiments.beyond.CROWDED_ROWS` to run; None: all of them."""
 
 
 @dataclass(frozen=True)
@@ -329,7 +334,8 @@ SMOKE = Profile(
     beyond=BeyondProfile(arms=(3,), per_arms=1, settings=(DEFAULT,
                          "Repair with the single-arm model", "no search"), costly=(),
                          workers=1, team_arms=(10,),
-                         team_tasks_per_cell=1, team_birrt_per_cell=1),
+                         team_tasks_per_cell=1, team_birrt_per_cell=1, crowded_arms=(3,),
+                         crowded_per_arms=1, crowded_rows=("DG-MAP", "no search", "centralized BiRRT")),
     ships=False,
     models="cpu",
 )

@@ -24,7 +24,8 @@ neither, the file loads with a warning and no goal (the world finds goals by IK,
 Difficulty (Ha et al.): per base i, a 0.05 m grid over [x +- 0.85] x [y +- 0.85] x [0, 0.85);
 volume_i = grid points within 0.85 m of base i, intersection_i = those also within 0.85 m of
 another base; difficulty = max_i intersection_i / volume_i. Buckets: easy [0, 0.35],
-medium (0.35, 0.45], hard (0.45, 0.5].
+medium (0.35, 0.45], hard (0.45, 0.5]; for evaluation only, crowded (0.5, 1.0]
+(Ha et al.'s plain walk at step scale 1; :data:`EVAL_BUCKETS`).
 
 Layouts: Ha et al.'s random walk (b0 ~ U[-1, 1]^2, b_k = b_{k-1} + s U[-1, 1]^2, all pairwise
 distances > 0.3 m, yaw ~ U[0, 2 pi)) with a step scale s chosen per arm count and bucket
@@ -57,7 +58,12 @@ MIN_BASE_DISTANCE = 0.3
 BUCKETS: dict[str, tuple[float, float]] = {
     "easy": (0.0, 0.35), "medium": (0.35, 0.45), "hard": (0.45, 0.5),
 }
-"""Difficulty buckets as (lo, hi]: easy also takes 0. A layout above 0.5 is in no bucket."""
+"""Difficulty buckets as (lo, hi]: easy also takes 0. The paper's three: they make the training
+data, the DAgger rollouts and the paper's tables."""
+EVAL_BUCKETS: dict[str, tuple[float, float]] = {"crowded": (0.5, 1.0)}
+"""Buckets for evaluation only (notebook 09): ``crowded``, the layouts above the paper's buckets
+that Ha et al.'s plain walk (step scale 1) mostly makes at 3 arms and more. No stage that makes
+training data or DAgger rollouts draws from them (they iterate :data:`BUCKETS`)."""
 SPLITS = ("train", "val", "test")
 """Seed namespaces: the same seed gives unrelated tasks in different splits."""
 
@@ -117,18 +123,19 @@ def difficulty(base_xy: np.ndarray) -> float:
 
 
 def bucket_of(d: float) -> str | None:
-    """Name of the bucket that difficulty ``d`` falls in, or None above 0.5."""
-    for name, (lo, hi) in BUCKETS.items():
+    """Name of the bucket that difficulty ``d`` falls in (``crowded`` above 0.5), or None above 1."""
+    for name, (lo, hi) in {**BUCKETS, **EVAL_BUCKETS}.items():
         if (lo < d or (name == "easy" and d >= lo)) and d <= hi:
             return name
     return None
 
 
 def _bucket_range(name: str) -> tuple[float, float]:
-    if name not in BUCKETS:
-        raise TaskError(f"unknown difficulty {name!r}: expected one of {', '.join(BUCKETS)}",
+    known = {**BUCKETS, **EVAL_BUCKETS}
+    if name not in known:
+        raise TaskError(f"unknown difficulty {name!r}: expected one of {', '.join(known)}",
                         field="difficulty")
-    return BUCKETS[name]
+    return known[name]
 
 
 # --------------------------------------------------------------------------------------------
