@@ -107,15 +107,14 @@ def plan(task=None, *, base_poses=None, start_config=None, target_poses=None, go
     PyBullet on the real meshes (the record's ``recheck_first_collision``)."""
     the_task = task_of(task, base_poses=base_poses, start_config=start_config,
                        target_poses=target_poses, goal_config=goal_config)
-    if the_task.start_in_collision:
-        raise TaskError("start is in collision under the kit's capsules", path=the_task.id,
-                        field="start_config")
     name = planner if isinstance(planner, str) else type(planner).__name__
     made = benchmark.make_planner(planner, checkpoints, profile, options) if isinstance(planner, str) else planner
     world = WorldConfig(max_steps=max_steps)
     t0 = time.perf_counter()
     ep = run_episode(made, the_task, world)
     wall = time.perf_counter() - t0
-    first = benchmark.recheck_episode(the_task, ep, world.margin) if recheck else None
+    # a start in contact under the capsules (a foreign file's) is judged by the meshes: rechecked always
+    first = (benchmark.recheck_episode(the_task, ep, world.margin)
+             if recheck or ep.start_contact == "capsules" else None)
     record = benchmark.episode_record(name, the_task, ep, wall, ep.error, first)
     return PlanResult(the_task, ep.trajectory, json.loads(json.dumps(record)), ep)

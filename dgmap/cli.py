@@ -209,8 +209,10 @@ def _cmd_benchmark(args) -> int:
                                       plan_budget=args.plan_budget)
     records = benchmark.read_results(results)
     if not args.quiet:
-        ok = sum(r["success"] for r in records)
-        print(f"{results}: {ok}/{len(records)} episodes succeeded")
+        kept, apart = benchmark.counted(records)
+        ok = sum(r["success"] for r in kept)
+        print(f"{results}: {ok}/{len(kept)} episodes succeeded"
+              + (f" ({apart} more start in contact on the real meshes, counted apart)" if apart else ""))
     return 0
 
 

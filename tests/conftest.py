@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dgmap.world import kinematics
+from dgmap.world import tasks as _tasks
 
 
 def random_base_poses(rng, n, spread=1.0):
@@ -21,6 +22,21 @@ def random_poses(rng, n):
     quat = rng.normal(size=(n, 4))
     quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
     return np.concatenate([rng.uniform(-2, 2, (n, 3)), kinematics.canonical_quat(quat)], -1)
+
+
+TWO_MM_LIFT = 0.06254211256900816
+"""Shoulder lift at which the upper arm's mesh is 2.0 mm over the floor (PyBullet, bisected) with
+the elbow at -1.2 rad: its capsule is 1.2 mm into the floor."""
+
+
+def two_mm_start(task_seed: int = 5) -> _tasks.Task:
+    """A kit 1-arm task whose start is replaced by the upper arm 2 mm over the floor on the meshes
+    (a foreign file's start: the kit's capsules call it in contact)."""
+    raw = next(_tasks.generate_tasks(1, "easy", 1, seed=task_seed)).to_json()
+    raw.pop("sampler"), raw.pop("frames")
+    raw["start_config"] = [[-np.pi, TWO_MM_LIFT, -1.2, -1.5, -np.pi / 2, 0.0]]
+    with pytest.warns(UserWarning, match="ground collision"):
+        return _tasks.parse_task(raw, "two-mm.json")
 
 
 @pytest.fixture

@@ -23,7 +23,7 @@ def test_rows_count_successes_and_take_medians_per_setting_and_arm_count():
     assert 0 < b5["wilson"][0] < 2 / 3 < b5["wilson"][1] < 1
     assert rows[1]["median_steps"] is None and rows[1]["success"] == 0
     assert rows[3] == {"setting": "DDIM-10", "arms": 6, "success": 0, "episodes": 0, "wilson": [0.0, 1.0],
-                       "median_s_per_call": None, "median_steps": None}
+                       "median_s_per_call": None, "median_steps": None, "meshes_starts": 0}
 
 
 def test_unknown_settings_are_named():

@@ -83,3 +83,29 @@ def test_plan_names_what_is_wrong_with_its_input():
     on_top[1, :3] = 0.05                 # the second arm's base inside the first
     with pytest.raises(TaskError, match="collision"):
         dgmap.plan(base_poses=on_top, start_config=start, target_poses=targets)
+
+
+def test_a_start_2_mm_over_the_floor_on_the_meshes_is_backed_out_and_solved_by_the_default_planner():
+    """The capsules call it in contact (1.2 mm into the floor), the meshes clear: the kit backs it
+    out the same for every planner, then plans; the record says the meshes judged it."""
+    from conftest import two_mm_start
+
+    record = dgmap.plan(two_mm_start(), recheck=False).record  # such an episode is rechecked anyway
+    assert record["start_contact"] == "capsules" and record["judged_by"] == "meshes"
+    assert 1 <= record["clear_steps"] <= 3 and record["recheck_first_collision"] is None
+    assert record["success"] and record["collision"] is None
+
+
+def test_a_start_in_contact_on_the_meshes_too_ends_at_once_and_is_counted_apart():
+    from dgmap.experiments import benchmark
+    from dgmap.world import tasks
+
+    raw = next(tasks.generate_tasks(1, "easy", 1, seed=5)).to_json()
+    raw.pop("sampler"), raw.pop("frames")
+    raw["start_config"] = [[-np.pi, 0.3, -1.2, -1.5, -np.pi / 2, 0.0]]  # 10 cm into the floor
+    with pytest.warns(UserWarning, match="ground collision"):
+        task = tasks.parse_task(raw, "deep.json")
+    record = dgmap.plan(task, planner="no-search").record
+    assert record["start_contact"] == "meshes" and not record["success"] and record["steps"] == 0
+    kept, apart = benchmark.counted([record, dict(record, start_contact="capsules")])
+    assert apart == 1 and len(kept) == 1

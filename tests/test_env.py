@@ -5,6 +5,7 @@ import pytest
 
 from dgmap.world import kinematics, observation, tasks, ur5
 from dgmap.world.env import SUBSTEPS, World, WorldConfig
+from conftest import two_mm_start
 
 
 @pytest.fixture(scope="module")
@@ -223,3 +224,32 @@ def test_rollout_stops_at_the_first_collision():
                 break
         assert roll.collision == r.collision._replace(step=b.steps - 1)
         assert len(roll.executed) == b.steps
+
+
+def test_a_start_contact_may_not_deepen_but_may_back_out_until_clear():
+    task = two_mm_start()
+    from dgmap.world import sim
+
+    with sim.PyBulletChecker(task.base_poses, model="meshes") as meshes:
+        s, g, _ = meshes.distances(task.start_config, horizon=0.1)
+    assert g[0] == pytest.approx(0.002, abs=1e-6) and s[0] > 0.01  # clear on the meshes
+    with World(task) as world:
+        assert list(world.standing) == [("ground", 0, -1)]
+        assert world.standing["ground", 0, -1] == pytest.approx(-0.0012, abs=1e-4)
+        down = np.zeros((1, 6))
+        down[0, 1] = 0.005                       # the upper arm further into the floor
+        hit = world.step(down).collision
+        assert hit is not None and (hit.kind, hit.i) == ("ground", 0)
+        world.reset()
+        still = world.step(np.zeros((1, 6)))     # standing still does not deepen it
+        assert still.collision is None and world.standing
+        up = -np.eye(6)[None, 1] * 0.02          # lifting: allowed, and clear after one step
+        assert world.step(up).collision is None and not world.standing
+        back = world.step(-up)                   # back down: the usual rules hold again
+        assert back.collision is not None and back.collision.kind == "ground"
+    with World(task) as world:                   # the vectorised rollout keeps the same rule
+        roll = world.rollout(np.stack([np.zeros((1, 6)), up, -up, -up]))
+        assert roll.collision is not None and roll.collision.step == 2 and len(roll.executed) == 3
+    kit = next(tasks.generate_tasks(1, "easy", 1, seed=5))
+    with World(kit) as world:                    # the kit's own tasks stand in no contact
+        assert world.standing == {}

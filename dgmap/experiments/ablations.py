@@ -100,11 +100,14 @@ def run(task_dir: str | Path, out: str | Path, names, workers: int, checkpoints:
 def summarise(results: dict[str, list[dict]], arms) -> list[dict]:
     """One row per (setting, arm count) from each setting's episode records: successes of
     episodes with the Wilson 95% interval, the median over episodes of their median seconds per
-    replanning call, and the median steps of the successful ones (None where there are none)."""
+    replanning call, and the median steps of the successful ones (None where there are none).
+    Episodes whose start is in contact on the real meshes are left out (``meshes_starts``)."""
+    from dgmap.experiments.benchmark import counted
+
     rows = []
     for name, records in results.items():
         for n in arms:
-            sub = [r for r in records if r["arms"] == n]
+            sub, apart = counted([r for r in records if r["arms"] == n])
             ok = sum(bool(r["success"]) for r in sub)
             lo, hi = wilson(ok, len(sub))
             per_call = [r["plan_seconds_median"] for r in sub if r["plan_seconds_median"] is not None]
@@ -112,7 +115,8 @@ def summarise(results: dict[str, list[dict]], arms) -> list[dict]:
             rows.append({"setting": name, "arms": n, "success": ok, "episodes": len(sub),
                          "wilson": [round(lo, 3), round(hi, 3)],
                          "median_s_per_call": float(np.median(per_call)) if per_call else None,
-                         "median_steps": float(np.median(steps)) if steps else None})
+                         "median_steps": float(np.median(steps)) if steps else None,
+                         "meshes_starts": apart})
     return rows
 
 

@@ -320,7 +320,9 @@ def run_one(spec: dict, task_path: str) -> dict:
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
         return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
-    recheck = recheck_episode(task, ep, world.margin) if spec.get("recheck", True) else None
+    # an episode from a start in contact under the capsules is judged by the meshes: rechecked always
+    recheck = (recheck_episode(task, ep, world.margin)
+               if spec.get("recheck", True) or ep.start_contact == "capsules" else None)
     out = Path(spec["out"]) / "trajectories"
     out.mkdir(parents=True, exist_ok=True)
     calls = {f"call_{k}": np.array([getattr(c, k) for c in ep.calls]) for k in
@@ -330,6 +332,14 @@ def run_one(spec: dict, task_path: str) -> dict:
                         targets=task.target_eff_poses, **calls)
     os.replace(tmp, out / f"{task.id}.npz")
     return episode_record(spec["planner"], task, ep, wall, ep.error, recheck)
+
+
+def counted(records: list[dict]) -> tuple[list[dict], int]:
+    """The records a table counts, and how many it leaves apart: episodes whose start is in
+    contact on the real meshes (``start_contact == "meshes"``: no planner can move from there;
+    a foreign file's, as the kit's generator refuses such starts)."""
+    kept = [r for r in records if r.get("start_contact", "none") != "meshes"]
+    return kept, len(records) - len(kept)
 
 
 def met_conflict(record: dict) -> bool:
@@ -357,14 +367,24 @@ def recheck_episode(task, ep, margin: float = 0.0) -> int | None:
 def episode_record(planner: str, task, ep, wall: float, error: str | None, recheck: int | None = None) -> dict:
     """The benchmark's record of one episode (a line of ``results.jsonl``): ``planner``'s name,
     the task, the :class:`~dgmap.planner.Episode` (None: the planner did not start), its wall
-    seconds, the error, and the PyBullet re-check's first colliding state (None: none)."""
+    seconds, the error, and the PyBullet re-check's first colliding state (None: none).
+    ``start_contact`` (none / capsules / meshes, :attr:`~dgmap.planner.Episode.start_contact`):
+    an episode from a start the capsules call in contact and the meshes clear succeeds only if
+    the meshes find none of its states in contact (``judged_by``: meshes); one from a start in
+    contact on the meshes is counted apart by every table (:func:`counted`)."""
     calls = ep.calls if ep is not None else []
+    start = ep.start_contact if ep is not None else "none"
+    success = bool(ep.success) if ep is not None else False
+    if start == "capsules":  # its first states were judged by the meshes alone: so is the episode
+        success = success and recheck is None
     secs = np.array([c.seconds for c in calls]) if calls else np.zeros(0)
     total = lambda k: float(sum(getattr(c, k) for c in calls))  # noqa: E731
     return {
         "task_id": task.id, "planner": planner, "arms": task.n_arms,
         "difficulty": task.bucket, "difficulty_value": round(float(task.difficulty), 4),
-        "success": bool(ep.success) if ep is not None else False,
+        "success": success,
+        "start_contact": start, "clear_steps": ep.clear_steps if ep is not None else 0,
+        "judged_by": "meshes" if start == "capsules" else "capsules",
         "collision": None if ep is None or ep.collision is None else ep.collision._asdict(),
         "steps": ep.steps if ep is not None else 0,
         "calls": len(calls),

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.experiments import ablations, suites
-from dgmap.experiments.benchmark import met_conflict
+from dgmap.experiments.benchmark import counted, met_conflict
 from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world import tasks as tasks_mod
 
@@ -77,7 +77,7 @@ def paired_rows(results: dict[str, list[dict]], reference: str = REFERENCE,
     exact test's p-value and its Holm-adjusted value over every row compared (``p_holm``: the
     table's rows are one family of tests against the same default)."""
     def keep(recs):
-        return {r["task_id"]: r for r in recs if arms is None or r["arms"] in arms}
+        return {r["task_id"]: r for r in counted(recs)[0] if arms is None or r["arms"] in arms}
 
     ref = keep(results[reference]) if reference in results else {}
     rows = []
@@ -290,6 +290,7 @@ def crowded_rows(results: dict[str, list[dict]], arms, reference: str = "DG-MAP"
     no row solves, BiRRT at 10x included, is possibly unsolvable and counted apart), the failure
     kinds (:data:`CROWDED_FAILURES`), and against ``reference`` the tasks only one of the two
     solved with the exact test on them."""
+    results = {label: counted(recs)[0] for label, recs in results.items()}
     solved_by_some = {r["task_id"] for recs in results.values() for r in recs if r["success"]}
     ref = {r["task_id"]: r for r in results.get(reference, [])}
     out = []

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dgmap.errors import DgmapError
-from dgmap.experiments.benchmark import QL_GRID, met_conflict, read_results
+from dgmap.experiments.benchmark import QL_GRID, counted, met_conflict, read_results
 from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world.tasks import Task, load_task
 
@@ -63,9 +63,10 @@ def load(paths) -> list[dict]:
 
 
 def summarise(records: list[dict]) -> dict:
-    """``{planner: {arms: {bucket|'all': (successes, episodes)}}}``."""
+    """``{planner: {arms: {bucket|'all': (successes, episodes)}}}``; episodes whose start is in
+    contact on the real meshes are left out (:func:`dgmap.experiments.benchmark.counted`)."""
     out: dict = {}
-    for r in records:
+    for r in counted(records)[0]:
         cell = out.setdefault(r["planner"], {}).setdefault(int(r["arms"]), {})
         for key in (r["difficulty"], "all"):
             k, n = cell.get(key, (0, 0))

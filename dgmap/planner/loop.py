@@ -30,7 +30,7 @@ import torch
 
 from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
 from dgmap.models.diffusion import ENGINES, SAMPLERS
-from dgmap.world import collision
+from dgmap.world import collision, ur5
 from dgmap.world.env import World, WorldConfig
 from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResult, dg_search
 from dgmap.world.tasks import Task
@@ -563,6 +563,61 @@ class Episode:
     """The episode ended because its planning passed a budget of :func:`run_episode` (the
     nodes of ``node_budget`` or the seconds of ``plan_budget``), not at a collision, success or
     the step limit."""
+    start_contact: str = "none"
+    """``none``; ``capsules``: the start is in contact under the kit's capsules but clear on the
+    real meshes (a foreign file's; backed out by :func:`clear_start` first, and its executed
+    states judged by the meshes: :func:`dgmap.experiments.benchmark.episode_record`); ``meshes``:
+    in contact on the meshes too (the episode ends there, and tables count it apart)."""
+    clear_steps: int = 0
+    """The steps :func:`clear_start` took (part of ``steps`` and of the trajectory)."""
+
+
+CLEAR_BUFFER = 0.005
+"""Metres: how far :func:`clear_start` backs a start's standing contacts out (each to at least
+this surface distance), so that the planner's first call does not begin at touching."""
+CLEAR_STEPS = 25
+"""Control steps :func:`clear_start` may take (0.5 rad per joint at most: the contacts it meets
+are millimetres deep, cleared in a few steps)."""
+
+
+def clear_start(world: World, buffer: float = CLEAR_BUFFER, max_steps: int = CLEAR_STEPS) -> int:
+    """Back a start's standing contacts (:attr:`World.standing`: the capsules in contact where the
+    meshes are clear) out before any planner is called, the same for every planner: each step
+    moves the arms of the contacts still closer than ``buffer`` along their surface distance's
+    gradient in joint space (the sum over an arm's contacts, scaled to the world's step bound),
+    halving the step up to three times where the world would call it a collision, the other arms
+    standing. Stops when every such contact is ``buffer`` clear, at ``max_steps``, or when no
+    step is allowed; returns the steps executed (the world judges each, as any step)."""
+    keys = list(world.standing)
+    step, eps = world.config.max_joint_step, 1e-5
+    for done in range(max_steps):
+        dist = collision.contact_distance(world.segments(), keys)
+        close = [k for k in keys if dist[k] < buffer]
+        if not close:
+            return done
+        grad = np.zeros_like(world.q)
+        for key in close:
+            arms = (key[1],) if key[0] != "arm" else (key[1], key[2])
+            for i in arms:
+                for joint in range(6):
+                    q = world.q.copy()
+                    q[i, joint] += eps
+                    up = collision.contact_distance(world.segments(q), [key])[key]
+                    grad[i, joint] += (up - dist[key]) / eps
+        top = np.abs(grad).max(axis=1, keepdims=True)
+        action = np.where(top > 0, step * grad / np.where(top > 0, top, 1.0), 0.0)
+        for _ in range(4):
+            path = np.stack([world.q, np.clip(world.q + world.clip(action), -ur5.JOINT_LIMITS,
+                                              ur5.JOINT_LIMITS)])
+            hit = (world._standing_hits(path, world.standing)[0] if world.standing
+                   else world.motion_collision(path))
+            if hit is None:
+                break
+            action = action / 2
+        else:
+            return done
+        world.step(action)
+    return max_steps
 
 
 def _execute(world: World, actions: np.ndarray):
@@ -597,9 +652,21 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
         planner.reset(zlib.crc32(task.id.encode()))
     with World(task, world_config) as world:
         hit = world.in_collision()
+        contact, cleared = "none", 0
         if hit is not None:
-            return Episode(task.id, task.n_arms, False, hit, 0, calls, world.trajectory,
-                           "start in collision")
+            from dgmap.world import sim
+
+            with sim.PyBulletChecker(task.base_poses, model="meshes") as meshes:
+                on_meshes = meshes.in_collision(world.q, world_config.margin)
+            if on_meshes:
+                return Episode(task.id, task.n_arms, False, hit, 0, calls, world.trajectory,
+                               "start in collision", start_contact="meshes")
+            contact = "capsules"
+            cleared = clear_start(world)
+            last = world.last
+            if last is not None and (last.collision is not None or last.success):
+                return Episode(task.id, task.n_arms, last.success, last.collision, world.steps,
+                               calls, world.trajectory, start_contact=contact, clear_steps=cleared)
         roll = None
         try:
             while True:
@@ -613,13 +680,14 @@ def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                 if ((plan_budget is not None and spent > plan_budget)
                         or (node_budget is not None and nodes > node_budget)):
                     return Episode(task.id, task.n_arms, False, None, world.steps, calls,
-                                   world.trajectory, budget_spent=True)
+                                   world.trajectory, budget_spent=True, start_contact=contact,
+                                   clear_steps=cleared)
                 safe = min(safe, world_config.max_steps - world.steps)
                 roll = _execute(world, np.swapaxes(actions[:, :safe], 0, 1))
                 if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
                     break
         except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on
             return Episode(task.id, task.n_arms, False, None, world.steps, calls, world.trajectory,
-                           f"{type(e).__name__}: {e}")
+                           f"{type(e).__name__}: {e}", start_contact=contact, clear_steps=cleared)
         return Episode(task.id, task.n_arms, bool(roll.success), roll.collision, world.steps,
-                       calls, world.trajectory)
+                       calls, world.trajectory, start_contact=contact, clear_steps=cleared)

@@ -1159,6 +1159,47 @@ def first_motion_collision(states: np.ndarray, base_poses: np.ndarray,
     return None if t < 0 else Collision(int(t), int(i), int(j), _KINDS[kind])
 
 
+def kind_motion_hit(kind: str, qa: np.ndarray, base_a: np.ndarray, qb: np.ndarray | None = None,
+                    base_b: np.ndarray | None = None, margin: float = 0.0) -> bool:
+    """Whether one motion collides in contact ``kind`` alone (``"ground"``, ``"self"`` of arm a,
+    or ``"arm"`` between arms a and b): ``qa``, ``qb`` ``(2, 6)`` the motion's two states
+    (radians), ``base_*`` ``(7,)``. The rule of :func:`first_motion_collision` for that one kind
+    and pair; the world uses it to check every contact but those standing at a start."""
+    code = _KINDS.index(kind)
+    if (code == 0) != (qb is not None):
+        raise ValueError("an arm contact needs the other arm's motion; self and ground none")
+    qa = _as_states(qa, 2, "qa")
+    qb = qa if qb is None else _as_states(qb, 2, "qb")
+    base_b = base_a if base_b is None else base_b
+    ba = np.ascontiguousarray(kinematics.base_matrix(np.asarray(base_a, np.float64)))
+    bb = np.ascontiguousarray(kinematics.base_matrix(np.asarray(base_b, np.float64)))
+    sa, sb = arm_segments(qa, base_a), arm_segments(qb, base_b)
+    return bool(_motion_hits(code, qa[0], qa[1], ba, qb[0], qb[1], bb, sa[0], sa[1], sb[0], sb[1],
+                             float(margin), _MODEL))
+
+
+def state_contacts(segments: np.ndarray, margin: float = 0.0) -> dict[tuple[str, int, int], float]:
+    """Every contact of one state ``(N, C, 2, 3)`` within ``margin``: ``{(kind, i, j): surface
+    distance}``, keys as :class:`Collision`'s (``("ground", i, -1)``, ``("self", i, i)``,
+    ``("arm", i, j)`` with i < j)."""
+    self_d, ground_d, arm_d = state_distances(segments)
+    n = len(self_d)
+    out = {("ground", i, -1): float(ground_d[i]) for i in range(n) if ground_d[i] < margin}
+    out |= {("self", i, i): float(self_d[i]) for i in range(n) if self_d[i] < margin}
+    out |= {("arm", i, j): float(arm_d[i, j]) for i in range(n) for j in range(i + 1, n)
+            if arm_d[i, j] < margin}
+    return out
+
+
+def contact_distance(segments: np.ndarray, keys) -> dict[tuple[str, int, int], float]:
+    """The surface distances of contacts ``keys`` (:func:`state_contacts`'s) in state
+    ``(N, C, 2, 3)``."""
+    self_d, ground_d, arm_d = state_distances(segments)
+    pick = {"ground": lambda i, j: ground_d[i], "self": lambda i, j: self_d[i],
+            "arm": lambda i, j: arm_d[i, j]}
+    return {k: float(pick[k[0]](k[1], k[2])) for k in keys}
+
+
 class PairwiseChecker:
     """Collision checks between candidate plans of N arms, cached by (i, b_i, j, b_j).
 

@@ -112,6 +112,10 @@ class World:
         self.steps = 0
         self._history = [self.q.copy()]
         self.last: StepResult | None = None
+        # contacts of the task's own start (foreign files only: the kit's generator refuses
+        # them): allowed while they do not deepen, until clear (see standing_contacts)
+        self.standing = (collision.state_contacts(self.segments(), self.config.margin)
+                         if q is None else {})
 
     def set_history(self, states: np.ndarray) -> None:
         """Put the world at ``states[-1]`` with ``states`` ``(K, N, 6)`` as its observation
@@ -152,6 +156,36 @@ class World:
         return collision.first_motion_collision(np.swapaxes(path, 0, 1), self.base_poses,
                                                 self.config.margin)
 
+    def _standing_hits(self, path: np.ndarray, standing: dict):
+        """:meth:`motion_collision` of ``path`` ``(S + 1, N, 6)`` with contacts ``standing``
+        (:attr:`standing`'s form) allowed while they do not deepen: every other contact by the
+        usual continuous rule, and each standing one's surface distance, at 8 points along every
+        motion, never below where it stood at the start; a standing contact clear (at the
+        world's margin) at a motion's end is released to the usual rules. Returns (the first
+        contact or None, the standing contacts after each motion before it)."""
+        n, margin, after = self.n_arms, self.config.margin, []
+        for k in range(len(path) - 1):
+            q0, q1 = path[k], path[k + 1]
+            for i in range(n):
+                for kind, j in (("ground", -1), ("self", i)):
+                    if (kind, i, j) not in standing and collision.kind_motion_hit(
+                            kind, path[k:k + 2, i], self.base_poses[i], margin=margin):
+                        return collision.Collision(k, i, j, kind), after
+            for i in range(n):
+                for j in range(i + 1, n):
+                    if ("arm", i, j) not in standing and collision.kind_motion_hit(
+                            "arm", path[k:k + 2, i], self.base_poses[i], path[k:k + 2, j],
+                            self.base_poses[j], margin):
+                        return collision.Collision(k, i, j, "arm"), after
+            for s in np.arange(1, 9) / 8:
+                now = collision.contact_distance(self.segments(q0 + s * (q1 - q0)), standing)
+                for key, d in now.items():
+                    if d < standing[key] - 1e-9:  # deeper than it stood at the start
+                        return collision.Collision(k, key[1], key[2], key[0]), after
+            standing = {key: d0 for key, d0 in standing.items() if now[key] < margin}
+            after.append(standing)
+        return None, after
+
     # ----------------------------------------------------------------------------------------
     # Stepping
 
@@ -183,7 +217,11 @@ class World:
         first_hit, at = None, None
         path = np.concatenate([start[None], states])
         for k, q in enumerate(states):
-            hit = self.motion_collision(path[k:k + 2])  # the state and the way there
+            if self.standing:
+                hit, after = self._standing_hits(path[k:k + 2], self.standing)
+                self.standing = after[-1] if after else self.standing
+            else:
+                hit = self.motion_collision(path[k:k + 2])  # the state and the way there
             at = self.at_target(q)
             reward += REWARD_AT_TARGET * at + (REWARD_ALL_AT_TARGET if at.all() else 0.0)
             if hit is not None:
@@ -212,7 +250,10 @@ class World:
         states[0] = self.q
         for t in range(len(actions)):  # sequential: the joint limits clip each step
             states[t + 1] = np.clip(states[t] + clipped[t], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
-        hit = self.motion_collision(states)  # step t: the motion states[t] -> states[t + 1]
+        if self.standing:
+            hit, after = self._standing_hits(states, self.standing)
+        else:
+            hit = self.motion_collision(states)  # step t: the motion states[t] -> states[t + 1]
         at = self.at_target_batch(states[1:])                        # (T, N)
         all_at = at.all(-1)
         first_hit = hit.step if hit is not None else np.inf
@@ -227,6 +268,8 @@ class World:
             reward[hit.step, hit.i] += REWARD_CONTACT
             if hit.j >= 0 and hit.j != hit.i:
                 reward[hit.step, hit.j] += REWARD_CONTACT
+        if self.standing and n:
+            self.standing = after[n - 1] if n <= len(after) else self.standing
         for q in states[1:n + 1]:
             self._history.append(q.copy())
         self.q = states[n].copy()
