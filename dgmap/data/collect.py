@@ -68,6 +68,11 @@ class CollectConfig:
     """Radians of noise on the goal (near_goal episodes)."""
     lead_in: tuple[int, int] = (3, 10)
     """Range of lead-in steps moving away from the goal (moving_away episodes)."""
+    theirs_goals: float = 0.0
+    """Share of single-arm episodes whose goal is drawn by Ha et al.'s recipe
+    (:class:`dgmap.world.theirs.TheirRecipe`: one PyBullet IK call from home, 50 physics steps
+    holding it) instead of the kit's converged IK, kept when within the limits and clear under
+    the capsules: the poses their benchmark's targets come from (docs/data.md)."""
     dual_min_difficulty: float = 0.35
     dual_free_keep: float = 0.03
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
@@ -102,6 +107,8 @@ class CollectConfig:
             mix = getattr(self, name)
             if len(mix) != size or abs(sum(mix) - 1.0) > 1e-9 or min(mix) < 0:
                 raise CollectError(f"{name} must be a probability mix of {size}, got {mix}")
+        if not 0.0 <= self.theirs_goals <= 1.0:
+            raise CollectError(f"theirs_goals must be a share in [0, 1], got {self.theirs_goals}")
         if not 1 <= self.conflict_gap[0] <= self.conflict_gap[1]:
             raise CollectError(f"conflict_gap must be a range of at least 1 step, got {self.conflict_gap}")
         if self.planner.resolution != self.world.max_joint_step:
@@ -154,6 +161,21 @@ def _along(path_actions: np.ndarray, start: np.ndarray, frac: float) -> np.ndarr
     """The state a fraction ``frac`` of the way along an action sequence from ``start``."""
     k = int(frac * len(path_actions))
     return start + path_actions[:k].sum(0)
+
+
+def _their_goal(task, rng, tries: int = 50):
+    """``task`` with its goal and target drawn by Ha et al.'s recipe (within the limits and
+    clear under the capsules; the start unchanged)."""
+    from dgmap.world import kinematics, theirs
+
+    with theirs.TheirRecipe(task.base_poses[0]) as recipe:
+        for _ in range(tries):
+            q = recipe.draw(rng)[None]
+            if ur5.check_limits(q).all() and collision.first_collision(
+                    collision.arm_segments(q, task.base_poses)[:, None]) is None:
+                return replace(task, goal_config=q,
+                               target_eff_poses=kinematics.ee_pose(q, task.base_poses))
+    raise _Reject("their_goal")
 
 
 def _single_start(task, cfg, rng, stats):
@@ -329,6 +351,8 @@ def _attempt(cfg: CollectConfig, slot: int, rng, stats):
     expert, labelled = None, None
     if cfg.kind == "single":
         task = tasks.generate_task(1, "easy", rng, task_id)
+        if cfg.theirs_goals and rng.uniform() < cfg.theirs_goals:  # (no draw at 0: same data)
+            task = _their_goal(task, rng)
         variant, start, lead = _single_start(task, cfg, rng, stats)
     elif cfg.kind == "dual":
         task = tasks.generate_task(2, (cfg.dual_min_difficulty, 1.0), rng, task_id)
@@ -691,6 +715,9 @@ class CollectProfile:
     """3-4 arm demonstrations, for the extended-data baseline only."""
     workers: int
     backend: str = "process"
+    theirs_goals: float = 0.0
+    """Share of single-arm demonstrations whose goal is drawn by Ha et al.'s recipe
+    (:attr:`CollectConfig.theirs_goals`)."""
 
 
 
@@ -706,7 +733,8 @@ def collect_all(plan: CollectProfile, data_dir: str | Path, seed: int = 0,
     for kind in KINDS:
         episodes = getattr(plan, kind)
         t0 = time.perf_counter()
-        path = collect(CollectConfig(kind=kind, seed=seed), episodes, Path(data_dir) / kind,
+        extra = {"theirs_goals": plan.theirs_goals} if kind == "single" and plan.theirs_goals else {}
+        path = collect(CollectConfig(kind=kind, seed=seed, **extra), episodes, Path(data_dir) / kind,
                        workers=workers or plan.workers, backend=plan.backend, manifest=manifest,
                        command=f"dgmap.data.collect.collect_all(profiles.collect({name!r}), seed={seed})",
                        progress=progress)

@@ -16,6 +16,12 @@ motion of a step, or of a physics sub-step, is checked continuously:
 :mod:`dgmap.world.collision`, whose capsules hold the real UR5's meshes (:mod:`dgmap.world.ur5_mesh`);
 :meth:`World.recheck` replays the trajectory's states through PyBullet's own queries on the
 real meshes.
+
+A start in contact under the capsules (a foreign file's: the kit's generator refuses such
+starts) leaves its contacts **standing** (:attr:`World.standing`): each may not deepen (its
+surface distance, at 8 points along every motion, stays at or above where it started) until it
+is clear at a motion's end, when the usual rules take it back. :func:`dgmap.planner.run_episode`
+plans from such a start only when the real meshes find it clear, and judges the episode by them.
 """
 
 from __future__ import annotations
