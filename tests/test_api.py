@@ -109,3 +109,16 @@ def test_a_start_in_contact_on_the_meshes_too_ends_at_once_and_is_counted_apart(
     assert record["start_contact"] == "meshes" and not record["success"] and record["steps"] == 0
     kept, apart = benchmark.counted([record, dict(record, start_contact="capsules")])
     assert apart == 1 and len(kept) == 1
+
+
+def test_the_pair_escape_moves_a_parked_arm_aside_in_a_standoff():
+    """A crowded 2-arm task where the arm short of its target meets the other parked at its own,
+    call after call: with the pair escape both get a two-arm BiRRT's steps and the task is
+    solved; without it (the default) no escape is offered and the episode runs to the limit."""
+    from dgmap.world import tasks
+
+    task = list(tasks.generate_tasks(2, "crowded", 27, seed=0))[26]
+    plain = dgmap.plan(task, options={"max_nodes": 150}, recheck=False).record
+    escaped = dgmap.plan(task, options={"max_nodes": 150, "pair_escape": 2}, recheck=False).record
+    assert plain["pair_escapes"] == 0 and not plain["success"] and plain["steps"] == 400
+    assert escaped["pair_escapes"] >= 1 and escaped["success"] and escaped["collision"] is None

@@ -399,6 +399,7 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
         "conflict_calls": int(sum(bool(getattr(c, "root_conflict", False)) for c in calls)),
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
         "escapes": int(total("escapes")),
+        "pair_escapes": int(sum(getattr(c, "pair_escapes", 0) for c in calls)),
         "collision_free_calls": int(sum(c.collision_free for c in calls)),
         "recheck_first_collision": recheck,
         "plan_budget_spent": bool(ep is not None and ep.budget_spent),

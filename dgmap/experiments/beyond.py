@@ -232,6 +232,7 @@ def team_table(rows: list[dict]) -> str:
 
 CROWDED_ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
+    ("DG-MAP with the pair escape", "dgmap", {"pair_escape": 2}),
     ("no search", "no-search", {}),
     ("centralized BiRRT", "birrt-centralized", {}),
     ("centralized BiRRT, 10x iterations", "birrt-centralized", {"max_iters": 15000}),
@@ -239,7 +240,9 @@ CROWDED_ROWS: tuple[tuple[str, str, dict], ...] = (
     ("Baseline-LD (DAgger)", "baseline-ld", {}),
 )
 """The crowded table's rows: (label, planner, options). BiRRT's default is 1500 iterations
-(:class:`dgmap.experiments.baselines.CentralizedBiRRT`); its second row has ten times that."""
+(:class:`dgmap.experiments.baselines.CentralizedBiRRT`); its second row has ten times that. The
+pair escape (:attr:`dgmap.planner.PlannerConfig.pair_escape`, off by default) from a standoff's
+second call in a row."""
 CROWDED_FAILURES = ("collision", "step limit", "budget", "no path", "error")
 
 

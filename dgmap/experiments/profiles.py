@@ -335,7 +335,9 @@ SMOKE = Profile(
                          "Repair with the single-arm model", "no search"), costly=(),
                          workers=1, team_arms=(10,),
                          team_tasks_per_cell=1, team_birrt_per_cell=1, crowded_arms=(3,),
-                         crowded_per_arms=1, crowded_rows=("DG-MAP", "no search", "centralized BiRRT")),
+                         crowded_per_arms=1,
+                         crowded_rows=("DG-MAP", "DG-MAP with the pair escape", "no search",
+                                       "centralized BiRRT")),
     ships=False,
     models="cpu",
 )

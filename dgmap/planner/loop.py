@@ -67,6 +67,14 @@ class PlannerConfig:
     proposing the same contact (docs/planner.md, "The solo escape")."""
     escape_iters: int = 1000
     """BiRRT extensions of one escape before it gives up (the arm then holds)."""
+    pair_escape: int = 0
+    """0: off. k: a standoff (the root's first contact, call after call, between an arm short of
+    its target and one parked at its own) gets one more candidate for both arms from its k-th
+    call in a row on: the first T_p steps of a BiRRT in the pair's joint space to both goals,
+    which the root takes (the parked arm may step aside and come back), and the path's next
+    T_p steps in the calls after while both arms stand on it. Neither Repair nor the deadlock breaker
+    moves a parked arm: on crowded layouts such standoffs were 18 of DG-MAP's 21 failures
+    (docs/planner.md, "The pair escape"). Off by default until the kit's models are regenerated."""
     execute: str = "plan"
     """'plan': a collision-free plan is executed whole, a colliding one up to its first contact;
     't_star': Algorithm 1 as written, t* = the earliest conflict step met anywhere in the search,
@@ -108,6 +116,8 @@ class PlannerConfig:
             raise ValueError(f"unknown sampler {self.sampler!r}: expected one of {SAMPLERS}")
         if self.engine not in ENGINES:
             raise ValueError(f"unknown engine {self.engine!r}: expected one of {ENGINES}")
+        if self.pair_escape < 0:
+            raise ValueError(f"pair_escape must be 0 (off) or a number of calls, got {self.pair_escape}")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads must be at least 1, got {self.threads}")
         if self.execute not in ("plan", "t_star"):
@@ -171,7 +181,7 @@ class CallRecord:
     observe_seconds: float = 0.0
     """Building the models' observations (single and pairs)."""
     escape_seconds: float = 0.0
-    """The solo escapes' single-arm BiRRT (``PlannerConfig.escape``)."""
+    """The escapes' BiRRTs: solo (``PlannerConfig.escape``) and pair (``pair_escape``)."""
     expanded: int = 0
     """Nodes expanded by the call's search (the root included: it is expanded to learn that
     it is free, so this is at least 1 for every DG-MAP call)."""
@@ -188,6 +198,8 @@ class CallRecord:
     benchmark's trajectory files stay flat."""
     escapes: int = 0
     """Arms that got a solo escape in this call (``PlannerConfig.escape``)."""
+    pair_escapes: int = 0
+    """Standoffs given a pair escape in this call (``PlannerConfig.pair_escape``): 0 or 1."""
     in_collision: bool = False
     """Arms holding at the current state are in contact (within the search's margin): every
     plan collides at once, so the search's plan went ahead for one step."""
@@ -235,6 +247,9 @@ class DGMAP:
         self.generator = torch.Generator().manual_seed(config.seed)
         self.last: LastCall | None = None
         self._held: set[int] = set()
+        self._standoff: tuple[tuple[int, int], int] | None = None
+        self._pair_path: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
+        """The pair escape being followed: (arms, the path's states (T + 1, 2, 6), its actions)."""
         self._last_step = -1
         self._call_step = -1
         self._times: dict[str, float] = {}
@@ -243,6 +258,7 @@ class DGMAP:
         """Reseed before an episode, so that its result does not depend on what ran before."""
         self.generator.manual_seed(int(seed) ^ self.config.seed)
         self._held, self._last_step, self._call_step = set(), -1, -1
+        self._standoff, self._pair_path = None, None
 
     def sample(self, policy, obs: np.ndarray) -> np.ndarray:
         """Segments ``(M, T_p, 6)`` (delta actions, radians) from ``policy`` (the single- or the
@@ -267,6 +283,13 @@ class DGMAP:
         try:
             root = self._root(world, cands, acts, fixed)
             root_hit = cands.first_collision(root.plans)
+            paired = 0
+            if self.config.pair_escape:
+                t = time.perf_counter()
+                paired = self._pair_escape(world, cands, root, root_hit, set(fixed))
+                self._times["escape"] += time.perf_counter() - t
+                if paired:
+                    root_hit = cands.first_collision(root.plans)
             result = self._search(world, cands, root, set(fixed))
             plan, held, in_collision = result.plan, (), False
             if result.safe_steps == 0:
@@ -281,8 +304,65 @@ class DGMAP:
         self._call_step, self._last_step = world.steps, world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
-                              result, held, in_collision, self._times, len(root.escaped))
+                              result, held, in_collision, self._times, len(root.escaped), paired)
         return chosen, steps, record
+
+    def _pair_escape(self, world: World, cands: Candidates, root: _Root,
+                     root_hit: collision.Collision | None, fixed: set[int]) -> int:
+        """:attr:`PlannerConfig.pair_escape`: count the standoff of this call's root (its first
+        contact between an arm short of its target and one at its own, neither fixed), and from
+        its ``pair_escape``-th call in a row on give both arms the first T_p steps of a BiRRT in
+        the pair's joint space to their goals, which ``root`` takes; in the calls after, while
+        both arms stand on that path and the first is short of its target, its next T_p steps
+        (the BiRRT is not run again). Returns 1 if it gave them, else 0."""
+        at = world.at_target()
+        pair = None
+        if (root_hit is not None and root_hit.kind == "arm" and at[root_hit.i] != at[root_hit.j]
+                and not {root_hit.i, root_hit.j} & fixed):
+            pair = (root_hit.j, root_hit.i) if at[root_hit.i] else (root_hit.i, root_hit.j)
+        fresh = world.steps == 0 or not self._call_step < world.steps <= self._last_step
+        before = None if fresh or self._standoff is None else self._standoff
+        count = before[1] + 1 if before is not None and before[0] == pair else 1
+        self._standoff = (pair, count) if pair is not None else None
+        step, horizon = world.config.max_joint_step, cands.horizon
+        if fresh:
+            self._pair_path = None
+        acts = self._on_pair_path(world, fixed)
+        if acts is None:
+            if pair is None or count < self.config.pair_escape:
+                return 0
+            arms = list(pair)
+            space = JointSpace(world.base_poses[arms], BiRRTConfig(
+                max_iters=self.config.escape_iters, resolution=step, margin=self.config.search.margin))
+            seed = int(torch.randint(2**31 - 1, (1,), generator=self.generator))
+            found = birrt(world.q[arms], world.goal_config[arms], space, np.random.default_rng(seed))
+            if not found.ok:
+                return 0
+            path = path_to_actions(found.path, step)                         # (T, 2, 6)
+            self._pair_path = (tuple(arms), world.q[arms] + np.concatenate(
+                [np.zeros((1, 2, 6)), np.cumsum(path, axis=0)]), path)
+            acts = path[:horizon]
+        arms = list(self._pair_path[0])
+        acts = np.concatenate([acts, np.zeros((horizon - len(acts), 2, 6))])
+        plans = list(root.plans)
+        for k, i in enumerate(arms):
+            plans[i] = cands.add(i, acts[None, :, k])[0]
+        root.plans = tuple(plans)
+        return 1
+
+    def _on_pair_path(self, world: World, fixed: set[int]) -> np.ndarray | None:
+        """The next T_p actions ``(<= T_p, 2, 6)`` of the pair escape's path when both of its
+        arms stand on it, short of its end, and the first is short of its target; else None
+        (and the path is dropped)."""
+        if self._pair_path is None:
+            return None
+        arms, states, path = self._pair_path
+        off = np.abs(states - world.q[list(arms)]).max(axis=(1, 2))
+        m = int(np.argmin(off))
+        if off[m] > 1e-9 or m >= len(path) or world.at_target()[arms[0]] or set(arms) & fixed:
+            self._pair_path = None
+            return None
+        return path[m:m + self.single.config.horizon]
 
     def _sample_candidates(self, world: World, arms: list[int]) -> dict[int, np.ndarray]:
         """The B samples of each arm of ``arms`` from the single-arm model, ``{arm: (B, T_p, 6)}``:
@@ -455,7 +535,7 @@ class DGMAP:
 
 def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
                  result: SearchResult, held: tuple[int, ...], in_collision: bool,
-                 times: dict[str, float], escapes: int) -> CallRecord:
+                 times: dict[str, float], escapes: int, pair_escapes: int = 0) -> CallRecord:
     """The statistics of one call: ``seconds`` in all, ``steps`` to execute, the search's;
     ``times``: the call's seconds observing (initial and Repair's) and self/floor checking."""
     s = result.stats
@@ -472,7 +552,7 @@ def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
         expanded=s["expanded"], repairs=s["repairs"], root_conflict=bool(s["root_conflict"]),
         checks=s["checks"],
         cache_hits=s["cache_hits"], held=",".join(map(str, held)), escapes=escapes,
-        in_collision=in_collision)
+        in_collision=in_collision, pair_escapes=pair_escapes)
 
 
 def _first_step_contacts(cands: Candidates, plan: tuple[int, ...]) -> list[set[int]]:
