@@ -21,5 +21,6 @@ dependencies:
       - zarr==3.1.6
       - diffusers==0.42.1
       - safetensors==0.8.0
+      - toppra==0.6.10
       - pytest==9.2.0
       - -e .

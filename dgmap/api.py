@@ -69,6 +69,20 @@ class PlanResult:
         recording.save_episode(paths["recording"], self.task, self.trajectory)
         return paths
 
+    def export(self, out: str | Path, fmt: str = "csv", **retiming) -> dict[str, Path]:
+        """Write the executed trajectory for a controller into the folder ``out``: retimed under
+        the UR5's velocity limits and an acceleration limit (all arms on one time law), re-checked
+        (limits, time stamps, the path, the kit's continuous collision check and the meshes), as
+        ``trajectory.csv`` (``t`` in seconds, a column per ``arm<i>/<joint>``), ``trajectory.json``
+        (a ``trajectory_msgs/JointTrajectory``'s fields) and ``trajectory.meta.json`` (base poses,
+        limits, the re-check); :func:`dgmap.export.export`. ``fmt``: ``csv`` (the only one: the
+        JSON comes with it). ``retiming``: ``rate`` (Hz), ``acceleration`` (rad/s^2)."""
+        from dgmap import export
+
+        if fmt != "csv":
+            raise export.ExportError(f"unknown export format {fmt!r}: expected 'csv'")
+        return export.export(out, self.trajectory, self.task.base_poses, **retiming)
+
 
 def task_of(task=None, *, base_poses=None, start_config=None, target_poses=None, goal_config=None,
             task_id: str = "my-task") -> tasks_mod.Task:

@@ -224,6 +224,11 @@ def _cmd_plan(args) -> int:
                       profile=args.profile, max_steps=args.max_steps, recheck=not args.no_recheck)
     paths = result.save(args.out)
     r = result.record
+    if args.export and r["success"]:
+        retiming = {k: v for k, v in (("rate", args.rate), ("acceleration", args.acceleration)) if v}
+        paths |= result.export(args.out, args.export, **retiming)
+    elif args.export:
+        print(f"{result.task.id}: not exported: the episode did not reach every target")
     what = "success" if r["success"] else f"failed: {(r['collision'] or {}).get('kind') or r['error'] or ('planning budget' if r.get('plan_budget_spent') else 'step limit')}"
     print(f"{result.task.id}: {what} in {r['steps']} steps ({r['calls']} planning calls, "
           f"median {r['plan_seconds_median'] or 0:.3f} s); wrote " + ", ".join(str(p) for p in paths.values()))
@@ -396,6 +401,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which models: <model>_<profile>.*")
     p.add_argument("--max-steps", type=_positive_int, default=400, help="control steps (20 Hz)")
     p.add_argument("--no-recheck", action="store_true", help="skip the PyBullet re-check on the meshes")
+    p.add_argument("--export", choices=["csv"], default=None,
+                   help="also write the trajectory for a controller, retimed under the joints' limits "
+                        "and re-checked: trajectory.csv and trajectory.json (a JointTrajectory's fields)")
+    p.add_argument("--rate", type=float, default=None, help="the export's samples per second (125)")
+    p.add_argument("--acceleration", type=float, default=None,
+                   help="the export's acceleration limit, rad/s^2 for every joint (1.4: URScript's movej)")
     p.set_defaults(run=_cmd_plan)
 
     p = sub.add_parser("conflicts", help="how often each model's ego segments hit the other arm "

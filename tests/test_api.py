@@ -57,12 +57,22 @@ def test_the_readme_example_plans_both_arms_to_their_targets_and_saves_the_episo
 def test_dgmap_plan_writes_a_trajectory_a_record_and_a_recording_rerun_verifies(example, tmp_path):
     here, ns = example
     task = here / "runs" / "my_arms" / "task.json"
-    done = subprocess.run([sys.executable, "-m", "dgmap.cli", "plan", str(task), "--out", str(tmp_path / "p")],
-                          cwd=tmp_path, capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-m", "dgmap.cli", "plan", str(task), "--out", str(tmp_path / "p"),
+                           "--export", "csv"], cwd=tmp_path, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "success" in done.stdout
     record = json.loads((tmp_path / "p" / "record.json").read_text())
-    assert record["success"] and record["steps"] == len(np.load(tmp_path / "p" / "trajectory.npz")["trajectory"]) - 1
+    executed = np.load(tmp_path / "p" / "trajectory.npz")["trajectory"]
+    assert record["success"] and record["steps"] == len(executed) - 1
+    from dgmap import export  # the controller's files: a t column, arm<i>/<joint> columns, JointTrajectory JSON
+
+    names, rows = export.read_csv(tmp_path / "p" / "trajectory.csv")
+    assert names[:2] == ["arm0/shoulder_pan_joint", "arm0/shoulder_lift_joint"] and len(names) == 12
+    assert rows[0, 0] == 0.0 and np.all(np.diff(rows[:, 0]) > 0)
+    np.testing.assert_allclose(rows[-1, 1:], executed[-1].ravel(), atol=1e-8)
+    jt = json.loads((tmp_path / "p" / "trajectory.json").read_text())
+    assert jt["joint_names"] == names and len(jt["points"]) == len(rows)
+    assert export.meta(tmp_path / "p" / "trajectory.meta.json")["check"]["ok"]
     rerun = Path(sys.executable).with_name("rerun")
     verified = subprocess.run([str(rerun), "rrd", "verify", str(tmp_path / "p" / "episode.rrd")],
                               capture_output=True, text=True, env={**os.environ, "RERUN_ANALYTICS": "false"})

@@ -689,7 +689,7 @@ def clear_start(world: World, buffer: float = CLEAR_BUFFER, max_steps: int = CLE
         for _ in range(4):
             path = np.stack([world.q, np.clip(world.q + world.clip(action), -ur5.JOINT_LIMITS,
                                               ur5.JOINT_LIMITS)])
-            hit = (world._standing_hits(path, world.standing)[0] if world.standing
+            hit = (world.standing_hits(path, world.standing)[0] if world.standing
                    else world.motion_collision(path))
             if hit is None:
                 break

@@ -648,3 +648,27 @@ def plot_search_tree(tree, plan: tuple[int, ...] | None = None, max_children: in
                  f"with children; returned #{best} ({conflict_text(tree[best].hit)})", pad=28)
     fig.tight_layout()
     return fig
+
+
+def plot_export(t: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, v_limit: float,
+                a_limit: float, executed: np.ndarray, label: str = "arm0/shoulder_pan_joint"):
+    """One joint of an export (:mod:`dgmap.export`): its position against time beside the
+    executed 20 Hz states (``executed`` ``(T + 1,)``, spread evenly over the export's duration),
+    its velocity against its limit and its acceleration against its limit; ``t``, ``q``, ``qd``,
+    ``qdd`` ``(K,)``. Returns the figure."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, 6.5), sharex=True)
+    axes[0].plot(t, q, label="exported (retimed)")
+    axes[0].plot(np.linspace(0, t[-1], len(executed)), executed, ".", ms=3, alpha=0.6,
+                 label="executed states (20 Hz), spread evenly over the export's time")
+    axes[0].set_ylabel(f"{label}\n(rad)")
+    for ax, y, limit, unit, what in ((axes[1], qd, v_limit, "rad/s", "velocity limit (URDF)"),
+                                     (axes[2], qdd, a_limit, "rad/s$^2$", "acceleration limit")):
+        ax.plot(t, y)
+        for sign in (1, -1):
+            ax.axhline(sign * limit, color="C3", ls="--", label=what if sign > 0 else None)
+        ax.set_ylabel(unit)
+    axes[2].set_xlabel("time (s)")
+    for ax in axes:
+        ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    return fig

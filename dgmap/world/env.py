@@ -162,7 +162,7 @@ class World:
         return collision.first_motion_collision(np.swapaxes(path, 0, 1), self.base_poses,
                                                 self.config.margin)
 
-    def _standing_hits(self, path: np.ndarray, standing: dict):
+    def standing_hits(self, path: np.ndarray, standing: dict):
         """:meth:`motion_collision` of ``path`` ``(S + 1, N, 6)`` with contacts ``standing``
         (:attr:`standing`'s form) allowed while they do not deepen: every other contact by the
         usual continuous rule, and each standing one's surface distance, at 8 points along every
@@ -224,7 +224,7 @@ class World:
         path = np.concatenate([start[None], states])
         for k, q in enumerate(states):
             if self.standing:
-                hit, after = self._standing_hits(path[k:k + 2], self.standing)
+                hit, after = self.standing_hits(path[k:k + 2], self.standing)
                 self.standing = after[-1] if after else self.standing
             else:
                 hit = self.motion_collision(path[k:k + 2])  # the state and the way there
@@ -257,7 +257,7 @@ class World:
         for t in range(len(actions)):  # sequential: the joint limits clip each step
             states[t + 1] = np.clip(states[t] + clipped[t], -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
         if self.standing:
-            hit, after = self._standing_hits(states, self.standing)
+            hit, after = self.standing_hits(states, self.standing)
         else:
             hit = self.motion_collision(states)  # step t: the motion states[t] -> states[t + 1]
         at = self.at_target_batch(states[1:])                        # (T, N)
