@@ -371,7 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("benchmark", help="run a planner on every task of a folder (resumable)")
     p.add_argument("--tasks", required=True, help="folder of task files (dgmap tasks)")
-    p.add_argument("--planner", choices=list(PLANNERS), required=True)
+    p.add_argument("--planner", required=True, metavar="NAME",
+                   help=f"one of {', '.join(PLANNERS)}, or a planner of one's own: path/to/file.py:Class "
+                        "or module:Class (docs/own_planner.md)")
     p.add_argument("--out", required=True, help="run folder: results.jsonl, trajectories/")
     p.add_argument("--workers", type=_positive_int, default=1)
     p.add_argument("--backend", choices=BACKENDS, default="process")
@@ -394,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "trajectory, the record and a Rerun recording")
     p.add_argument("task", help="a task file (Ha et al.'s base_link / ee_link poses; dgmap tasks writes them)")
     p.add_argument("--out", required=True, help="folder: trajectory.npz, record.json, task.json, episode.rrd")
-    p.add_argument("--planner", choices=list(PLANNERS), default="dgmap")
+    p.add_argument("--planner", default="dgmap", metavar="NAME",
+                   help="as for dgmap benchmark (a built-in name or file.py:Class)")
     p.add_argument("--option", action="append", metavar="KEY=VALUE", help="as for dgmap benchmark")
     p.add_argument("--checkpoints", default=None, help=CHECKPOINTS_HELP)
     p.add_argument("--profile", choices=["smoke", "cpu", "paper"], default="cpu",

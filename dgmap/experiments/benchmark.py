@@ -267,9 +267,55 @@ def make_planner(name: str, checkpoints: str | Path | None = None, profile: str 
     """The planner called ``name`` (a key of :data:`PLANNERS`). ``options``: for the diffusion
     planners PlannerConfig fields (samples, sampler, denoise_steps, hold_plan, seed) and
     SearchConfig fields (timeout, max_nodes, margin); for birrt-centralized max_iters and seed."""
+    if is_import_path(name):
+        return load_planner(name, options)
     if name not in PLANNERS:
-        raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}")
+        raise BenchmarkError(f"unknown planner {name!r}: expected one of {', '.join(PLANNERS)}, "
+                             "or a planner of one's own as path/to/file.py:Class or module:Class")
     return PLANNERS[name](checkpoint_paths(checkpoints, profile), dict(options or {}))
+
+
+def is_import_path(name: str) -> bool:
+    """Whether ``name`` names a planner class of one's own (``file.py:Class``, ``module:Class``)."""
+    return ":" in name and name not in PLANNERS
+
+
+def load_planner(name: str, options: dict | None = None):
+    """The planner class ``name`` (``path/to/file.py:Class`` or ``package.module:Class``) made
+    with ``options`` as keyword arguments, checked against
+    :class:`dgmap.planner.protocol.Planner`; one :class:`BenchmarkError` naming what is wrong."""
+    import importlib
+    import importlib.util
+
+    from dgmap.planner.protocol import check_planner
+
+    where, _, cls_name = name.rpartition(":")
+    try:
+        if where.endswith(".py"):
+            path = Path(where)
+            if not path.is_file():
+                raise BenchmarkError(f"planner {name!r}: no file {where}")
+            spec = importlib.util.spec_from_file_location(f"dgmap_user_{abs(hash(str(path.resolve())))}", path)
+            module = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(where)
+    except BenchmarkError:
+        raise
+    except Exception as e:  # noqa: BLE001 - the user's module: name it and its error
+        raise BenchmarkError(f"planner {name!r}: importing {where} failed: {type(e).__name__}: {e}") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None:
+        raise BenchmarkError(f"planner {name!r}: {where} has no {cls_name}")
+    try:
+        planner = cls(**dict(options or {}))
+    except TypeError as e:
+        raise BenchmarkError(f"planner {name!r}: {cls_name}(**options) failed: {e}") from None
+    try:
+        check_planner(planner, name)
+    except TypeError as e:
+        raise BenchmarkError(str(e)) from None
+    return planner
 
 
 def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split: str = "test",
@@ -326,7 +372,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     out = Path(spec["out"]) / "trajectories"
     out.mkdir(parents=True, exist_ok=True)
     calls = {f"call_{k}": np.array([getattr(c, k) for c in ep.calls]) for k in
-             (ep.calls[0].__dataclass_fields__ if ep.calls else ())}
+             (getattr(ep.calls[0], "__dataclass_fields__", {}) if ep.calls else ())}
     tmp = out / f".{task.id}.tmp.npz"
     np.savez_compressed(tmp, trajectory=ep.trajectory, base_poses=task.base_poses,
                         targets=task.target_eff_poses, **calls)
@@ -377,8 +423,8 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
     success = bool(ep.success) if ep is not None else False
     if start == "capsules":  # its first states were judged by the meshes alone: so is the episode
         success = success and recheck is None
-    secs = np.array([c.seconds for c in calls]) if calls else np.zeros(0)
-    total = lambda k: float(sum(getattr(c, k) for c in calls))  # noqa: E731
+    secs = np.array([getattr(c, "seconds", 0.0) for c in calls]) if calls else np.zeros(0)
+    total = lambda k: float(sum(getattr(c, k, 0) for c in calls))  # noqa: E731 (a planner's own record may lack some)
     return {
         "task_id": task.id, "planner": planner, "arms": task.n_arms,
         "difficulty": task.bucket, "difficulty_value": round(float(task.difficulty), 4),
@@ -400,7 +446,7 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
         "checks": int(total("checks")), "cache_hits": int(total("cache_hits")),
         "escapes": int(total("escapes")),
         "pair_escapes": int(sum(getattr(c, "pair_escapes", 0) for c in calls)),
-        "collision_free_calls": int(sum(c.collision_free for c in calls)),
+        "collision_free_calls": int(sum(bool(getattr(c, "collision_free", False)) for c in calls)),
         "recheck_first_collision": recheck,
         "plan_budget_spent": bool(ep is not None and ep.budget_spent),
         "wall_seconds": round(wall, 3), "error": error,
@@ -468,8 +514,14 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
 
     from dgmap.world.env import WorldConfig
 
-    if planner not in PLANNERS:
-        raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}")
+    if is_import_path(planner):
+        where, _, cls_name = planner.rpartition(":")
+        if where.endswith(".py"):  # the workers import it by an absolute path
+            planner = f"{Path(where).resolve()}:{cls_name}"
+        load_planner(planner, options)  # refused here, before any worker starts, if it is not one
+    elif planner not in PLANNERS:
+        raise BenchmarkError(f"unknown planner {planner!r}: expected one of {', '.join(PLANNERS)}, "
+                             "or a planner of one's own as path/to/file.py:Class or module:Class")
     check_request(backend, workers, BenchmarkError)
     files = tasks_mod.task_files(tasks_dir)
     if not files:

@@ -4,6 +4,7 @@
 
 from dgmap.planner.loop import (NO_SEARCH, REFERENCE, CallRecord, DGMAP, Episode, LastCall,
                                 NoSearch, PlannerConfig, run_episode)
+from dgmap.planner.protocol import Planner, check_planner
 
-__all__ = ["NO_SEARCH", "REFERENCE", "CallRecord", "DGMAP", "Episode", "LastCall", "NoSearch", "PlannerConfig",
-           "run_episode"]
+__all__ = ["NO_SEARCH", "REFERENCE", "CallRecord", "DGMAP", "Episode", "LastCall", "NoSearch", "Planner",
+           "PlannerConfig", "check_planner", "run_episode"]
