@@ -72,7 +72,8 @@ class CollectConfig:
     """Share of single-arm episodes whose goal is drawn by Ha et al.'s recipe
     (:class:`dgmap.world.theirs.TheirRecipe`: one PyBullet IK call from home, 50 physics steps
     holding it) instead of the kit's converged IK, kept when within the limits and clear under
-    the capsules: the poses their benchmark's targets come from (docs/data.md)."""
+    the capsules: the poses their benchmark's targets come from (docs/data.md, "Goals drawn Ha et
+    al.'s way")."""
     dual_min_difficulty: float = 0.35
     dual_free_keep: float = 0.03
     """Chance to keep a dual task whose independent single-arm plans do not collide."""
