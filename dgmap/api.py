@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,9 @@ class PlanResult:
     trajectory: np.ndarray
     record: dict
     episode: Episode
+    search: list = field(default_factory=list)
+    """With ``plan(..., record_search=True)``: ``(step, planning_snapshot)`` of every DG-MAP call
+    (:func:`dgmap.viz.recording.planning_snapshot`), which :meth:`save` puts in the recording."""
 
     @property
     def success(self) -> bool:
@@ -66,7 +69,12 @@ class PlanResult:
         os.replace(tmp, paths["trajectory"])
         atomic_write_json(paths["record"], self.record)
         atomic_write_json(paths["task"], self.task.to_json())
-        recording.save_episode(paths["recording"], self.task, self.trajectory)
+        r = self.record
+        outcome = ("success" if r["success"] else "failed: " + ((r.get("collision") or {}).get("kind")
+                   or r.get("error") or "step limit")) + f" after {r['steps']} steps"
+        recording.save_episode(paths["recording"], self.task, self.trajectory,
+                               calls=self.episode.calls if self.episode is not None else (),
+                               outcome=outcome, search=self.search)
         return paths
 
     def export(self, out: str | Path, fmt: str = "csv", **retiming) -> dict[str, Path]:
@@ -113,7 +121,8 @@ def task_of(task=None, *, base_poses=None, start_config=None, target_poses=None,
 
 def plan(task=None, *, base_poses=None, start_config=None, target_poses=None, goal_config=None,
          planner="dgmap", options: dict | None = None, checkpoints: str | Path | None = None,
-         profile: str = "cpu", max_steps: int = 400, recheck: bool = True) -> PlanResult:
+         profile: str = "cpu", max_steps: int = 400, recheck: bool = True,
+         record_search: bool = False) -> PlanResult:
     """Plan and execute one task in the kit's world (the receding-horizon loop until every arm
     is at its target, a collision or ``max_steps`` control steps at 20 Hz) and return a
     :class:`PlanResult`. ``options``: the planner's settings, as ``dgmap benchmark --option``
@@ -125,10 +134,19 @@ def plan(task=None, *, base_poses=None, start_config=None, target_poses=None, go
     made = benchmark.make_planner(planner, checkpoints, profile, options) if isinstance(planner, str) else planner
     world = WorldConfig(max_steps=max_steps)
     t0 = time.perf_counter()
-    ep = run_episode(made, the_task, world)
+    search = []
+
+    def on_call(world_now, planner_now, call):
+        last = getattr(planner_now, "last", None)
+        if getattr(last, "candidates", None) is not None:
+            from dgmap.viz import recording
+
+            search.append((world_now.steps, recording.planning_snapshot(last)))
+
+    ep = run_episode(made, the_task, world, on_call=on_call if record_search else None)
     wall = time.perf_counter() - t0
     # a start in contact under the capsules (a foreign file's) is judged by the meshes: rechecked always
     first = (benchmark.recheck_episode(the_task, ep, world.margin)
              if recheck or ep.start_contact == "capsules" else None)
     record = benchmark.episode_record(name, the_task, ep, wall, ep.error, first)
-    return PlanResult(the_task, ep.trajectory, json.loads(json.dumps(record)), ep)
+    return PlanResult(the_task, ep.trajectory, json.loads(json.dumps(record)), ep, search)

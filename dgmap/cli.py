@@ -221,7 +221,8 @@ def _cmd_plan(args) -> int:
 
     options = dict(parse_option(item) for item in args.option or [])
     result = api.plan(args.task, planner=args.planner, options=options, checkpoints=args.checkpoints,
-                      profile=args.profile, max_steps=args.max_steps, recheck=not args.no_recheck)
+                      profile=args.profile, max_steps=args.max_steps, recheck=not args.no_recheck,
+                      record_search=args.record == "search")
     paths = result.save(args.out)
     r = result.record
     if args.export and r["success"]:
@@ -404,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which models: <model>_<profile>.*")
     p.add_argument("--max-steps", type=_positive_int, default=400, help="control steps (20 Hz)")
     p.add_argument("--no-recheck", action="store_true", help="skip the PyBullet re-check on the meshes")
+    p.add_argument("--record", choices=["search"], default=None,
+                   help="search: the recording also holds every call's candidates, Repair's plans and "
+                        "the contacts met in the search (larger; off by default)")
     p.add_argument("--export", choices=["csv"], default=None,
                    help="also write the trajectory for a controller, retimed under the joints' limits "
                         "and re-checked: trajectory.csv and trajectory.json (a JointTrajectory's fields)")

@@ -121,7 +121,7 @@ def test_a_start_in_contact_on_the_meshes_too_ends_at_once_and_is_counted_apart(
     assert apart == 1 and len(kept) == 1
 
 
-def test_the_pair_escape_moves_a_parked_arm_aside_in_a_standoff():
+def test_the_pair_escape_moves_a_parked_arm_aside_in_a_standoff(tmp_path):
     """A crowded 2-arm task where the arm short of its target meets the other parked at its own,
     call after call: with the pair escape both get a two-arm BiRRT's steps and the task is
     solved; without it (the default) no escape is offered and the episode runs to the limit."""
@@ -129,6 +129,15 @@ def test_the_pair_escape_moves_a_parked_arm_aside_in_a_standoff():
 
     task = list(tasks.generate_tasks(2, "crowded", 27, seed=0))[26]
     plain = dgmap.plan(task, options={"max_nodes": 150}, recheck=False).record
-    escaped = dgmap.plan(task, options={"max_nodes": 150, "pair_escape": 2}, recheck=False).record
+    result = dgmap.plan(task, options={"max_nodes": 150, "pair_escape": 2}, recheck=False, record_search=True)
+    escaped = result.record
     assert plain["pair_escapes"] == 0 and not plain["success"] and plain["steps"] == 400
     assert escaped["pair_escapes"] >= 1 and escaped["success"] and escaped["collision"] is None
+    # its recording holds the search of every call: candidates, Repair's plans, the contacts met
+    assert len(result.search) == escaped["calls"]
+    assert any(len(s["conflicts"]) for _, s in result.search) and any(any(s["repair"]) for _, s in result.search)
+    from rerun.chunk import RrdReader
+
+    path = result.save(tmp_path)["recording"]
+    paths = {c.entity_path for c in RrdReader(path).stream().to_chunks()}
+    assert {"/plans/arm0", "/plans/arm1", "/plans/conflicts", "/world/arm0/links/ee_link"} <= paths

@@ -214,3 +214,36 @@ def test_plan_states_are_the_candidates_states_where_a_conflict_touches():
     got = render.plan_states(cands, (1, 0, 1), 2)
     assert np.array_equal(got, np.stack([states[0][1, 2], states[1][0, 2], states[2][1, 2]]))
     assert np.array_equal(render.plan_states(cands, (0, 0, 0), 9)[0], states[0][0, 3])
+
+
+def test_a_recording_holds_the_real_arms_the_numbers_over_time_and_a_blueprint(tmp_path, episode):
+    from dgmap.planner import CallRecord
+
+    task, traj = episode
+    calls = [CallRecord(0, 0.05, 5, False, "nodes", sample_seconds=0.02, expanded=3, repairs=1,
+                        root_conflict=True), CallRecord(5, 0.01, 5, True, "solution", expanded=1)]
+    path = recording.save_episode(tmp_path / "ep.rrd", task, traj, calls=calls, outcome="success after 9 steps")
+    reader = RrdReader(path)
+    chunks = reader.stream().to_chunks()
+    static = {c.entity_path for c in chunks if c.is_static}
+    timed = {c.entity_path for c in chunks if not c.is_static and "step" in c.timeline_names}
+    for i in range(task.n_arms):
+        for name in recording.MESH_LINKS:          # a mesh per link, placed at every step
+            assert f"/world/arm{i}/links/{name}" in static and f"/world/arm{i}/links/{name}" in timed
+    rows = lambda p: sum(c.num_rows for c in chunks if c.entity_path == p and not c.is_static)  # noqa: E731
+    assert rows("/world/arm1/links/wrist_3_link") == len(traj)
+    assert rows("/metrics/clearance") == len(traj) and rows("/metrics/target_error/position/arm1") == len(traj)
+    assert rows("/metrics/latency/total") == 2 and rows("/metrics/search/root_conflict") == 2
+    assert {"/metrics/latency/sample", "/metrics/search/expanded", "/log/outcome", "/log/clearance"} <= timed
+    blueprint = {c.entity_path for c in reader.stream(store=reader.blueprints()[0]).to_chunks()}
+    assert "/viewport" in blueprint and any(p.endswith("/world/arm0/capsules/visualizers") for p in blueprint)
+
+
+def test_the_recordings_links_put_ee_link_where_the_kits_kinematics_do(episode):
+    task, traj = episode
+    frames = recording.link_transforms(traj[:, 1], task.base_poses[1])      # ur_description's chain
+    ee = kinematics.ee_pose(traj[:, 1], task.base_poses[1])                  # the kit's DH chain
+    np.testing.assert_allclose(frames[:, -1, :3, 3], ee[:, :3], atol=1e-6)
+    np.testing.assert_allclose(frames[:, -1, :3, :3], kinematics.quat_to_matrix(ee[:, 3:]), atol=1e-6)
+    moved = recording.link_transforms(traj[:, 1] + [0.3, 0, 0, 0, 0, 0], task.base_poses[1])
+    assert np.abs(moved[:, -1, :3, 3] - ee[:, :3]).max() > 0.05             # the check can fail
