@@ -432,3 +432,19 @@ def test_the_benchmark_loads_their_folder_and_names_what_it_ignored_once(tmp_pat
         ids = benchmark.check_task_files(tasks.task_files(folder), folder)
     assert sorted(ids.values()) == ["0", "1"]
     assert sum("ignored keys" in str(w.message) for w in record) == 1
+
+
+def test_a_folder_with_starts_in_the_capsules_margin_is_named_in_one_warning(tmp_path):
+    import warnings
+
+    from conftest import two_mm_start
+
+    for k in range(2):
+        (tmp_path / f"margin{k}.json").write_text(json.dumps(two_mm_start(task_seed=5 + k).to_json()))
+    tasks.save_task(next(tasks.generate_tasks(1, "easy", 1, seed=9)), tmp_path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        loaded = tasks.load_tasks(tmp_path)
+    said = [str(w.message) for w in caught if issubclass(w.category, tasks.StartContactWarning)]
+    assert len(said) == 1 and "2 of 3 task files start in contact" in said[0]
+    assert sum(t.start_in_collision for t in loaded) == 2

@@ -357,7 +357,7 @@ def run_one(spec: dict, task_path: str) -> dict:
     from dgmap.world.env import WorldConfig
     from dgmap.planner import run_episode
 
-    task = tasks_mod.load_task(task_path, spec.get("tasks"))
+    task = tasks_mod.load_quietly(task_path, spec.get("tasks"))  # counted once by check_task_files
     world = WorldConfig(**spec["world"])
     t0 = time.perf_counter()
     try:
@@ -480,16 +480,18 @@ def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[
     """Load every task file before the first episode; returns each file's task id. One
     BenchmarkError names every file that does not load (and what is wrong) and every task id
     used twice (a resumed run would skip the second)."""
-    ids, bad, ignored = {}, [], []
+    ids, bad, ignored, loaded = {}, [], [], []
     for f in files:
         try:
-            task = tasks_mod.load_task(f, root)
+            task = tasks_mod.load_quietly(f, root)
         except TaskError as e:
             bad.append(str(e))
             continue
         ids[f] = task.id
         ignored.append(task.ignored)
+        loaded.append(task)
     tasks_mod.warn_ignored(ignored, str(root or "the task files"))
+    tasks_mod.warn_start_contacts(loaded, str(root or "the task files"))
     seen: dict[str, Path] = {}
     for f, task_id in ids.items():
         if task_id in seen:

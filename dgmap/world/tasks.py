@@ -142,6 +142,30 @@ def _bucket_range(name: str) -> tuple[float, float]:
 # The task
 
 
+class StartContactWarning(UserWarning):
+    """A foreign file's start in contact under the kit's capsules (one per file from
+    :func:`parse_task`; :func:`load_tasks` and the benchmark sum them up in one line)."""
+
+
+def load_quietly(path, root=None) -> "Task":
+    """:func:`load_task` with its :class:`StartContactWarning` held back (the caller counts
+    ``Task.start_in_collision`` itself)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StartContactWarning)
+        return load_task(path, root)
+
+
+def warn_start_contacts(tasks_: list, where: str) -> None:
+    """One warning for every task of ``tasks_`` whose start the capsules call in contact."""
+    hits = [t.id for t in tasks_ if t.start_in_collision]
+    if hits:
+        shown = ", ".join(hits[:3]) + (", ..." if len(hits) > 3 else "")
+        warnings.warn(f"{where}: {len(hits)} of {len(tasks_)} task files start in contact under the "
+                      f"kit's capsules ({shown}): each episode asks the real meshes and, where they "
+                      "are clear, backs the contacts out before planning (docs/tasks.md, \"Starts in "
+                      "the capsules' margin\")", StartContactWarning, stacklevel=3)
+
+
 @dataclass(frozen=True)
 class Task:
     """One benchmark task for N arms. Arrays: poses ``(N, 7)`` (xyz, xyzw), configs ``(N, 6)``."""
@@ -366,7 +390,7 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
         if sampler if strict_start is None else strict_start:
             raise TaskError(f"start is in collision ({what})", path=path, field="start_config")
         warnings.warn(f"{path}: start is in collision under dgmap's capsule model ({what}); "
-                      "loaded with start_in_collision=True", stacklevel=2)
+                      "loaded with start_in_collision=True", StartContactWarning, stacklevel=2)
         task = Task(**{**task.__dict__, "start_in_collision": True})
     return task
 
@@ -442,13 +466,14 @@ def load_tasks(folder: str | Path) -> list[Task]:
         raise TaskError("no task files (*.json) found, subfolders included", path=str(folder))
     out, seen = [], {}
     for f in files:
-        task = load_task(f, folder)
+        task = load_quietly(f, folder)
         if task.id in seen:
             raise TaskError(f"task id {task.id!r} is also that of {seen[task.id]}", path=str(f),
                             field="id")
         seen[task.id] = f
         out.append(task)
     warn_ignored([t.ignored for t in out], str(folder))
+    warn_start_contacts(out, str(folder))
     return out
 
 
