@@ -36,6 +36,8 @@ bench: venv
 	$(PY) bench/expert.py
 	$(PY) bench/sampling.py
 	$(PY) bench/planning.py
+	$(PY) bench/retiming.py
+	$(PY) bench/recording.py
 
 # Each notebook's source is notebooks/NN_name.py (py:percent). The notebook papermill runs is built
 # from it first (jupytext; --update keeps the committed .ipynb's cell ids, so an unchanged source

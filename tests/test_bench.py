@@ -4,7 +4,10 @@ bench/training.py and bench/gpu.py on the CPU at the smoke profile."""
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import torch
+
+from dgmap.world import ur5
 
 BENCH = Path(__file__).resolve().parents[1] / "bench"
 
@@ -89,3 +92,15 @@ def test_bench_collision_finds_contacts_and_agrees_with_pybullet_on_every_entry(
     assert contacts["differ"] == clear["differ"] == 0
     assert contacts["pybullet_ways_equal"] and clear["pybullet_ways_equal"]
     assert "PyBullet pair by pair" in capsys.readouterr().out
+
+
+def test_bench_retiming_ruckig_keeps_the_path_stopping_and_takes_longer_than_toppra():
+    from dgmap import export
+
+    bench = load("retiming")
+    s = np.linspace(0, 1, 21)[:, None]
+    corner = np.concatenate([s * [0.4, 0, 0, 0, 0, 0], [0.4, 0, 0, 0, 0, 0] + s[1:] * [0, 0.4, 0, 0, 0, 0]])
+    traj = (np.asarray(ur5.HOME) + corner)[:, None]                       # (41, 1, 6): an L in joint space
+    t, q = bench.ruckig_chain(traj)
+    assert export.path_deviation(q.reshape(len(q), 1, 6), traj).max() < 1e-9
+    assert np.all(np.diff(t) > 0) and t[-1] > export.retime(traj).duration
