@@ -320,11 +320,11 @@ class DGMAP:
         if (root_hit is not None and root_hit.kind == "arm" and at[root_hit.i] != at[root_hit.j]
                 and not {root_hit.i, root_hit.j} & fixed):
             pair = (root_hit.j, root_hit.i) if at[root_hit.i] else (root_hit.i, root_hit.j)
-        fresh = world.steps == 0 or not self._call_step < world.steps <= self._last_step
+        fresh = not self._continues(world)
         before = None if fresh or self._standoff is None else self._standoff
         count = before[1] + 1 if before is not None and before[0] == pair else 1
         self._standoff = (pair, count) if pair is not None else None
-        step, horizon = world.config.max_joint_step, cands.horizon
+        horizon = cands.horizon
         if fresh:
             self._pair_path = None
         acts = self._on_pair_path(world, fixed)
@@ -332,13 +332,9 @@ class DGMAP:
             if pair is None or count < self.config.pair_escape:
                 return 0
             arms = list(pair)
-            space = JointSpace(world.base_poses[arms], BiRRTConfig(
-                max_iters=self.config.escape_iters, resolution=step, margin=self.config.search.margin))
-            seed = int(torch.randint(2**31 - 1, (1,), generator=self.generator))
-            found = birrt(world.q[arms], world.goal_config[arms], space, np.random.default_rng(seed))
-            if not found.ok:
+            path = self._expert_path(world, arms)                           # (T, 2, 6)
+            if path is None:
                 return 0
-            path = path_to_actions(found.path, step)                         # (T, 2, 6)
             self._pair_path = (tuple(arms), world.q[arms] + np.concatenate(
                 [np.zeros((1, 2, 6)), np.cumsum(path, axis=0)]), path)
             acts = path[:horizon]
@@ -442,24 +438,34 @@ class DGMAP:
             plans.append(min(kept, key=lambda b: cands.unary[i][b]) if kept else hold[i])
         return _Root(tuple(plans), pruned, hold, tuple(escaped))
 
+    def _expert_path(self, world: World, arms: list[int]) -> np.ndarray | None:
+        """The actions ``(T, k, 6)`` of a BiRRT in the joint space of ``arms`` (only they and the
+        floor as obstacles, the search's margin, at most ``escape_iters`` extensions) from their
+        states to their goal configurations, or None; its draws come from this planner's generator."""
+        step = world.config.max_joint_step
+        space = JointSpace(world.base_poses[arms], BiRRTConfig(
+            max_iters=self.config.escape_iters, resolution=step, margin=self.config.search.margin))
+        seed = int(torch.randint(2**31 - 1, (1,), generator=self.generator))
+        found = birrt(world.q[arms], world.goal_config[arms], space, np.random.default_rng(seed))
+        return path_to_actions(found.path, step) if found.ok else None
+
+    def _continues(self, world: World) -> bool:
+        """Whether this call continues the last one's plan (not a new episode, nor a world that
+        moved without this planner: pick-and-place replans part-way at every phase change)."""
+        return world.steps > 0 and self._call_step < world.steps <= self._last_step
+
     def _escape(self, world: World, i: int) -> np.ndarray | None:
         """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
         from its state to its goal configuration with only itself and the floor as obstacles
-        (at the search's margin), zero-padded; None when the arm is at its target or no path is
-        found within ``escape_iters``. Its random draws come from this planner's generator."""
+        (:meth:`_expert_path`), zero-padded; None when the arm is at its target or no path is
+        found within ``escape_iters``."""
         if world.at_target()[i]:
             return None
-        step = world.config.max_joint_step
-        space = JointSpace(world.base_poses[i:i + 1],
-                           BiRRTConfig(max_iters=self.config.escape_iters, resolution=step,
-                                       margin=self.config.search.margin))
-        seed = int(torch.randint(2**31 - 1, (1,), generator=self.generator))
-        found = birrt(world.q[i:i + 1], world.goal_config[i:i + 1], space,
-                      np.random.default_rng(seed))
-        if not found.ok:
+        path = self._expert_path(world, [i])
+        if path is None:
             return None
         horizon = self.single.config.horizon
-        acts = path_to_actions(found.path, step)[:horizon, 0]
+        acts = path[:horizon, 0]
         return np.concatenate([acts, np.zeros((horizon - len(acts), 6))])
 
     def _repair_fn(self, world: World, fixed: set[int] = frozenset()) -> RepairFn | None:
@@ -504,9 +510,7 @@ class DGMAP:
         without it (then the search runs again with every hold plan allowed, and the result
         counts the work of both). Without this, an arm parked at its target in another's way
         stays there for good: holding the other arm is always the cheaper child."""
-        if world.steps == 0 or not self._call_step < world.steps <= self._last_step:
-            # a new episode, or the world moved without this planner; a part of the last plan
-            # executed (pick-and-place replans at every phase change) keeps the memory
+        if not self._continues(world):  # a part of the last plan executed keeps the memory
             self._held = set()
         blocked = {}
         if self._held and self.config.deadlock_breaker:
