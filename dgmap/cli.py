@@ -39,6 +39,19 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _latency(text: str):
+    """--latency: 'measured' or seconds, at least 0."""
+    if text == "measured":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds or 'measured', got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected at least 0 seconds, got {text}")
+    return value
+
+
 def _cmd_tasks(args) -> int:
     from tqdm import tqdm
 
@@ -46,6 +59,8 @@ def _cmd_tasks(args) -> int:
 
     out = Path(args.out)
     made = skipped = 0
+    if args.dynamic and args.suite != "benchmark":
+        raise DgmapError("--dynamic makes benchmark tasks with a moving target; the conflict suite is static")
     if args.suite == "conflict":
         from dgmap.experiments import suites
 
@@ -59,7 +74,8 @@ def _cmd_tasks(args) -> int:
         if len(draw.kept) < args.count:
             raise DgmapError(f"only {len(draw.kept)} of {args.count} conflict tasks in {draw.drawn} draws")
         return 0
-    bar = tqdm(tasks.generate_tasks(args.arms, args.difficulty, args.count, args.seed, args.split),
+    bar = tqdm(tasks.generate_tasks(args.arms, args.difficulty, args.count, args.seed, args.split,
+                                    dynamic=args.dynamic),
                total=args.count, desc=f"{args.arms} arms, {args.difficulty}", unit="task",
                disable=args.quiet)
     for task in bar:
@@ -202,11 +218,14 @@ def _cmd_benchmark(args) -> int:
     from dgmap.experiments import benchmark
 
     options = dict(parse_option(item) for item in args.option or [])
-    world = {"dynamics": args.dynamics} if args.dynamics else None
+    world = {k: v for k, v in (("dynamics", args.dynamics), ("max_steps", args.max_steps)) if v}
+    if not args.dynamic and (args.latency is not None or args.replan_steps is not None):
+        raise DgmapError("--latency and --replan-steps belong to the moving-target benchmark: add --dynamic")
     results = benchmark.run_benchmark(args.tasks, args.planner, args.out, args.workers,
-                                      args.backend, args.checkpoints, args.profile, options, world,
+                                      args.backend, args.checkpoints, args.profile, options, world or None,
                                       args.limit, not args.no_recheck, progress=not args.quiet,
-                                      plan_budget=args.plan_budget)
+                                      plan_budget=args.plan_budget, dynamic=args.dynamic,
+                                      latency=args.latency, replan_steps=args.replan_steps)
     records = benchmark.read_results(results)
     if not args.quiet:
         kept, apart = benchmark.counted(records)
@@ -313,6 +332,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="folder for the task files (one JSON each)")
     p.add_argument("--suite", choices=["benchmark", "conflict"], default="benchmark",
                    help="conflict: only the draws whose arms' own expert plans collide side by side")
+    p.add_argument("--dynamic", action="store_true",
+                   help="a moving target per arm, as Ha et al.'s create_task draws it: start, goal and "
+                        "start_goal configurations; the target moves from start_goal to goal over 10 s "
+                        "(dgmap benchmark --dynamic)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_tasks)
 
@@ -368,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(run=_cmd_train)
 
-    from dgmap.experiments.benchmark import PLANNERS
+    from dgmap.experiments.benchmark import DEFAULT_LATENCY, MOVING_REPLAN_STEPS, PLANNERS
 
     p = sub.add_parser("benchmark", help="run a planner on every task of a folder (resumable)")
     p.add_argument("--tasks", required=True, help="folder of task files (dgmap tasks)")
@@ -388,6 +411,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan-budget", type=_positive_float, default=None, metavar="SECONDS",
                    help="seconds of planning per episode, after which it ends unsolved "
                         "(notebook 09's rows; default: none)")
+    p.add_argument("--max-steps", type=_positive_int, default=None,
+                   help="control steps (20 Hz) per episode (default 400; 200 with --dynamic)")
+    p.add_argument("--dynamic", action="store_true",
+                   help="moving targets (Ha et al.'s dynamic benchmark; files of dgmap tasks --dynamic): "
+                        "the world runs while the planner thinks (docs/moving.md)")
+    p.add_argument("--latency", type=_latency, default=None, metavar="SECONDS|measured",
+                   help=f"with --dynamic: seconds charged per call (default {DEFAULT_LATENCY}), or "
+                        "measured: each call's own wall time (moves with the machine)")
+    p.add_argument("--replan-steps", type=_positive_int, default=None,
+                   help=f"with --dynamic: the next call is due after at most this many steps of a "
+                        f"plan (default {MOVING_REPLAN_STEPS})")
     p.add_argument("--no-recheck", action="store_true",
                    help="skip the PyBullet re-check of every executed trajectory")
     p.add_argument("--quiet", action="store_true")

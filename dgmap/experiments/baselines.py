@@ -299,6 +299,12 @@ class CentralizedBiRRT:
         space = expert.JointSpace(world.base_poses, self.config)
         found = expert.birrt(world.q, goal, space, self.rng)
         seconds = time.perf_counter() - t0
+        if not found.ok and getattr(world, "moving", False):
+            # Ha et al.'s expert loop on moving targets: no path to this moment's goal (it may
+            # pass through another arm), so hold a step and plan again to the next one
+            return np.zeros((world.n_arms, 1, 6)), 1, CallRecord(
+                world.steps, seconds, 1, False, "no path", search_seconds=seconds,
+                expanded=found.stats.iterations, checks=found.stats.edge_checks)
         if not found.ok and found.stats.iterations == 0:
             raise PlanningFailed("BiRRT: the start or the goal is in collision")
         if not found.ok:

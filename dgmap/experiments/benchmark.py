@@ -339,6 +339,15 @@ def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split:
 
 # -- one episode ---------------------------------------------------------------------------------
 
+MOVING_MAX_STEPS = 200
+"""The moving-target benchmark's step limit: 10 s at 20 Hz, Ha et al.'s dynamic episode limit."""
+DEFAULT_LATENCY = 0.1
+"""Seconds charged per call in the moving-target benchmark unless told otherwise: the kit's
+8-arm call rounded up to the control period it fits in (docs/moving.md)."""
+MOVING_REPLAN_STEPS = 4
+"""Steps of a plan after which the moving-target benchmark's next call is due, for every planner
+(docs/moving.md, "Replanning")."""
+
 _WORKER: dict = {}
 """This process's planner and the spec it was made from (a worker plans many tasks)."""
 
@@ -361,8 +370,10 @@ def run_one(spec: dict, task_path: str) -> dict:
     world = WorldConfig(**spec["world"])
     t0 = time.perf_counter()
     try:
+        moving = spec.get("moving")   # absent: the static benchmark (earlier runs' specs)
         ep = run_episode(_planner_for(spec), task, world, plan_budget=spec.get("plan_budget"),
-                         node_budget=spec.get("node_budget"))
+                         node_budget=spec.get("node_budget"), dynamic=moving is not None,
+                         **(moving or {}))
     except Exception as e:  # noqa: BLE001 - a planner that cannot even start: this episode fails
         return episode_record(spec["planner"], task, None, time.perf_counter() - t0, f"{type(e).__name__}: {e}")
     wall = time.perf_counter() - t0
@@ -374,6 +385,9 @@ def run_one(spec: dict, task_path: str) -> dict:
     calls = {f"call_{k}": np.array([getattr(c, k) for c in ep.calls]) for k in
              (getattr(ep.calls[0], "__dataclass_fields__", {}) if ep.calls else ())}
     tmp = out / f".{task.id}.tmp.npz"
+    if ep.moving:   # the target of every state, and each call's clock, charge and wait
+        calls |= {"targets_moving": ep.targets, "call_clock": np.array(ep.call_clock),
+                  "call_latency": np.array(ep.call_latency), "call_waited": np.array(ep.call_waited)}
     np.savez_compressed(tmp, trajectory=ep.trajectory, base_poses=task.base_poses,
                         targets=task.target_eff_poses, **calls)
     os.replace(tmp, out / f"{task.id}.npz")
@@ -450,7 +464,19 @@ def episode_record(planner: str, task, ep, wall: float, error: str | None, reche
         "recheck_first_collision": recheck,
         "plan_budget_spent": bool(ep is not None and ep.budget_spent),
         "wall_seconds": round(wall, 3), "error": error,
+        **(_moving_fields(ep) if ep is not None and ep.moving else {}),
     }
+
+
+def _moving_fields(ep) -> dict:
+    """A moving-target episode's clock: seconds charged per call (median, total) and the steps
+    its arms held waiting for late calls."""
+    from dgmap.world.env import CONTROL_HZ
+
+    lat = np.array(ep.call_latency)
+    return {"moving": True, "clock_seconds": ep.steps / CONTROL_HZ,
+            "latency_median": float(np.median(lat)) if len(lat) else None,
+            "latency_total": float(lat.sum()), "waited_steps": int(sum(ep.call_waited))}
 
 
 # -- the run --------------------------------------------------------------------------------------
@@ -507,11 +533,15 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
                   backend: str = "process", checkpoints: str | Path | None = None,
                   profile: str = "cpu", options: dict | None = None, world: dict | None = None,
                   limit: int | None = None, recheck: bool = True, progress: bool = True,
-                  plan_budget: float | None = None, node_budget: int | None = None) -> Path:
+                  plan_budget: float | None = None, node_budget: int | None = None,
+                  dynamic: bool = False, latency=None, replan_steps: int | None = None) -> Path:
     """Run ``planner`` on every task in ``tasks_dir`` (the first ``limit``); returns the
     results file. Resumes a run already in ``out``. ``node_budget``: search nodes expanded per
     episode, ``plan_budget``: seconds of planning per episode (:func:`dgmap.planner.run_episode`);
-    None: no limit but the step limit."""
+    None: no limit but the step limit. ``dynamic``: the moving-target benchmark
+    (:func:`dgmap.planner.run_episode`'s ``dynamic``, ``latency``, ``replan_steps``; its step
+    limit :data:`MOVING_MAX_STEPS` unless ``world`` sets one); every task must have a moving
+    target."""
     from tqdm import tqdm
 
     from dgmap.world.env import WorldConfig
@@ -530,7 +560,10 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
         raise BenchmarkError(f"{tasks_dir}: no task files (*.json), subfolders included")
     files = files[:limit]
     ids = check_task_files(files, tasks_dir)
-    world = asdict(WorldConfig(**(world or {})))
+    world = dict(world or {})
+    if dynamic:
+        world.setdefault("max_steps", MOVING_MAX_STEPS)
+    world = asdict(WorldConfig(**world))
     out = Path(out)
     spec = {"planner": planner, "checkpoints": str(checkpoint_folder(checkpoints)), "profile": profile,
             "options": dict(options or {}), "world": world, "recheck": recheck,
@@ -543,6 +576,24 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
         if int(node_budget) != node_budget or node_budget < 1:
             raise BenchmarkError(f"node_budget must be a positive whole number of nodes, got {node_budget}")
         spec["node_budget"] = int(node_budget)
+    if dynamic:
+        from dgmap.planner import loop
+
+        try:
+            loop.check_latency(latency)
+        except ValueError as e:
+            raise BenchmarkError(str(e)) from None
+        if replan_steps is not None and (int(replan_steps) != replan_steps or replan_steps < 1):
+            raise BenchmarkError(f"replan_steps must be a positive number of steps, got {replan_steps}")
+        still = [f for f in files if not tasks_mod.load_quietly(f, tasks_dir).moving]
+        if still:
+            raise BenchmarkError(f"{still[0]}: no moving target (start_goal_config and goal_config "
+                                 f"for every arm; {len(still)} of {len(files)} files): make them "
+                                 "with `dgmap tasks --dynamic`")
+        spec["moving"] = {"latency": DEFAULT_LATENCY if latency is None else latency,
+                          "replan_steps": MOVING_REPLAN_STEPS if replan_steps is None else int(replan_steps)}
+    elif latency is not None or replan_steps is not None:
+        raise BenchmarkError("latency and replan_steps belong to the moving-target benchmark: add dynamic")
     made = make_planner(planner, checkpoints, profile, options)  # bad names, checkpoints fail here
     settings = {k: v for k, v in spec.items() if k not in ("out", "tasks")}
     # The planner's whole configuration, defaults included: a run resumes only with the same

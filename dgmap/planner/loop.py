@@ -31,7 +31,7 @@ import torch
 from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
 from dgmap.models.diffusion import ENGINES, SAMPLERS
 from dgmap.world import collision, ur5
-from dgmap.world.env import World, WorldConfig
+from dgmap.world.env import CONTROL_HZ, World, WorldConfig
 from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResult, dg_search
 from dgmap.world.tasks import Task
 
@@ -67,6 +67,12 @@ class PlannerConfig:
     proposing the same contact (docs/planner.md, "The solo escape")."""
     escape_iters: int = 1000
     """BiRRT extensions of one escape before it gives up (the arm then holds)."""
+    goal_line: bool = False
+    """One more candidate per arm short of its target: the straight joint-space line to its
+    goal configuration at the world's full joint speed (stopping there), checked and costed as
+    the samples are. Off in the paper's method; on moving targets the model's plans, trained to
+    slow down into a standing target, trail a moving one by centimetres, and the line keeps up
+    (docs/moving.md, "The goal line")."""
     pair_escape: int = 0
     """0: off. k: a standoff (the root's first contact, call after call, between an arm short of
     its target and one parked at its own) gets one more candidate for both arms from its k-th
@@ -252,12 +258,13 @@ class DGMAP:
         """The pair escape being followed: (arms, the path's states (T + 1, 2, 6), its actions)."""
         self._last_step = -1
         self._call_step = -1
+        self._end_q: np.ndarray | None = None
         self._times: dict[str, float] = {}
 
     def reset(self, seed: int) -> None:
         """Reseed before an episode, so that its result does not depend on what ran before."""
         self.generator.manual_seed(int(seed) ^ self.config.seed)
-        self._held, self._last_step, self._call_step = set(), -1, -1
+        self._held, self._last_step, self._call_step, self._end_q = set(), -1, -1, None
         self._standoff, self._pair_path = None, None
 
     def sample(self, policy, obs: np.ndarray) -> np.ndarray:
@@ -303,6 +310,9 @@ class DGMAP:
         self._held = {i for i, b in enumerate(plan) if root.hold.get(i) == b}
         self._call_step, self._last_step = world.steps, world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
+        self._end_q = world.q.copy()
+        for a in np.swapaxes(chosen[:, :steps], 0, 1):
+            self._end_q = np.clip(self._end_q + world.clip(a), -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
                               result, held, in_collision, self._times, len(root.escaped), paired)
         return chosen, steps, record
@@ -407,12 +417,15 @@ class DGMAP:
                 pruned[i] = set()
                 continue
             samples_i = acts[i]
+            line = cfg.goal_line and not world.at_target()[i]
+            if line:
+                samples_i = np.concatenate([samples_i, goal_line(world, i, cands.horizon)[None]])
             if cfg.hold_plan:
                 samples_i = np.concatenate([samples_i, np.zeros((1, cands.horizon, 6))])
             idx = cands.add(i, samples_i)
             if cfg.hold_plan:
                 hold[i] = idx[-1]
-            samples = idx[:cfg.samples]
+            samples = idx[:len(acts[i]) + line]
             t = time.perf_counter()
             solo = {b: cands.checker.solo(i, b) for b in samples}
             self._times["solo"] += time.perf_counter() - t
@@ -451,8 +464,13 @@ class DGMAP:
 
     def _continues(self, world: World) -> bool:
         """Whether this call continues the last one's plan (not a new episode, nor a world that
-        moved without this planner: pick-and-place replans part-way at every phase change)."""
-        return world.steps > 0 and self._call_step < world.steps <= self._last_step
+        moved without this planner: pick-and-place replans part-way at every phase change). Past
+        the plan's end only where the arms stand where it ended (the moving-target loop holds
+        them there while a call runs late)."""
+        if world.steps <= 0 or world.steps <= self._call_step:
+            return False
+        return world.steps <= self._last_step or (
+            self._end_q is not None and np.allclose(world.q, self._end_q, rtol=0.0, atol=1e-9))
 
     def _escape(self, world: World, i: int) -> np.ndarray | None:
         """The solo escape of arm ``i``: the first T_p actions ``(T_p, 6)`` of a single-arm BiRRT
@@ -535,6 +553,18 @@ class DGMAP:
             if (again.collision_free, again.safe_steps) > (result.collision_free, result.safe_steps):
                 result = again
         return result
+
+
+def goal_line(world: World, i: int, horizon: int) -> np.ndarray:
+    """``(horizon, 6)``: arm ``i``'s straight joint-space line from its state to its goal
+    configuration, every step the world's largest (the joint furthest to go at the full
+    step), zeros once there."""
+    delta = world.goal_config[i] - world.q[i]
+    n = int(np.ceil(np.abs(delta).max() / world.config.max_joint_step - 1e-9))
+    out = np.zeros((horizon, ur5.N_JOINTS))
+    if n:
+        out[:min(n, horizon)] = delta / n
+    return out
 
 
 def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
@@ -654,6 +684,19 @@ class Episode:
     in contact on the meshes too (the episode ends there, and tables count it apart)."""
     clear_steps: int = 0
     """The steps :func:`clear_start` took (part of ``steps`` and of the trajectory)."""
+    moving: bool = False
+    """Run with moving targets (:func:`run_episode` ``dynamic=True``)."""
+    call_clock: list[float] = field(default_factory=list)
+    """Moving targets: per call, the episode clock (seconds) when it started; its targets are
+    those of that moment."""
+    call_latency: list[float] = field(default_factory=list)
+    """Moving targets: per call, the seconds it was charged (the fixed charge, or its own wall
+    time in ``latency="measured"``)."""
+    call_waited: list[int] = field(default_factory=list)
+    """Moving targets: per call, the control steps the arms held after the previous plan ran
+    out, before this call's plan began (its latency beyond what the previous plan covered)."""
+    targets: np.ndarray | None = None
+    """Moving targets: ``(steps + 1, N, 7)`` the target of every executed state."""
 
 
 CLEAR_BUFFER = 0.005
@@ -716,62 +759,181 @@ def _execute(world: World, actions: np.ndarray):
     return result
 
 
+LATENCY_MODES = ("measured",)
+"""``latency`` of :func:`run_episode` besides seconds: ``measured``, every call charged its own
+wall time (Ha et al.'s real-time benchmark; moves with the machine)."""
+
+
+def latency_steps(seconds: float) -> int:
+    """Control steps a call of ``seconds`` costs: its plan begins at the first 20 Hz tick at or
+    after it returns (0 s: at once; up to one period: one step; 0.1 s: two)."""
+    return max(0, int(np.ceil(seconds * CONTROL_HZ - 1e-9)))
+
+
+def check_latency(latency) -> None:
+    """``latency``: None, seconds >= 0, or 'measured'; anything else is refused by name."""
+    if latency is None or latency in LATENCY_MODES:
+        return
+    if isinstance(latency, bool) or not isinstance(latency, (int, float)) or not latency >= 0:
+        raise ValueError(f"latency must be seconds (at least 0) or 'measured', got {latency!r}")
+
+
 def run_episode(planner, task: Task, world_config: WorldConfig = WorldConfig(),
                 on_call=None, plan_budget: float | None = None,
-                node_budget: int | None = None) -> Episode:
+                node_budget: int | None = None, dynamic: bool = False, latency=None,
+                replan_steps: int | None = None) -> Episode:
     """Plan and execute until success, a collision or the step limit. A planner exception ends
     the episode as a failure that carries its message. ``on_call(world, planner, record)`` runs
     after every planning call, before its steps are executed (notebooks log from it).
     ``node_budget``: search nodes expanded (the calls' ``expanded``, summed) after which the
     episode ends unsolved (``Episode.budget_spent``), before that call's steps run: a budget
     that is the same on a busy machine as on an idle one. ``plan_budget``: the same in seconds
-    of planning (the calls' own seconds), which moves with the machine's load."""
+    of planning (the calls' own seconds), which moves with the machine's load.
+
+    ``dynamic``: the targets move (:class:`~dgmap.world.env.World` ``moving=True``, Ha et al.'s
+    dynamic benchmark) and the world runs while the planner thinks: ``latency`` (seconds per call,
+    or ``"measured"``: each call's own wall time; default 0) is the time each call costs on the
+    episode clock. A call starts when the plan being executed has as many steps left as the
+    latency covers (the previous call's, in measured mode), and plans from the state at that
+    plan's end, seeing the targets of the moment it started; the arms finish that plan, hold
+    if the call returns later, then switch (:func:`latency_steps`). With ``latency=0`` it is
+    the static loop with moving targets. ``replan_steps`` (moving targets only; None: every
+    plan's safe steps, the static rule): the next call is due after at most this many steps of a
+    plan, the same rule for every planner; a call that takes longer lets the plan run on
+    meanwhile (up to its safe steps, then the arms hold)."""
     if plan_budget is not None and plan_budget <= 0:
         raise ValueError(f"plan_budget must be positive seconds or None, got {plan_budget}")
     if node_budget is not None and node_budget < 1:
         raise ValueError(f"node_budget must be a positive number of nodes or None, got {node_budget}")
-    calls = []
-    spent, nodes = 0.0, 0
+    check_latency(latency)
+    if (latency is not None or replan_steps is not None) and not dynamic:
+        raise ValueError("latency and replan_steps belong to the moving-target benchmark's clock: "
+                         "pass dynamic=True")
+    if replan_steps is not None and (isinstance(replan_steps, bool) or not isinstance(replan_steps, int)
+                                     or replan_steps < 1):
+        raise ValueError(f"replan_steps must be a positive number of steps or None, got {replan_steps!r}")
     if hasattr(planner, "reset"):
         planner.reset(zlib.crc32(task.id.encode()))
-    with World(task, world_config) as world:
-        hit = world.in_collision()
-        contact, cleared = "none", 0
-        if hit is not None:
-            from dgmap.world import sim
+    with World(task, world_config, moving=dynamic) as world:
+        ep = _start(world, task, world_config)
+        if ep is None:
+            ep = (_moving_loop(planner, world, on_call, plan_budget, node_budget, latency or 0.0,
+                               replan_steps) if dynamic else
+                  _static_loop(planner, world, on_call, plan_budget, node_budget))
+        ep.moving = dynamic
+        if dynamic:
+            ep.targets = world.moving_targets(np.arange(world.steps + 1))
+        return ep
 
-            with sim.PyBulletChecker(task.base_poses, model="meshes") as meshes:
-                on_meshes = meshes.in_collision(world.q, world_config.margin)
-            if on_meshes:
-                return Episode(task.id, task.n_arms, False, hit, 0, calls, world.trajectory,
-                               "start in collision", start_contact="meshes")
-            contact = "capsules"
-            cleared = clear_start(world)
-            last = world.last
-            if last is not None and (last.collision is not None or last.success):
-                return Episode(task.id, task.n_arms, last.success, last.collision, world.steps,
-                               calls, world.trajectory, start_contact=contact, clear_steps=cleared)
-        roll = None
-        try:
-            while True:
-                actions, safe, record = planner.plan(world)
-                if record is not None:
-                    calls.append(record)
-                if on_call is not None:
-                    on_call(world, planner, record)
-                spent += getattr(record, "seconds", 0.0)   # a planner without records: 0
-                nodes += getattr(record, "expanded", 0)
-                if ((plan_budget is not None and spent > plan_budget)
-                        or (node_budget is not None and nodes > node_budget)):
-                    return Episode(task.id, task.n_arms, False, None, world.steps, calls,
-                                   world.trajectory, budget_spent=True, start_contact=contact,
-                                   clear_steps=cleared)
-                safe = min(safe, world_config.max_steps - world.steps)
-                roll = _execute(world, np.swapaxes(actions[:, :safe], 0, 1))
-                if roll.success or roll.collision is not None or world.steps >= world_config.max_steps:
-                    break
-        except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on
-            return Episode(task.id, task.n_arms, False, None, world.steps, calls, world.trajectory,
-                           f"{type(e).__name__}: {e}", start_contact=contact, clear_steps=cleared)
-        return Episode(task.id, task.n_arms, bool(roll.success), roll.collision, world.steps,
-                       calls, world.trajectory, start_contact=contact, clear_steps=cleared)
+
+def _start(world: World, task: Task, world_config: WorldConfig) -> Episode | None:
+    """A start in contact: on the meshes the episode ends here; under the capsules alone its
+    contacts are backed out first (:func:`clear_start`). None: planning begins."""
+    world.start_contact, world.clear_steps = "none", 0
+    if world.in_collision() is None:
+        return None
+    hit = world.in_collision()
+    from dgmap.world import sim
+
+    with sim.PyBulletChecker(task.base_poses, model="meshes") as meshes:
+        on_meshes = meshes.in_collision(world.q, world_config.margin)
+    if on_meshes:
+        return Episode(task.id, task.n_arms, False, hit, 0, [], world.trajectory,
+                       "start in collision", start_contact="meshes")
+    world.start_contact, world.clear_steps = "capsules", clear_start(world)
+    last = world.last
+    if last is not None and (last.collision is not None or last.success):
+        return _ended(world, [], last.success, last.collision)
+    return None
+
+
+def _ended(world: World, calls: list, success: bool = False, hit=None, **extra) -> Episode:
+    return Episode(world.task.id, world.n_arms, bool(success), hit, world.steps, calls,
+                   world.trajectory, start_contact=world.start_contact,
+                   clear_steps=world.clear_steps, **extra)
+
+
+def _over(world: World, roll) -> bool:
+    return roll is not None and (bool(roll.success) or roll.collision is not None
+                                 or world.steps >= world.config.max_steps)
+
+
+def _called(planner, world: World, calls: list, on_call, spent: list, plan_budget, node_budget):
+    """One planning call, its record kept and budgets counted: (actions, safe, over budget)."""
+    actions, safe, record = planner.plan(world)
+    if record is not None:
+        calls.append(record)
+    if on_call is not None:
+        on_call(world, planner, record)
+    spent[0] += getattr(record, "seconds", 0.0)   # a planner without records: 0
+    spent[1] += getattr(record, "expanded", 0)
+    over = ((plan_budget is not None and spent[0] > plan_budget)
+            or (node_budget is not None and spent[1] > node_budget))
+    return actions, safe, over
+
+
+def _static_loop(planner, world: World, on_call, plan_budget, node_budget) -> Episode:
+    calls, spent, roll = [], [0.0, 0], None
+    try:
+        while True:
+            actions, safe, over = _called(planner, world, calls, on_call, spent, plan_budget, node_budget)
+            if over:
+                return _ended(world, calls, budget_spent=True)
+            safe = min(safe, world.config.max_steps - world.steps)
+            roll = _execute(world, np.swapaxes(actions[:, :safe], 0, 1))
+            if _over(world, roll):
+                break
+    except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on
+        return _ended(world, calls, error=f"{type(e).__name__}: {e}")
+    return _ended(world, calls, roll.success, roll.collision)
+
+
+def _run(world: World, actions: np.ndarray):
+    """Execute ``(T, N, 6)`` actions up to the step limit; None when there are none."""
+    actions = actions[:max(0, world.config.max_steps - world.steps)]
+    return _execute(world, actions) if len(actions) else None
+
+
+def _moving_loop(planner, world: World, on_call, plan_budget, node_budget, latency,
+                 replan_steps: int | None) -> Episode:
+    measured = latency == "measured"
+    ahead = 0 if measured else latency_steps(latency)   # steps a call starts before the plan's end
+    calls, spent, roll = [], [0.0, 0], None
+    clock, charged, waited = [], [], []
+    left = np.zeros((0, world.n_arms, ur5.N_JOINTS))   # the plan being executed, what remains
+    extra = lambda: dict(call_clock=clock, call_latency=charged, call_waited=waited)  # noqa: E731
+    try:
+        while True:
+            due = len(left) if replan_steps is None else min(len(left), replan_steps)
+            cut = max(0, due - ahead)
+            roll = _run(world, left[:cut]) or roll
+            if _over(world, roll):
+                break
+            start = world.steps                            # the call starts here
+            roll = _run(world, left[cut:cut + ahead]) or roll   # ... while the plan runs on
+            if _over(world, roll):
+                break
+            world.show_targets(start)                      # it knows the targets of its start
+            t0 = time.perf_counter()
+            try:
+                actions, safe, over = _called(planner, world, calls, on_call, spent, plan_budget,
+                                              node_budget)
+            finally:
+                wall = time.perf_counter() - t0
+                world.show_targets(world.steps)
+            cost = latency_steps(wall if measured else latency)
+            clock.append(start / CONTROL_HZ)
+            charged.append(wall if measured else float(latency))
+            waited.append(max(0, cost - (world.steps - start)))
+            if over:
+                return _ended(world, calls, budget_spent=True, **extra())
+            roll = _run(world, np.zeros((waited[-1], world.n_arms, ur5.N_JOINTS))) or roll
+            if _over(world, roll):
+                break
+            left = np.swapaxes(actions[:, :safe], 0, 1)
+            if measured:
+                ahead = cost
+    except Exception as e:  # noqa: BLE001 - recorded, the benchmark goes on
+        return _ended(world, calls, error=f"{type(e).__name__}: {e}", **extra())
+    return _ended(world, calls, roll.success, roll.collision, **extra())
+

@@ -42,6 +42,9 @@ REWARD_AT_TARGET = 0.01
 all are there; REWARD_CONTACT to an arm in a contact (the QL critics' returns use the same)."""
 REWARD_ALL_AT_TARGET = 1.0
 REWARD_CONTACT = -0.05
+MOVING_SECONDS = 10.0
+"""Seconds over which a moving target goes from its start to its end configuration: Ha et al.'s
+dynamic episode limit (``RealTimeEnv.episode_time_limit``), the timer of ``set_timer``."""
 
 
 @dataclass(frozen=True)
@@ -86,11 +89,24 @@ class World:
     state, so that an episode can be re-checked afterwards.
     """
 
-    def __init__(self, task: Task, config: WorldConfig = WorldConfig()):
+    def __init__(self, task: Task, config: WorldConfig = WorldConfig(), moving: bool = False):
+        """``moving``: the task's target moves (Ha et al.'s dynamic benchmark): at control step k
+        each arm's goal configuration is ``moving_from + min(k / 20 Hz / 10 s, 1) (moving_to -
+        moving_from)`` and its target the forward kinematics of that; every step and rollout is
+        judged against the targets of the step it reaches, and :attr:`targets` /
+        :attr:`goal_config` (what observations, costs and experts read) are the current step's,
+        unless a caller shows another step's (:meth:`show_targets`)."""
         self.task, self.config = task, config
         self.base_poses = task.base_poses
         self.targets = task.target_eff_poses
         self.goal_config = task.goal_config if task.goal_config is not None else goal_from_ik(task)
+        if moving and not task.moving:
+            from dgmap.errors import TaskError
+
+            raise TaskError("has no moving target (start_goal_config and goal_config for every "
+                            "arm); make moving-target tasks with `dgmap tasks --dynamic`",
+                            path=task.id, field="start_goal_config")
+        self.moving = moving
         self._scene: sim.BulletScene | None = None
         self.reset()
 
@@ -118,6 +134,7 @@ class World:
         self.steps = 0
         self._history = [self.q.copy()]
         self.last: StepResult | None = None
+        self.show_targets(0)
         # contacts of the task's own start (foreign files only: the kit's generator refuses
         # them): allowed while they do not deepen, until clear (see standing_contacts)
         self.standing = (collision.state_contacts(self.segments(), self.config.margin)
@@ -139,6 +156,33 @@ class World:
         """``(<= k, N, 6)``: the last ``k`` states, oldest first: what the observation's frames
         are made of (and what :meth:`set_history` takes back)."""
         return np.array(self._history[-k:])
+
+    # ----------------------------------------------------------------------------------------
+    # Moving targets
+
+    def moving_goals(self, steps) -> np.ndarray:
+        """``(len(steps), N, 6)`` the goal configurations at control steps ``steps`` (the task's
+        goal at every step when the target does not move)."""
+        steps = np.atleast_1d(np.asarray(steps, dtype=np.float64))
+        if not self.moving:
+            return np.broadcast_to(self.goal_config, (len(steps), *self.goal_config.shape))
+        a, b = self.task.moving_from, self.task.moving_to
+        s = np.clip(steps / CONTROL_HZ / MOVING_SECONDS, 0.0, 1.0)[:, None, None]
+        return a + s * (b - a)
+
+    def moving_targets(self, steps) -> np.ndarray:
+        """``(len(steps), N, 7)`` the targets at control steps ``steps``."""
+        if not self.moving:
+            return np.broadcast_to(self.targets, (len(np.atleast_1d(steps)), *self.targets.shape))
+        return kinematics.ee_pose(self.moving_goals(steps), self.base_poses)
+
+    def show_targets(self, step: int) -> None:
+        """Set :attr:`targets` and :attr:`goal_config` (what planners read) to those of control
+        step ``step`` (a moving target only; the loop shows a call the targets of the moment it
+        started). Stepping shows the current step's again."""
+        if self.moving:
+            self.goal_config = self.moving_goals([step])[0]
+            self.targets = self.moving_targets([step])[0]
 
     # ----------------------------------------------------------------------------------------
     # Criteria
@@ -218,6 +262,7 @@ class World:
             self._scene.set_configs(self.q)
         self.steps += 1
         self._history.append(self.q.copy())
+        self.show_targets(self.steps)  # judged against the targets of the step it reaches
 
         reward = np.zeros(self.n_arms)
         first_hit, at = None, None
@@ -260,7 +305,8 @@ class World:
             hit, after = self.standing_hits(states, self.standing)
         else:
             hit = self.motion_collision(states)  # step t: the motion states[t] -> states[t + 1]
-        at = self.at_target_batch(states[1:])                        # (T, N)
+        at = self.at_target_batch(states[1:], self.moving_targets(self.steps + 1 + np.arange(len(actions)))
+                                  if self.moving else None)          # (T, N)
         all_at = at.all(-1)
         first_hit = hit.step if hit is not None else np.inf
         first_success = int(np.argmax(all_at)) if all_at.any() else np.inf
@@ -280,17 +326,20 @@ class World:
             self._history.append(q.copy())
         self.q = states[n].copy()
         self.steps += n
+        self.show_targets(self.steps)
         if self._scene is not None:
             self._scene.set_configs(self.q)
         success = first_success < n and not collided
         return Rollout(states[:n + 1], states[1:n + 1] - states[:n], reward,
                        hit if collided else None, success)
 
-    def at_target_batch(self, states: np.ndarray) -> np.ndarray:
-        """``(T, N)`` at-target flags of states ``(T, N, 6)``."""
+    def at_target_batch(self, states: np.ndarray, targets: np.ndarray | None = None) -> np.ndarray:
+        """``(T, N)`` at-target flags of states ``(T, N, 6)`` against :attr:`targets` (or
+        ``targets``, ``(N, 7)`` or one per state ``(T, N, 7)``)."""
+        targets = self.targets if targets is None else targets
         ee = kinematics.ee_pose(states, self.base_poses)
-        pos = np.linalg.norm(ee[..., :3] - self.targets[:, :3], axis=-1)
-        rot = kinematics.rotation_distance(ee[..., 3:], self.targets[:, 3:])
+        pos = np.linalg.norm(ee[..., :3] - targets[..., :3], axis=-1)
+        rot = kinematics.rotation_distance(ee[..., 3:], targets[..., 3:])
         return (pos <= self.config.pos_tolerance) & (rot <= self.config.rot_tolerance)
 
     def _simulate(self, target: np.ndarray) -> np.ndarray:

@@ -81,6 +81,7 @@ STEP_SCALES: dict[tuple[int, str], float] = {
     # Beyond the paper's 8 arms (notebook 09), by the same rule from 200 layouts per scale over
     # 2..8 (tools/calibrate_teams.py, 2026-12-20); acceptance 6-56%: at s = 1 a 16-arm medium
     # layout was not found in 20000 draws.
+    (9, "easy"): 4.0, (9, "medium"): 2.5, (9, "hard"): 2.5,   # 2026-12-25, for the moving-target benchmark's 1-10
     (10, "easy"): 4.0, (10, "medium"): 3.0, (10, "hard"): 2.5,
     (12, "easy"): 5.0, (12, "medium"): 2.5, (12, "hard"): 3.0,
     (16, "easy"): 6.0, (16, "medium"): 4.0, (16, "hard"): 4.0,
@@ -182,6 +183,17 @@ class Task:
     ignored: tuple[str, ...] = ()
     """Keys of its file that neither Ha et al.'s loader nor the kit reads (ignored; named once
     per run by :func:`load_tasks` and the benchmark's check of its files)."""
+    moving_from: np.ndarray | None = None
+    """``(N, 6)`` or None: where a moving target starts (the file's ``start_goal_config``, Ha et
+    al.'s dynamic tasks). With :attr:`moving_to` the task runs in the moving-target benchmark
+    (:class:`dgmap.world.env.World` ``moving=True``): the target at time t is the forward
+    kinematics of ``moving_from + min(t / 10 s, 1) (moving_to - moving_from)``."""
+    moving_to: np.ndarray | None = None
+    """``(N, 6)`` or None: where a moving target ends (the file's ``goal_config`` when it also
+    has ``start_goal_config``)."""
+    dynamic_speed: object = None
+    """The file's ``dynamic_speed`` as written (Ha et al.'s ``compute_speed``, which assumes a
+    20-s episode; informational: the world moves targets by the clock, not by it)."""
 
     @property
     def n_arms(self) -> int:
@@ -190,6 +202,11 @@ class Task:
     @property
     def bucket(self) -> str | None:
         return bucket_of(self.difficulty)
+
+    @property
+    def moving(self) -> bool:
+        """Whether the task can run with a moving target (it has where it starts and ends)."""
+        return self.moving_from is not None and self.moving_to is not None
 
     def to_json(self) -> dict:
         def pose_list(poses):
@@ -201,6 +218,10 @@ class Task:
             "goal_config": None if self.goal_config is None else self.goal_config.tolist(),
             "target_eff_poses": pose_list(self.target_eff_poses),
         }
+        if self.moving:  # Ha et al.'s dynamic keys: start_goal_config reaches the target
+            out["start_goal_config"] = self.moving_from.tolist()
+            out["goal_config"] = self.moving_to.tolist()
+            out["dynamic_speed"] = self.dynamic_speed
         if self.sampler:
             out["sampler"] = self.sampler
             out["frames"] = FRAMES
@@ -327,7 +348,9 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
 
     As Ha et al.'s loader reads: ``start_config``, ``base_poses``, ``goal_config`` and
     ``target_eff_poses`` required, ``start_goal_config`` (nulls allowed), ``difficulty``
-    (computed when absent) and ``dynamic_speed`` (a moving target: refused) optional; the arm
+    (computed when absent) and ``dynamic_speed`` (kept as written, informational) optional; with
+    ``start_goal_config`` given for every arm the task also has a moving target, from there to
+    ``goal_config`` (:attr:`Task.moving_from`, :attr:`Task.moving_to`); the arm
     count from the arrays (``ur5_count``, when given, must agree); ``task_id`` (a file's name)
     over the ``id`` key. Keys that change the world (:data:`REFUSED_KEYS`) are refused by
     name; every other key is ignored and listed in the task's ``ignored``.
@@ -339,9 +362,9 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
         if raw.get(key):  # an empty list changes nothing
             raise TaskError(f"not supported: {why}", path=path, field=key)
     speed = raw.get("dynamic_speed")
-    if speed not in (None, 0, 0.0):
-        raise TaskError(f"a moving target ({speed!r}) is not supported by the static benchmark",
-                        path=path, field="dynamic_speed")
+    if speed is not None and not isinstance(speed, (int, float, dict)) or isinstance(speed, bool):
+        raise TaskError(f"must be a number, an object (Ha et al.'s compute_speed) or null, got "
+                        f"{speed!r}", path=path, field="dynamic_speed")
     ignored = tuple(sorted(k for k in raw if k not in READ_KEYS and k not in KIT_KEYS))
     n = raw.get("ur5_count")
     if n is not None and (not isinstance(n, int) or isinstance(n, bool) or n < 1):
@@ -380,10 +403,13 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
                         "base_link base poses and ee_link targets)", path=path, field="frames")
     if sampler and frames is None:
         base, target = _from_earlier_frames(base, goal, path)
+    moving = start_goal is not None and goal is not None and not np.isnan(start_goal).any()
+    moving_from, moving_to = (start_goal, goal) if moving else (None, None)
     goal = _goal_config(start_goal, goal, base, target, path)
     task = Task(id=str(raw.get("id", Path(path).stem)) if task_id is None else task_id,
                 base_poses=base, start_config=start, goal_config=goal, target_eff_poses=target,
-                difficulty=float(d), sampler=sampler, ignored=ignored)
+                difficulty=float(d), sampler=sampler, ignored=ignored, moving_from=moving_from,
+                moving_to=moving_to, dynamic_speed=speed)
     hit = collision.first_collision(collision.arm_segments(start, base)[:, None])
     if hit is not None:
         what = f"arm {hit.i} in {hit.kind} collision" + (f" with arm {hit.j}" if hit.kind == "arm" else "")
@@ -551,8 +577,12 @@ def sample_configs(rng: np.random.Generator, base_poses: np.ndarray, per_round: 
 
 
 def generate_task(n_arms: int, bucket: str | tuple[float, float], rng: np.random.Generator,
-                  task_id: str, max_layouts: int = 50) -> Task:
-    """One task: a layout in the bucket (name or (lo, hi]), then start and goal configurations."""
+                  task_id: str, max_layouts: int = 50, dynamic: bool = False) -> Task:
+    """One task: a layout in the bucket (name or (lo, hi]), then start and goal configurations.
+    ``dynamic``: a third configuration after them, as Ha et al.'s ``create_task`` draws start,
+    goal and start_goal in that order: the target starts at the third (its forward kinematics)
+    and moves to the second (:attr:`Task.moving_from`, :attr:`Task.moving_to`); the first two
+    draws are the static task's, so a dynamic task's target ends where the static one's is."""
     lo, hi = _bucket_range(bucket) if isinstance(bucket, str) else bucket
     name = bucket if isinstance(bucket, str) else f"({lo}, {hi}]"
     scale = step_scale(n_arms, bucket if isinstance(bucket, str) else None)
@@ -561,11 +591,32 @@ def generate_task(n_arms: int, bucket: str | tuple[float, float], rng: np.random
         try:
             start = sample_configs(rng, base)
             goal = sample_configs(rng, base)
+            start_goal = sample_configs(rng, base) if dynamic else None
         except TaskError:
             continue  # a layout too cramped for collision-free configurations: draw another
-        target = kinematics.ee_pose(goal, base)
         sampler = {"name": "random_walk", "step_scale": scale, "bucket": name}
+        if dynamic:
+            return Task(task_id, base, start, start_goal, kinematics.ee_pose(start_goal, base), d,
+                        {**sampler, "dynamic": True}, moving_from=start_goal, moving_to=goal,
+                        dynamic_speed=dynamic_speed(start_goal, goal, base))
+        target = kinematics.ee_pose(goal, base)
         return Task(task_id, base, start, goal, target, d, sampler)
+
+
+def dynamic_speed(moving_from: np.ndarray, moving_to: np.ndarray, base_poses: np.ndarray,
+                  episode_seconds: float = 20.0, slices: int = 100) -> dict:
+    """Ha et al.'s ``compute_speed``, for the ``dynamic_speed`` key of a file: per arm, the
+    end effector's displacement over the first of ``slices`` steps of the joint-space line,
+    divided by ``episode_seconds / slices`` (their default of 20 s: the moving-target benchmark
+    runs 10 s, so its targets move twice as fast as these figures say); max, mean and min over
+    the arms, in m/s and rad/s."""
+    a = kinematics.ee_pose(moving_from, base_poses)
+    b = kinematics.ee_pose(moving_from + (moving_to - moving_from) / slices, base_poses)
+    dt = episode_seconds / slices
+    lin = np.linalg.norm(b[:, :3] - a[:, :3], axis=-1) / dt
+    ang = kinematics.rotation_distance(b[:, 3:], a[:, 3:]) / dt
+    stats = lambda v: {"max": float(v.max()), "mean": float(v.mean()), "min": float(v.min())}  # noqa: E731
+    return {"speed": stats(lin), "angular-speed": stats(ang)}
     raise TaskError(f"could not make a {n_arms}-arm {name} task within {max_layouts} layouts")
 
 
@@ -582,13 +633,16 @@ def task_seed(seed: int, split: str, n_arms: int, bucket: str, index: int) -> np
     return np.random.SeedSequence([int(seed), SPLITS.index(split), n_arms, tag, index])
 
 
-def task_id(seed: int, split: str, n_arms: int, bucket: str, index: int) -> str:
-    return f"{split}-{n_arms}arm-{bucket}-s{seed}-{index:05d}"
+def task_id(seed: int, split: str, n_arms: int, bucket: str, index: int, dynamic: bool = False) -> str:
+    return f"{split}-{n_arms}arm-{bucket}-s{seed}-{index:05d}" + ("-dynamic" if dynamic else "")
 
 
-def generate_tasks(n_arms: int, bucket: str, count: int, seed: int, split: str = "test"):
+def generate_tasks(n_arms: int, bucket: str, count: int, seed: int, split: str = "test",
+                   dynamic: bool = False):
     """Yield ``count`` reproducible tasks for ``n_arms`` arms in ``bucket`` (a generator, so a
-    caller can write each as it comes and show progress)."""
+    caller can write each as it comes and show progress). ``dynamic``: with a moving target
+    (:func:`generate_task`), from the same seeds (task k's layout, start and final target are
+    static task k's)."""
     if not isinstance(n_arms, int) or n_arms < 1:
         raise TaskError(f"arm count must be a positive integer, got {n_arms!r}", field="arms")
     if count < 1:
@@ -598,7 +652,8 @@ def generate_tasks(n_arms: int, bucket: str, count: int, seed: int, split: str =
         raise TaskError("a single arm has difficulty 0: only 'easy' exists", field="difficulty")
     for k in range(count):
         rng = np.random.default_rng(task_seed(seed, split, n_arms, bucket, k))
-        yield generate_task(n_arms, bucket, rng, task_id(seed, split, n_arms, bucket, k))
+        yield generate_task(n_arms, bucket, rng, task_id(seed, split, n_arms, bucket, k, dynamic),
+                            dynamic=dynamic)
 
 
 def calibrate_step_scales(arm_counts=range(3, 9), scales=(0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0),
