@@ -4,14 +4,14 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 PROFILE ?= cpu
 
-.PHONY: help venv test bench reproduce tasks collect train walkthrough baselines benchmark ablations tables pickplace ql beyond lab quick clean
+.PHONY: help venv test bench reproduce tasks collect train walkthrough baselines benchmark ablations tables pickplace ql beyond moving lab quick clean
 
 help:
 	@echo "make test                  create .venv, install the kit, run the whole test suite"
-	@echo "make reproduce PROFILE=cpu notebooks 01-09 headless (04 in two: baselines, benchmark): data, models, benchmark, ablations, tables, pick-and-place, DiffusionQL, beyond the paper"
+	@echo "make reproduce PROFILE=cpu notebooks 01-10 headless (04 in two: baselines, benchmark): data, models, benchmark, ablations, tables, pick-and-place, DiffusionQL, beyond the paper, moving targets"
 	@echo "make collect PROFILE=cpu   notebook 01: expert datasets into data/PROFILE (smoke|cpu|paper)"
 	@echo "make train PROFILE=cpu     notebook 02: both diffusion models, their evaluation, checkpoints/"
-	@echo "make walkthrough|baselines|benchmark|ablations|tables|pickplace|ql|beyond   notebooks 03|04_baselines|04_benchmark|05|06|07|08|09 alone"
+	@echo "make walkthrough|baselines|benchmark|ablations|tables|pickplace|ql|beyond|moving   notebooks 03|04_baselines|04_benchmark|05|06|07|08|09|10 alone"
 	@echo "make lab                   JupyterLab on notebooks/ with the kit's kernel"
 	@echo "make bench                 the speed benchmarks in bench/"
 	@echo "make tasks                 the 3-8 arm x easy/medium/hard test task set into data/PROFILE/tasks/test"
@@ -96,7 +96,10 @@ ql: venv
 beyond: venv
 	$(call notebook,09_beyond_the_paper)
 
-# The whole paper on this machine and what goes beyond it, 01-09 in order (04_baselines before 04_benchmark); ends with the tables and the time per stage.
+moving: venv
+	$(call notebook,10_moving_targets)
+
+# The whole paper on this machine and what goes beyond it, 01-10 in order (04_baselines before 04_benchmark); ends with the tables and the time per stage.
 # Each stage leaves a stamp, $(RUNS)/.done/NN_name, when its notebook has finished: an
 # interrupted `make reproduce` starts again at the first stage without one (and the benchmark
 # and the ablations resume inside their stage). Delete a stamp to redo that stage and the ones
@@ -144,11 +147,16 @@ $(DONE)/09_beyond_the_paper: $(DONE)/08_diffusion_ql
 	$(call notebook,09_beyond_the_paper)
 	touch $@
 
-reproduce: venv $(DONE)/09_beyond_the_paper
+$(DONE)/10_moving_targets: $(DONE)/09_beyond_the_paper
+	$(call notebook,10_moving_targets)
+	touch $@
+
+reproduce: venv $(DONE)/10_moving_targets
 	@cat $(RUNS)/06_tables/tables.md
 	@cat $(RUNS)/07_pick_and_place/table4.md
 	@cat $(RUNS)/08_diffusion_ql/table5.md
 	@cat $(RUNS)/09_beyond_the_paper/suite.md
+	@cat $(RUNS)/10_moving_targets/moving.md
 	@$(PY) -c "from dgmap.experiments import tables; print(tables.stage_table('$(RUNS)/stages.tsv'))" | tee $(RUNS)/stages.md
 	$(if $(filter-out smoke,$(PROFILE)),@$(PY) -m dgmap.cli manifest add --name run-stages-$(PROFILE) --kind run --path $(RUNS)/stages.tsv)
 

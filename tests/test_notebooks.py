@@ -37,7 +37,7 @@ def test_notebook_is_committed_clean_with_a_parameters_cell(path):
 
 
 def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
-    """The chain 01-09 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
+    """The chain 01-10 as `make reproduce PROFILE=smoke` runs it (the smoke defaults of every
     notebook), into a temporary runs/ and data/ folder."""
     root = Path(__file__).resolve().parents[1]
     runs, data = tmp_path / "runs", tmp_path / "data"
@@ -87,6 +87,10 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     for frames in ("03_planner_walkthrough/conflict_render.png", "04_benchmark/episode_frames.png",
                    "07_pick_and_place/filmstrip-paper.png"):
         assert (runs / frames).stat().st_size > 10_000, frames   # rendered frames of the mesh world
+    moving = (runs / "10_moving_targets" / "moving.md").read_text()
+    assert "DG-MAP" in moving and "ceiling" in moving and "reference" in (
+        runs / "10_moving_targets" / "measured.md").read_text()
+    assert (runs / "10_moving_targets" / "episode.rrd").stat().st_size > 0
     _a_restart_redoes_only_the_unfinished_stages(root, runs, data)
 
 
@@ -102,7 +106,7 @@ def _a_restart_redoes_only_the_unfinished_stages(root, runs, data):
 
     assert planned() == []
     later = ["04_benchmark", "05_ablations", "06_tables", "07_pick_and_place", "08_diffusion_ql",
-             "09_beyond_the_paper"]
+             "09_beyond_the_paper", "10_moving_targets"]
     for stage in later:
         (runs / ".done" / stage).unlink()
     assert planned() == later

@@ -319,17 +319,18 @@ def load_planner(name: str, options: dict | None = None):
 
 
 def make_task_set(folder: str | Path, arms, per_cell: int, seed: int = 0, split: str = "test",
-                  buckets=("easy", "medium", "hard"), progress: bool = False) -> Path:
+                  buckets=("easy", "medium", "hard"), progress: bool = False, dynamic: bool = False) -> Path:
     """``per_cell`` tasks per (arm count, bucket) into ``folder`` (as ``dgmap tasks`` makes them:
-    the same seed gives the same files; files already there are kept)."""
+    the same seed gives the same files; files already there are kept); ``dynamic``: with moving
+    targets (``dgmap tasks --dynamic``)."""
     folder = Path(folder)
     for n in arms:
         for bucket in buckets:
-            names = [folder / f"{tasks_mod.task_id(seed, split, n, bucket, k)}.json"
+            names = [folder / f"{tasks_mod.task_id(seed, split, n, bucket, k, dynamic)}.json"
                      for k in range(per_cell)]
             if all(p.exists() for p in names):
                 continue
-            for task in tasks_mod.generate_tasks(n, bucket, per_cell, seed, split):
+            for task in tasks_mod.generate_tasks(n, bucket, per_cell, seed, split, dynamic=dynamic):
                 if not (folder / f"{task.id}.json").exists():
                     tasks_mod.save_task(task, folder)
             if progress:

@@ -227,6 +227,23 @@ class BeyondProfile:
 
 
 @dataclass(frozen=True)
+class MovingProfile:
+    """Notebook 10 (moving targets, Ha et al.'s dynamic benchmark: :mod:`dgmap.experiments.moving`)."""
+
+    arms: tuple[int, ...] = (2, 4, 6, 8, 10)
+    per_arms: int = 20
+    """Moving-target tasks per arm count (medium bucket)."""
+    workers: int = 2
+    latency: float = 0.1
+    """Seconds charged per call in the fixed-latency table (every planner alike)."""
+    replan_steps: int = 4
+    sweep_arms: tuple[int, ...] = (4, 8)
+    sweep_latencies: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.5)
+    reference_tasks: int = 5
+    """Tasks per arm count of the measured-latency rows (the reference's calls cost seconds)."""
+
+
+@dataclass(frozen=True)
 class Profile:
     """Every stage's settings under one name."""
 
@@ -246,6 +263,7 @@ class Profile:
     False (smoke): nothing is recorded, 02 trains into its out_dir, 04 reads the shipped baselines."""
     models: str
     """Which checkpoints notebooks 03-05 read: ``<model>_<models>.*`` (smoke: the shipped cpu ones)."""
+    moving: MovingProfile = MovingProfile()
 
     def manifest(self, choice: str | Path | None = None) -> Path | None:
         """The manifest the notebooks record into, from their ``manifest`` parameter: None, the
@@ -340,6 +358,8 @@ SMOKE = Profile(
                                        "centralized BiRRT")),
     ships=False,
     models="cpu",
+    moving=MovingProfile(arms=(2,), per_arms=1, workers=1, sweep_arms=(2,),
+                         sweep_latencies=(0.0, 0.5), reference_tasks=1),
 )
 
 CPU = Profile(
@@ -426,6 +446,7 @@ PAPER = Profile(
                          team_tasks_per_cell=100, team_birrt_per_cell=10),
     ships=True,
     models="paper",
+    moving=MovingProfile(arms=tuple(range(2, 11)), per_arms=200, workers=32, reference_tasks=20),
 )
 
 _BY_NAME = {p.name: p for p in (SMOKE, CPU, PAPER)}

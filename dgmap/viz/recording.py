@@ -179,7 +179,8 @@ def _checked(task, trajectory) -> np.ndarray:
 
 def log_episode(rec: rr.RecordingStream, task, trajectory: np.ndarray, *, prefix: str = "world",
                 step_offset: int = 0, color_by_arm: bool = True,
-                extra_paths: dict[str, np.ndarray] | None = None, meshes: bool = True) -> None:
+                extra_paths: dict[str, np.ndarray] | None = None, meshes: bool = True,
+                moving_targets: np.ndarray | None = None) -> None:
     """Log one episode of ``task`` into the recording stream ``rec``.
 
     Static: z-up view coordinates, a floor, the target EE poses (points and x/y/z arrows) and
@@ -187,7 +188,9 @@ def log_episode(rec: rr.RecordingStream, task, trajectory: np.ndarray, *, prefix
     plans) as line strips. Per step t of ``trajectory`` ``(T, N, 6)`` (radians), at
     ``step_offset + t`` on the ``"step"`` timeline: each arm's capsules
     (``{prefix}/arm{i}/capsules``) and its EE path up to t (``{prefix}/arm{i}/ee_path``);
-    with ``meshes``, the real UR5's links too (:func:`log_mesh_arms`).
+    with ``meshes``, the real UR5's links too (:func:`log_mesh_arms`). ``moving_targets``
+    ``(T, N, 7)`` (a moving-target episode, :attr:`dgmap.planner.Episode.targets`): the targets
+    are logged at every step where they are then, not once.
     """
     traj, n = _checked(task, trajectory), task.n_arms
     bases = np.asarray(task.base_poses, dtype=np.float64)
@@ -200,15 +203,21 @@ def log_episode(rec: rr.RecordingStream, task, trajectory: np.ndarray, *, prefix
     floor = rr.Boxes3D(centers=[(0.0, 0.0, -0.005)], half_sizes=[(2.0, 2.0, 0.005)],
                        colors=[(200, 200, 200, 80)])
     rec.log(f"{prefix}/floor", floor, static=True)
-    targets = np.asarray(task.target_eff_poses, dtype=np.float64)
-    axes = kinematics.quat_to_matrix(targets[:, 3:7]) * AXIS_LENGTH  # columns: the pose's x, y, z
-    rec.log(f"{prefix}/targets", rr.Points3D(targets[:, :3], radii=0.015, colors=colours,
-                                             labels=[f"arm{i}" for i in range(n)]), static=True)
-    rec.log(f"{prefix}/targets/axes", rr.Arrows3D(
-        origins=np.repeat(targets[:, :3], 3, axis=0),
-        vectors=np.swapaxes(axes, 1, 2).reshape(-1, 3),
-        colors=np.tile(np.array([(255, 0, 0), (0, 255, 0), (0, 0, 255)], np.uint8), (n, 1))),
-        static=True)
+    if moving_targets is not None and np.shape(moving_targets) != (len(traj), n, 7):
+        raise ValueError(f"moving_targets must be ({len(traj)}, {n}, 7), got {np.shape(moving_targets)}")
+
+    def log_targets(targets: np.ndarray, static: bool) -> None:
+        axes = kinematics.quat_to_matrix(targets[:, 3:7]) * AXIS_LENGTH  # columns: the pose's x, y, z
+        rec.log(f"{prefix}/targets", rr.Points3D(targets[:, :3], radii=0.015, colors=colours,
+                                                 labels=[f"arm{i}" for i in range(n)]), static=static)
+        rec.log(f"{prefix}/targets/axes", rr.Arrows3D(
+            origins=np.repeat(targets[:, :3], 3, axis=0),
+            vectors=np.swapaxes(axes, 1, 2).reshape(-1, 3),
+            colors=np.tile(np.array([(255, 0, 0), (0, 255, 0), (0, 0, 255)], np.uint8), (n, 1))),
+            static=static)
+
+    if moving_targets is None:
+        log_targets(np.asarray(task.target_eff_poses, dtype=np.float64), static=True)
     for name, paths in (extra_paths or {}).items():
         paths = np.asarray(paths, dtype=np.float64)
         if paths.ndim != 3 or paths.shape[-1] != 3:
@@ -220,6 +229,8 @@ def log_episode(rec: rr.RecordingStream, task, trajectory: np.ndarray, *, prefix
     radii = ur5.CAPSULE_RADII.astype(np.float32)
     for t in range(len(traj)):
         rec.set_time("step", sequence=step_offset + t)
+        if moving_targets is not None:
+            log_targets(np.asarray(moving_targets[t], dtype=np.float64), static=False)
         for i in range(n):
             rec.log(f"{prefix}/arm{i}/capsules", rr.Capsules3D(
                 lengths=lengths[t, i], radii=radii, translations=trans[t, i],

@@ -83,10 +83,12 @@ class Renderer(sim.DirectClient):
             shapes.append(pb.createVisualShape(pb.GEOM_BOX, halfExtents=[x / 2 for x in box_size],
                                                rgbaColor=[0.25, 0.25, 0.25, 1.0], physicsClientId=c))
             self.bodies.append([pb.createMultiBody(0, baseVisualShapeIndex=s, physicsClientId=c) for s in shapes])
+        self.target_bodies = []
         for i, t in enumerate([] if targets is None else np.asarray(targets)):
             shape = pb.createVisualShape(pb.GEOM_SPHERE, radius=TARGET_RADIUS,
                                          rgbaColor=[*arm_colour(i).tolist(), 1.0], physicsClientId=c)
-            pb.createMultiBody(0, baseVisualShapeIndex=shape, basePosition=t[:3].tolist(), physicsClientId=c)
+            self.target_bodies.append(pb.createMultiBody(0, baseVisualShapeIndex=shape,
+                                                         basePosition=t[:3].tolist(), physicsClientId=c))
         auto_target, auto_distance = _camera(base_poses)
         self.look_at = list(look_at) if look_at is not None else auto_target
         self.distance = distance or auto_distance
@@ -104,6 +106,11 @@ class Renderer(sim.DirectClient):
                 pb.resetBasePositionAndOrientation(body, pose[:3].tolist(), pose[3:].tolist(),
                                                    physicsClientId=self.client)
 
+    def place_targets(self, targets: np.ndarray) -> None:
+        """Move the target spheres to ``targets`` ``(N, 7)`` (a moving target's frame)."""
+        for body, t in zip(self.target_bodies, np.asarray(targets)):
+            pb.resetBasePositionAndOrientation(body, t[:3].tolist(), [0, 0, 0, 1], physicsClientId=self.client)
+
     def frame(self, q: np.ndarray) -> np.ndarray:
         """``(height, width, 3)`` uint8: the arms at configurations ``q`` ``(N, 6)``."""
         self.pose(q)
@@ -120,11 +127,18 @@ def frame(base_poses: np.ndarray, q: np.ndarray, targets: np.ndarray | None = No
 def filmstrip(base_poses: np.ndarray, trajectory: np.ndarray, count: int = 4,
               targets: np.ndarray | None = None, **view) -> tuple[list[np.ndarray], list[int]]:
     """``count`` frames of a trajectory ``(T + 1, N, 6)`` evenly spaced from its first state to
-    its last, and their step indices."""
+    its last, and their step indices. ``targets``: ``(N, 7)``, or ``(T + 1, N, 7)`` for a moving
+    target (each frame shows the targets of its step)."""
     trajectory = np.asarray(trajectory)
     steps = sorted({int(round(s)) for s in np.linspace(0, len(trajectory) - 1, count)})
-    with Renderer(base_poses, targets, **view) as r:
-        return [r.frame(trajectory[s]) for s in steps], steps
+    moving = targets is not None and np.ndim(targets) == 3
+    with Renderer(base_poses, targets[0] if moving else targets, **view) as r:
+        frames = []
+        for s in steps:
+            if moving:
+                r.place_targets(targets[s])
+            frames.append(r.frame(trajectory[s]))
+        return frames, steps
 
 
 def show_frames(frames: list[np.ndarray], titles: list[str] | None = None, width: float = 4.0):
