@@ -391,7 +391,8 @@ def test_ha_et_al_files_load_as_their_loader_reads_them_and_the_run_names_what_i
     present), takes the id from the file's name and ignores every other key; their TaskLoader
     skips names with "config". A folder of such files without ur5_count or id, with a key of
     their fork, a symlinked file and a symlinked folder loads, each id its link's own name, and
-    names the ignored key once; a key that changes the world (obstacles) is refused by name."""
+    names the ignored key once; a key that changes the world (obstacles) is refused by name;
+    dynamic_speed is kept as written (informational), a value of another kind refused."""
     import warnings
 
     folder = tmp_path / "theirs"
@@ -417,8 +418,10 @@ def test_ha_et_al_files_load_as_their_loader_reads_them_and_the_run_names_what_i
         tasks.load_task(bad)
     assert tasks.load_task(_ha_file(tmp_path, "empty_obstacles", obstacles=[])[0]).n_arms == 3
     moving, _, _ = _ha_file(tmp_path, "moving", dynamic_speed=0.1)
+    assert tasks.load_task(moving).dynamic_speed == 0.1
+    odd, _, _ = _ha_file(tmp_path, "odd_speed", dynamic_speed="fast")
     with pytest.raises(TaskError, match="'dynamic_speed'"):
-        tasks.load_task(moving)
+        tasks.load_task(odd)
 
 
 def test_the_benchmark_loads_their_folder_and_names_what_it_ignored_once(tmp_path):

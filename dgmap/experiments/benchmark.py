@@ -48,6 +48,7 @@ def checkpoint_paths(checkpoints: str | Path | None, profile: str) -> dict[str, 
     d = checkpoint_folder(checkpoints)
     return {"single": d / f"single_{profile}.safetensors", "dual": d / f"dual_{profile}.safetensors",
             "single-1step": d / f"single-1step_{profile}.safetensors",
+            "dual-1step": d / f"dual-1step_{profile}.safetensors",
             "single-ql": d / f"single-ql_{profile}.safetensors",
             "dual-ql": d / f"dual-ql_{profile}.safetensors",
             "baseline-ld": d / f"baseline_ld_{profile}.pt", "baseline-ed": d / f"baseline_ed_{profile}.pt",
@@ -146,8 +147,11 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     base = planner.REFERENCE if kind == "reference" else planner.PlannerConfig()
     cfg = _configured(lambda: replace(base, search=replace(base.search, **s_opts), **p_opts))
     single = _single(paths, cfg)
+    dual_path = paths["dual-1step" if cfg.repair_proposals == "student" else "dual"]
+    if cfg.repair_proposals == "student" and not dual_path.exists():
+        raise BenchmarkError(f"repair_proposals=student: no dual-arm student at {dual_path}")
     dual = None if not cfg.search.repair or cfg.repair_model == "single" else load_checkpoint(
-        paths["dual"], "dual", layout=single.config.layout).eval()
+        dual_path, "dual", layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
 
 

@@ -56,6 +56,10 @@ class PlannerConfig:
     or 'diffusion' (the single-arm diffusion model itself, by ``sampler`` in ``denoise_steps``).
     The planner samples whatever model it is given; a one-step model ignores ``sampler`` and
     ``denoise_steps``, which still set the dual-arm model's sampling in Repair."""
+    repair_proposals: str = "diffusion"
+    """Which dual-arm model the kit's loaders give Repair: 'diffusion' (the dual-arm model by
+    ``sampler`` in ``denoise_steps``) or 'student' (its one-step student, checkpoint
+    ``dual-1step_<profile>``: docs/speed.md, "The dual-arm student")."""
     hold_plan: bool = True
     deadlock_breaker: bool = True
     """An arm short of its target that held in the previous call may not hold again unless
@@ -111,6 +115,8 @@ class PlannerConfig:
     def __post_init__(self):
         if self.proposals not in PROPOSALS:
             raise ValueError(f"unknown proposals {self.proposals!r}: expected one of {PROPOSALS}")
+        if self.repair_proposals not in PROPOSALS:
+            raise ValueError(f"unknown repair_proposals {self.repair_proposals!r}: expected one of {PROPOSALS}")
         if self.repair_model not in ("dual", "single"):
             raise ValueError(f"unknown repair_model {self.repair_model!r}: expected 'dual' or 'single'")
         if self.ql_pool and self.ql_pool < self.samples:
