@@ -99,7 +99,8 @@ display(Markdown(fixed_md))
 # %% [markdown]
 # ## What a call's latency costs
 #
-# DG-MAP at each charge per call on the tasks of the sweep's arm counts; dashed, the ceiling.
+# DG-MAP with the goal line and the lead (the row that tracks moving targets) at each charge
+# per call, on the tasks of the sweep's arm counts; dashed, the ceiling.
 
 # %%
 sweep = moving.sweep_rows(run, mp.sweep_arms)
@@ -129,13 +130,13 @@ display(Markdown(measured_md))
 # %% [markdown]
 # ## One episode to look at
 #
-# The largest team's first task, DG-MAP with the fixed charge: a filmstrip (the targets as
+# The largest team's first task, DG-MAP with the goal line and the lead, the fixed charge: a filmstrip (the targets as
 # spheres where they are at each frame) and a Rerun recording with the moving targets
 # (`.venv/bin/rerun runs/.../10_moving_targets/episode.rrd`).
 
 # %%
 shown = sorted((t for t in made if t.n_arms == max(mp.arms)), key=lambda t: t.id)[0]
-planner = benchmark.make_planner("dgmap", ckpt, models)
+planner = benchmark.make_planner("dgmap", ckpt, models, moving.LED_OPTIONS)
 ep = run_episode(planner, shown, WorldConfig(max_steps=benchmark.MOVING_MAX_STEPS), dynamic=True,
                  latency=mp.latency, replan_steps=mp.replan_steps)
 print(f"{shown.id}: {'success' if ep.success else 'failed'} after {ep.steps} steps, {len(ep.calls)} calls")

@@ -22,18 +22,22 @@ from dgmap.experiments.stats import exact_paired, wilson
 ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
     ("DG-MAP with the goal line", "dgmap", {"goal_line": True}),
+    (LED := "DG-MAP, goal line and leading the target", "dgmap", {"goal_line": True, "lead_target": True}),
     ("no search", "no-search", {}),
     ("Baseline-ED (DAgger)", "baseline-ed", {}),
     ("Baseline-LD (DAgger)", "baseline-ld", {}),
     ("centralized BiRRT (Ha et al.'s expert loop)", "birrt-centralized", {}),
 )
 """The fixed-latency table's rows: (label, planner, options). The goal line
-(:attr:`dgmap.planner.PlannerConfig.goal_line`) is one more candidate per arm, off in the paper's
-method; BiRRT plans to the goal of the moment and replans by the same rule as every row."""
+(:attr:`dgmap.planner.PlannerConfig.goal_line`) is one more candidate per arm and the lead
+(:attr:`~dgmap.planner.PlannerConfig.lead_target`) aims at where the target is going, both off
+in the paper's method; BiRRT plans to the goal of the moment and replans by the same rule as
+every row."""
+LED_OPTIONS = {"goal_line": True, "lead_target": True}
 CEILING = "DG-MAP, targets frozen (the ceiling)"
 MEASURED_ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
-    ("DG-MAP with the goal line", "dgmap", {"goal_line": True}),
+    (LED, "dgmap", LED_OPTIONS),
     ("reference (the released code's way)", "reference", {}),
 )
 """The measured-latency rows (each call charged its own wall time, one worker): the reference
@@ -84,8 +88,8 @@ def run(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: s
         rows=ROWS, measured_rows=MEASURED_ROWS) -> MovingRun:
     """Every table of notebook 10 (each run resumes): the fixed-latency rows and the ceiling on
     all tasks, the measured rows on the first ``reference_tasks`` per arm count (one worker, so
-    a call's wall time is its own), DG-MAP at each charge of ``sweep_latencies`` on the tasks of
-    ``sweep_arms``."""
+    a call's wall time is its own), DG-MAP with the goal line and the lead (:data:`LED`) at each
+    charge of ``sweep_latencies`` on the tasks of ``sweep_arms``."""
     out = Path(out)
     folder = make_tasks(data_dir, arms, per_arms, seed)
     moving = dict(dynamic=True, replan_steps=replan_steps)
@@ -103,7 +107,8 @@ def run(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: s
     sweep = {}
     for charge in sweep_latencies:
         sweep[charge] = benchmark.run_benchmark(swept, "dgmap", out / "sweep" / f"latency-{charge:g}",
-                                                workers, latency=charge, **moving, **common)
+                                                workers, options=LED_OPTIONS, latency=charge,
+                                                **moving, **common)
     return MovingRun(folder, fixed, ceiling, measured, sweep)
 
 
@@ -223,7 +228,8 @@ def plot_sweep(rows: list[dict], ceiling: dict[int, float] | None = None):
     ax.set_xlabel("seconds charged per planning call (0 drawn at 0.005)")
     ax.set_ylabel("success, moving targets")
     ax.set_ylim(0, 1.02)
-    ax.set_title("DG-MAP: what a call's latency costs (dashed: targets frozen)")
+    ax.set_title("DG-MAP, goal line + lead: what a call's latency costs\n(dashed: DG-MAP, targets frozen)",
+                 fontsize=10)
     ax.legend()
     fig.tight_layout()
     return fig

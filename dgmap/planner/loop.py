@@ -30,7 +30,7 @@ import torch
 
 from dgmap.data.expert import BiRRTConfig, JointSpace, birrt, path_to_actions
 from dgmap.models.diffusion import ENGINES, SAMPLERS
-from dgmap.world import collision, ur5
+from dgmap.world import collision, kinematics, ur5
 from dgmap.world.env import CONTROL_HZ, World, WorldConfig
 from dgmap.planner.search import Candidates, RepairFn, SearchConfig, SearchResult, dg_search
 from dgmap.world.tasks import Task
@@ -85,6 +85,14 @@ class PlannerConfig:
     T_p steps in the calls after while both arms stand on it. Neither Repair nor the deadlock breaker
     moves a parked arm: on crowded layouts such standoffs were 18 of DG-MAP's 21 failures
     (docs/planner.md, "The pair escape"). Off by default until the kit's models are regenerated."""
+    lead_target: bool = False
+    """Aim at where each target is going: from the goal configurations seen at the last two
+    calls (and the steps they belong to, :attr:`World.shown_step`), the goal moved on by its
+    velocity for the steps since its moment plus the steps between calls (when the next plan
+    takes over); the observations, the cost and the goal line read the led goal and its target
+    pose. A goal that moved faster than an arm can (a jump, as pick-and-place's phases make) is
+    not led. Off in the paper's method: its targets stand still (docs/moving.md, "Leading the
+    target")."""
     execute: str = "plan"
     """'plan': a collision-free plan is executed whole, a colliding one up to its first contact;
     't_star': Algorithm 1 as written, t* = the earliest conflict step met anywhere in the search,
@@ -265,12 +273,15 @@ class DGMAP:
         self._last_step = -1
         self._call_step = -1
         self._end_q: np.ndarray | None = None
+        self._seen: tuple[int, np.ndarray, int] | None = None
+        """The last call's (targets' step, goal configurations, state's step): ``lead_target``."""
         self._times: dict[str, float] = {}
 
     def reset(self, seed: int) -> None:
         """Reseed before an episode, so that its result does not depend on what ran before."""
         self.generator.manual_seed(int(seed) ^ self.config.seed)
         self._held, self._last_step, self._call_step, self._end_q = set(), -1, -1, None
+        self._seen = None
         self._standoff, self._pair_path = None, None
 
     def sample(self, policy, obs: np.ndarray) -> np.ndarray:
@@ -280,6 +291,34 @@ class DGMAP:
 
     def plan(self, world: World, fixed: dict[int, np.ndarray] | None = None
              ) -> tuple[np.ndarray, int, CallRecord]:
+        """:meth:`_plan`, towards the led goals with ``lead_target``."""
+        if not self.config.lead_target:
+            return self._plan(world, fixed)
+        goal, targets = world.goal_config, world.targets
+        led = self._led_goal(world)
+        self._seen = (world.shown_step, goal.copy(), world.steps)
+        if led is None:
+            return self._plan(world, fixed)
+        world.goal_config, world.targets = led, kinematics.ee_pose(led, world.base_poses)
+        try:
+            return self._plan(world, fixed)
+        finally:
+            world.goal_config, world.targets = goal, targets
+
+    def _led_goal(self, world: World) -> np.ndarray | None:
+        """The goal configurations moved on by their velocity between the last call's and this
+        one's (None: no earlier call, no motion, or a jump)."""
+        if self._seen is None or world.shown_step <= self._seen[0] or world.steps <= self._seen[2]:
+            return None
+        step, goal, at = self._seen
+        velocity = (world.goal_config - goal) / (world.shown_step - step)
+        if not np.any(velocity) or np.abs(velocity).max() > world.config.max_joint_step:
+            return None
+        ahead = (world.steps - world.shown_step) + (world.steps - at)
+        return np.clip(world.goal_config + velocity * ahead, -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
+
+    def _plan(self, world: World, fixed: dict[int, np.ndarray] | None = None
+              ) -> tuple[np.ndarray, int, CallRecord]:
         """One replanning call from the world's current state. ``fixed``: arms whose next
         segment is given ``(T_p, 6)`` (a scripted phase of pick-and-place): it is their only
         candidate, so the search plans the other arms around it and never Repairs or holds it

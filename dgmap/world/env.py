@@ -179,7 +179,9 @@ class World:
     def show_targets(self, step: int) -> None:
         """Set :attr:`targets` and :attr:`goal_config` (what planners read) to those of control
         step ``step`` (a moving target only; the loop shows a call the targets of the moment it
-        started). Stepping shows the current step's again."""
+        started). Stepping shows the current step's again. :attr:`shown_step` says which step's
+        they are (a sensor's time stamp)."""
+        self.shown_step = step
         if self.moving:
             self.goal_config = self.moving_goals([step])[0]
             self.targets = self.moving_targets([step])[0]
