@@ -120,3 +120,47 @@ def test_a_file_with_start_goal_config_runs_its_target_from_there_to_goal_config
         World(static, TEN_SECONDS, moving=True)
     with pytest.raises(ValueError, match="latency"):
         run_episode(Straight(), task, TEN_SECONDS, dynamic=True, latency=-1)
+
+
+def test_the_goal_line_and_the_lead_aim_where_they_say(task):
+    """The goal line reaches the goal configuration at the world's full step and stops there;
+    the lead moves the goal on by the velocity seen between two calls for the steps since the
+    targets' moment plus the steps between calls, and leads neither a first call nor a jump."""
+    from types import SimpleNamespace
+
+    from dgmap.planner.loop import DGMAP
+
+    with World(task, TEN_SECONDS, moving=True) as world:
+        line = goal_line(world, 0, 200)
+        far = np.abs(world.goal_config[0] - world.q[0]).max()
+        moved = np.count_nonzero(np.abs(line).max(-1))
+        assert moved == int(np.ceil(far / 0.02)) and np.abs(line).max() <= 0.02 + 1e-12
+        assert np.allclose(world.q[0] + line.sum(0), world.goal_config[0])
+        me = SimpleNamespace(_seen=None)
+        assert DGMAP._led_goal(me, world) is None                 # a first call: nothing seen
+        for _ in range(6):
+            world.step(np.zeros((2, 6)))
+        world.show_targets(4)                                      # a call at step 6, targets of 4
+        me._seen = (0, world.moving_goals([0])[0], 2)              # the last: targets of 0, state 2
+        led = DGMAP._led_goal(me, world)
+        v = (world.moving_goals([4])[0] - world.moving_goals([0])[0]) / 4
+        assert np.allclose(led, world.moving_goals([4])[0] + v * ((6 - 4) + (6 - 2)))
+        me._seen = (0, world.moving_goals([0])[0] + 1.0, 2)        # a jump of a radian: not led
+        assert DGMAP._led_goal(me, world) is None
+
+
+def test_the_benchmark_refuses_a_moving_run_on_static_files_and_latency_without_it(tmp_path):
+    from dgmap.cli import main
+    from dgmap.experiments.benchmark import BenchmarkError, run_benchmark
+
+    static = tmp_path / "static"
+    tasks.save_task(next(tasks.generate_tasks(2, "medium", 1, seed=3)), static)
+    with pytest.raises(BenchmarkError, match="no moving target.*dgmap tasks --dynamic"):
+        run_benchmark(static, "dgmap", tmp_path / "run", dynamic=True)
+    with pytest.raises(BenchmarkError, match="moving-target benchmark"):
+        run_benchmark(static, "dgmap", tmp_path / "run", latency=0.1)
+    assert main(["benchmark", "--tasks", str(static), "--planner", "dgmap", "--out",
+                 str(tmp_path / "run"), "--latency", "0.1"]) != 0
+    with pytest.raises(SystemExit):
+        main(["benchmark", "--tasks", str(static), "--planner", "dgmap", "--out",
+              str(tmp_path / "run"), "--dynamic", "--latency", "soon"])
