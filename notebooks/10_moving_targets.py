@@ -85,7 +85,8 @@ display(Markdown("| arms | tasks | mean target speed over 10 s, m/s (median of t
 # ## The table: fixed charge per call, every planner alike
 #
 # One row per planner on the same tasks, under the same clock, charge and replanning rule; the
-# last row is the ceiling (DG-MAP with the targets frozen where they start, 200 steps). The
+# last rows are the ceilings (DG-MAP, and DG-MAP with the goal line, with the targets frozen
+# where they start, 200 steps: the lead does nothing on a standing target). The
 # second table gives the failures and, against DG-MAP, the tasks only one of the two solved.
 # Ha et al. report above 90% success for 10 arms with moving targets (their abstract; their own
 # policy, world speed and files).

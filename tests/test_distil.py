@@ -124,3 +124,21 @@ def test_a_student_that_ignores_its_noise_is_flagged_and_the_shipped_one_keeps_i
     assert deaf.student < 1e-9 and not deaf.keeps_diversity and deaf.teacher == kept.teacher
     itself = distil.diversity(_AtSteps(teacher, 4), teacher, obs)  # the teacher as its own student
     assert itself.ratio == pytest.approx(1.0) and itself.to_teacher < 1e-9
+
+
+def test_repair_samples_the_shipped_dual_student_when_asked_and_refuses_an_unknown_source(tmp_path):
+    """``repair_proposals=student`` gives Repair the one-step dual-arm model (a model that
+    predicts the sample, from its own checkpoint); a folder without it, or another name, is
+    refused by name."""
+    from dgmap.experiments.benchmark import BenchmarkError, make_planner
+
+    planner = make_planner("dgmap", options={"repair_proposals": "student"})
+    assert planner.dual.config.model == "dual" and planner.dual.config.prediction == "sample"
+    assert make_planner("dgmap").dual.config.prediction != "sample"
+    for f in profiles.shipped_checkpoints().iterdir():        # every model but the dual student
+        if not f.name.startswith("dual-1step"):
+            (tmp_path / f.name).symlink_to(f)
+    with pytest.raises(BenchmarkError, match="dual-arm student"):
+        make_planner("dgmap", checkpoints=tmp_path, options={"repair_proposals": "student"})
+    with pytest.raises(BenchmarkError, match="repair_proposals"):
+        make_planner("dgmap", options={"repair_proposals": "fast"})

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 KIT = Path(__file__).resolve().parents[1]
@@ -45,10 +44,13 @@ def main() -> None:
     draws = beyond.make_suite(folder, args.arms, args.per_arms, progress=True)
     print({n: f"{d['kept']} of {d['drawn']}" for n, d in draws.items()})
     # a checkpoint folder with the shipped models and the student beside them
-    ckpt = Path(tempfile.mkdtemp(prefix="dual-student-"))
+    ckpt = out / "checkpoints"   # one folder for the run, so that it resumes
+    ckpt.mkdir(parents=True, exist_ok=True)
     for f in profiles.shipped_checkpoints().iterdir():
-        (ckpt / f.name).symlink_to(f.resolve())
-    shutil.copy(args.student, ckpt / "dual-1step_cpu.safetensors")
+        if not f.name.startswith("dual-1step") and not (ckpt / f.name).exists():
+            (ckpt / f.name).symlink_to(f.resolve())
+    if Path(args.student).resolve() != (ckpt / "dual-1step_cpu.safetensors").resolve():
+        shutil.copy(args.student, ckpt / "dual-1step_cpu.safetensors")
     budget = dict(options={"max_nodes": profiles.CALL_NODES}, node_budget=profiles.EPISODE_NODES)
     runs = {}
     for label, extra in (("DDIM-4", {}), ("student", {"repair_proposals": "student"})):

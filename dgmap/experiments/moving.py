@@ -35,14 +35,21 @@ in the paper's method; BiRRT plans to the goal of the moment and replans by the 
 every row."""
 LED_OPTIONS = {"goal_line": True, "lead_target": True}
 CEILING = "DG-MAP, targets frozen (the ceiling)"
+CEILING_LINE = "DG-MAP with the goal line, targets frozen"
+"""The ceiling of the rows with the goal line (the lead does nothing on a standing target)."""
 MEASURED_ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
     (LED, "dgmap", LED_OPTIONS),
     ("reference (the released code's way)", "reference", {}),
+    ("no search", "no-search", {}),
+    ("Baseline-ED (DAgger)", "baseline-ed", {}),
+    ("Baseline-LD (DAgger)", "baseline-ld", {}),
 )
 """The measured-latency rows (each call charged its own wall time, one worker): the reference
 samples DDPM-100 arm after arm with PyBullet checks, about a second per call and arm, so it runs
-on the first ``reference_tasks`` tasks per arm count, and DG-MAP's rows are compared on those."""
+on the first ``reference_tasks`` tasks per arm count, and DG-MAP's rows are compared on those.
+The policies (no search, the baselines) are here too: their calls take milliseconds, and a fixed
+charge of a DG-MAP call's size costs a policy that acts one step per call a step in two."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,7 @@ class MovingRun:
     tasks: Path
     fixed: dict[str, Path]
     ceiling: Path
+    ceiling_line: Path
     measured: dict[str, Path]
     sweep: dict[float, Path]
 
@@ -97,8 +105,10 @@ def run(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: s
     fixed = {label: benchmark.run_benchmark(folder, planner, out / "fixed" / slug(label), workers,
                                             options=options, latency=latency, **moving, **common)
              for label, planner, options in rows}
-    ceiling = benchmark.run_benchmark(folder, "dgmap", out / "ceiling", workers,
-                                      world={"max_steps": benchmark.MOVING_MAX_STEPS}, **common)
+    frozen = {"max_steps": benchmark.MOVING_MAX_STEPS}
+    ceiling = benchmark.run_benchmark(folder, "dgmap", out / "ceiling", workers, world=frozen, **common)
+    ceiling_line = benchmark.run_benchmark(folder, "dgmap", out / "ceiling-goal-line", workers,
+                                           options={"goal_line": True}, world=frozen, **common)
     few = subset(folder, out / "tasks-measured", arms, reference_tasks)
     measured = {label: benchmark.run_benchmark(few, planner, out / "measured" / slug(label), 1,
                                                options=options, latency="measured", **moving, **common)
@@ -109,7 +119,7 @@ def run(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: s
         sweep[charge] = benchmark.run_benchmark(swept, "dgmap", out / "sweep" / f"latency-{charge:g}",
                                                 workers, options=LED_OPTIONS, latency=charge,
                                                 **moving, **common)
-    return MovingRun(folder, fixed, ceiling, measured, sweep)
+    return MovingRun(folder, fixed, ceiling, ceiling_line, measured, sweep)
 
 
 def _by_arms(records, arms) -> dict[int, list[dict]]:
@@ -185,9 +195,10 @@ def markdown(rows: list[dict], paired: bool = True, latency: bool = False) -> st
 
 
 def fixed_table(run_: MovingRun, arms) -> tuple[list[dict], str]:
-    """The fixed-latency rows with the ceiling as the last row."""
+    """The fixed-latency rows with the ceilings as the last rows."""
     results = {label: read_results(path) for label, path in run_.fixed.items()}
     results[CEILING] = read_results(run_.ceiling)
+    results[CEILING_LINE] = read_results(run_.ceiling_line)
     rows = table_rows(results, arms)
     return rows, markdown(rows)
 
