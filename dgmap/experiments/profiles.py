@@ -238,7 +238,7 @@ class MovingProfile:
     """Seconds charged per call in the fixed-latency table (every planner alike)."""
     replan_steps: int = 4
     sweep_arms: tuple[int, ...] = (4, 8)
-    sweep_latencies: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.5)
+    sweep_latencies: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
     reference_tasks: int = 5
     """Tasks per arm count of the measured-latency rows (the reference's calls cost seconds)."""
 
