@@ -131,12 +131,14 @@ display(Markdown(measured_md))
 # %% [markdown]
 # ## One episode to look at
 #
-# The largest team's first task, DG-MAP with the goal line and the lead, the fixed charge: a filmstrip (the targets as
+# The first 8-arm task (the largest team when there is none), DG-MAP with the goal line and
+# the lead, the fixed charge: a filmstrip (the targets as
 # spheres where they are at each frame) and a Rerun recording with the moving targets
 # (`.venv/bin/rerun runs/.../10_moving_targets/episode.rrd`).
 
 # %%
-shown = sorted((t for t in made if t.n_arms == max(mp.arms)), key=lambda t: t.id)[0]
+team = 8 if 8 in mp.arms else max(mp.arms)
+shown = sorted((t for t in made if t.n_arms == team), key=lambda t: t.id)[0]
 planner = benchmark.make_planner("dgmap", ckpt, models, moving.LED_OPTIONS)
 ep = run_episode(planner, shown, WorldConfig(max_steps=benchmark.MOVING_MAX_STEPS), dynamic=True,
                  latency=mp.latency, replan_steps=mp.replan_steps)

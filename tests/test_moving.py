@@ -137,16 +137,16 @@ def test_the_goal_line_and_the_lead_aim_where_they_say(task):
         assert moved == int(np.ceil(far / 0.02)) and np.abs(line).max() <= 0.02 + 1e-12
         assert np.allclose(world.q[0] + line.sum(0), world.goal_config[0])
         me = SimpleNamespace(_seen=None)
-        assert DGMAP._led_goal(me, world) is None                 # a first call: nothing seen
+        assert DGMAP.led_goal(me, world) is None                 # a first call: nothing seen
         for _ in range(6):
             world.step(np.zeros((2, 6)))
         world.show_targets(4)                                      # a call at step 6, targets of 4
         me._seen = (0, world.moving_goals([0])[0], 2)              # the last: targets of 0, state 2
-        led = DGMAP._led_goal(me, world)
+        led = DGMAP.led_goal(me, world)
         v = (world.moving_goals([4])[0] - world.moving_goals([0])[0]) / 4
         assert np.allclose(led, world.moving_goals([4])[0] + v * ((6 - 4) + (6 - 2)))
         me._seen = (0, world.moving_goals([0])[0] + 1.0, 2)        # a jump of a radian: not led
-        assert DGMAP._led_goal(me, world) is None
+        assert DGMAP.led_goal(me, world) is None
 
 
 def test_the_benchmark_refuses_a_moving_run_on_static_files_and_latency_without_it(tmp_path):

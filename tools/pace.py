@@ -67,6 +67,8 @@ STAGES = {
                           "it, 7.1 min resumed; a whole run at 72ba5ae took 11.9), this script reading "
                           "3.37 steps/s right after"),
 }
+MOVING_MINUTES = 36.5
+"""Stage 10's minutes: the run at a92011e (36.5) and the rows added at c38b43c."""
 LATER = {
     # stages with budgets of their own, after 01-07
     "08 DiffusionQL": (25.0 * 1.52 / REFERENCE_PACE,
@@ -76,8 +78,12 @@ LATER = {
                             "34.4 min measured on a clone at bad9a60 (2026-12-20) with a fresh-clone "
                             "make test beside it for 17 min; the pace was not read that hour, this "
                             "machine's of that morning was 3.17 steps/s"),
+    "10 moving targets": (MOVING_MINUTES,
+                          "measured on a clone at a92011e and c38b43c (2026-12-25, 2 workers; the "
+                          "machine shared with a distillation and a conflict-suite run for most of "
+                          "it, so an overestimate; the pace was not read)"),
 }
-LATER_BUDGETS = {"08 DiffusionQL": 45.0, "09 beyond the paper": 60.0}
+LATER_BUDGETS = {"08 DiffusionQL": 45.0, "09 beyond the paper": 60.0, "10 moving targets": 60.0}
 STAGE_BUDGETS = {"07 pick-and-place": 40.0}
 """Stages of 01-07 with a budget of their own (minutes on 2 cores; issue 39: stage 07)."""
 BUDGET = 165.0

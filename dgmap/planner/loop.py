@@ -295,7 +295,7 @@ class DGMAP:
         if not self.config.lead_target:
             return self._plan(world, fixed)
         goal, targets = world.goal_config, world.targets
-        led = self._led_goal(world)
+        led = self.led_goal(world)
         self._seen = (world.shown_step, goal.copy(), world.steps)
         if led is None:
             return self._plan(world, fixed)
@@ -305,7 +305,7 @@ class DGMAP:
         finally:
             world.goal_config, world.targets = goal, targets
 
-    def _led_goal(self, world: World) -> np.ndarray | None:
+    def led_goal(self, world: World) -> np.ndarray | None:
         """The goal configurations moved on by their velocity between the last call's and this
         one's (None: no earlier call, no motion, or a jump)."""
         if self._seen is None or world.shown_step <= self._seen[0] or world.steps <= self._seen[2]:
