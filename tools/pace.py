@@ -67,8 +67,9 @@ STAGES = {
                           "it, 7.1 min resumed; a whole run at 72ba5ae took 11.9), this script reading "
                           "3.37 steps/s right after"),
 }
-MOVING_MINUTES = 36.5
-"""Stage 10's minutes: the run at a92011e (36.5) and the rows added at c38b43c."""
+MOVING_MINUTES = 42.7
+"""Stage 10's minutes: the run at a92011e (36.5), the rows added at c38b43c (5.7) and the
+8-arm filmstrip at 3b159e3 (0.4)."""
 LATER = {
     # stages with budgets of their own, after 01-07
     "08 DiffusionQL": (25.0 * 1.52 / REFERENCE_PACE,
@@ -79,7 +80,7 @@ LATER = {
                             "make test beside it for 17 min; the pace was not read that hour, this "
                             "machine's of that morning was 3.17 steps/s"),
     "10 moving targets": (MOVING_MINUTES,
-                          "measured on a clone at a92011e and c38b43c (2026-12-25, 2 workers; the "
+                          "measured on a clone at a92011e, c38b43c and 3b159e3 (2026-12-25, 2 workers; the "
                           "machine shared with a distillation and a conflict-suite run for most of "
                           "it, so an overestimate; the pace was not read)"),
 }
