@@ -132,6 +132,24 @@ def _cmd_manifest(args) -> int:
     return 0
 
 
+def train_config(profile: str, model: str, steps: int | None = None, epochs: float | None = None):
+    """The profile's training of ``model`` with an explicit ``steps`` or ``epochs`` over the
+    profile's own schedule (the paper profile's 100 epochs would otherwise recompute the steps
+    and override ``--steps``); both at once is refused."""
+    from dataclasses import replace
+
+    from dgmap.experiments import profiles
+
+    if steps is not None and epochs is not None:
+        raise DgmapError("--steps and --epochs: give one of them")
+    cfg = profiles.train(profile, model)
+    if steps is not None:
+        return replace(cfg, steps=steps, epochs=None)
+    if epochs is not None:
+        return replace(cfg, epochs=epochs)
+    return cfg
+
+
 def _cmd_train(args) -> int:
     from dataclasses import replace
 
@@ -183,16 +201,15 @@ def _cmd_train(args) -> int:
                   f"ones: {r.get('auc', float('nan')):.3f}")
         return 0
 
-    cfg = profiles.train(args.profile, args.model)
-    overrides = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch_size),
-                                   ("seed", args.seed)) if v is not None}
+    cfg = train_config(args.profile, args.model, args.steps, args.epochs)
+    overrides = {k: v for k, v in (("batch_size", args.batch_size), ("seed", args.seed)) if v is not None}
     model = {k: v for k, v in (("layout", args.layout), ("quat_convention", args.quat_convention))
              if v is not None}
     if model:
         overrides["model"] = replace(cfg.model, **model)
     if overrides:
         cfg = replace(cfg, **overrides)
-    history = train.train(args.data, args.out, cfg, progress=not args.quiet, epochs=args.epochs)
+    history = train.train(args.data, args.out, cfg, progress=not args.quiet)
     if not args.quiet:
         val = history["val"][-1][1] if history["val"] else float("nan")
         print(f"checkpoint: {args.out} ({history['seconds']:.0f} s, final train loss "

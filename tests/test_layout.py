@@ -112,13 +112,8 @@ def test_no_file_reads_another_files_private_names():
     assert not found, "private names read from outside their file:\n" + "\n".join(found)
 
 
-def test_the_world_layer_has_no_import_cycle():
-    """Inside ``world/`` too the modules form layers: no module imports (at the top or inside a
-    function) one that imports it back, directly or through others (env -> tasks -> config)."""
-    world = {_module_name(p): p for p in sorted((PACKAGE / "world").glob("*.py")) if p.stem != "__init__"}
-    graph = {me: {m for _, m, _ in _imports(ast.parse(p.read_text())) if m in world and m != me}
-             for me, p in world.items()}
-
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every module of ``graph`` that reaches itself again, with the way round."""
     def cycle_from(start):
         stack, seen = [(start, [start])], set()
         while stack:
@@ -131,6 +126,26 @@ def test_the_world_layer_has_no_import_cycle():
                     stack.append((nxt, path + [nxt]))
         return None
 
-    cycles = [c for c in map(cycle_from, graph) if c]
-    assert graph["dgmap.world.env"] >= {"dgmap.world.tasks", "dgmap.world.config"}
-    assert not cycles, " ; ".join(" -> ".join(c) for c in cycles)
+    return [c for c in map(cycle_from, graph) if c]
+
+
+def _layer_graph(layer: Path) -> dict[str, set[str]]:
+    mods = {_module_name(p): p for p in sorted(layer.glob("*.py")) if p.stem != "__init__"}
+    return {me: {m for _, m, _ in _imports(ast.parse(p.read_text())) if m in mods and m != me}
+            for me, p in mods.items()}
+
+
+def test_no_layer_has_an_import_cycle_inside_it():
+    """Inside each layer too the modules form layers: no module imports (at the top or inside a
+    function) one that imports it back, directly or through others (world: env -> tasks ->
+    config; experiments: ablations -> benchmark, profiles -> benchmark, never back)."""
+    layers = [p for p in sorted(PACKAGE.iterdir()) if p.is_dir() and (p / "__init__.py").exists()]
+    assert {"world", "experiments", "planner", "models"} <= {p.name for p in layers}
+    world = _layer_graph(PACKAGE / "world")
+    assert world["dgmap.world.env"] >= {"dgmap.world.tasks", "dgmap.world.config"}
+    found = {layer.name: _cycles(_layer_graph(layer)) for layer in layers}
+    assert not any(found.values()), " ; ".join(" -> ".join(c) for cs in found.values() for c in cs)
+    # the check itself says no to a circle
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c", "a"],
+                                                                        ["b", "c", "a", "b"],
+                                                                        ["c", "a", "b", "c"]]

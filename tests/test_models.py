@@ -336,3 +336,25 @@ def test_dgmap_conflicts_prints_both_models_rates_on_held_out_states(tmp_path, c
                      str(shipped / "single_cpu.safetensors"), "--dual", str(shipped / "dual_cpu.safetensors"),
                      "--states", "2", "--samples", "2", "--denoise-steps", "2", "--quiet"]) == 0
     assert capsys.readouterr().out.splitlines()[-1] == out.splitlines()[-1]  # the same models
+
+
+def test_an_explicit_steps_wins_over_the_paper_profiles_epochs(tiny_single, tmp_path):
+    """The paper profile trains by epochs (100), which would recompute the steps and override
+    ``dgmap train --steps``; an explicit --steps (or --epochs) wins, both at once is refused,
+    and the paper-size network trains for exactly those steps."""
+    from dataclasses import replace
+
+    from dgmap.cli import train_config
+    from dgmap.errors import DgmapError
+    from dgmap.experiments import profiles
+    from dgmap.models import train as tr
+
+    assert profiles.train("paper", "single").epochs == 100
+    cfg = train_config("paper", "single", steps=2)
+    assert cfg.steps == 2 and cfg.epochs is None and cfg.model.down_dims == (256, 512, 1024)
+    assert train_config("paper", "single", epochs=0.5).epochs == 0.5
+    with pytest.raises(DgmapError, match="one of them"):
+        train_config("paper", "single", steps=2, epochs=1.0)
+    history = tr.train(tiny_single, tmp_path / "paper.safetensors",
+                       replace(cfg, batch_size=8, warmup_steps=1, val_every=1000), progress=False)
+    assert len(history["loss"]) == 2

@@ -33,13 +33,18 @@ class BenchmarkError(DgmapError):
     """Bad benchmark input: unknown planner, missing checkpoints, a mismatched resume."""
 
 
+KIT = Path(__file__).resolve().parents[2]
+"""The kit's folder: its shipped checkpoints/ and its data_manifest.json live here."""
+
+
+def shipped_checkpoints() -> Path:
+    """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
+    return KIT / "checkpoints"
+
+
 def checkpoint_folder(checkpoints: str | Path | None) -> Path:
     """``checkpoints`` as a folder; None: the kit's shipped checkpoints/ (from any working folder)."""
-    if checkpoints is None:
-        from dgmap.experiments.profiles import shipped_checkpoints
-
-        return shipped_checkpoints()
-    return Path(checkpoints)
+    return shipped_checkpoints() if checkpoints is None else Path(checkpoints)
 
 
 def checkpoint_paths(checkpoints: str | Path | None, profile: str) -> dict[str, Path]:

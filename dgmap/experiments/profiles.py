@@ -18,14 +18,13 @@ from dgmap.data.collect import CollectProfile
 from dgmap.errors import DgmapError
 from dgmap.experiments.ablations import DEFAULT
 from dgmap.experiments.baselines import BCConfig
+from dgmap.experiments.benchmark import KIT, shipped_checkpoints  # noqa: F401 (imported from here too)
 from dgmap.experiments.dagger import DAggerConfig
 from dgmap.models.distil import DistilConfig
 from dgmap.models.ql import QLConfig
 from dgmap.models.train import ModelConfig, TrainConfig
 
 PROFILES = ("smoke", "cpu", "paper")
-KIT = Path(__file__).resolve().parents[2]
-"""The kit's folder: its shipped checkpoints/ and its data_manifest.json live here."""
 
 
 def check(profile: str) -> str:
@@ -275,11 +274,6 @@ class Profile:
     def trained_models(self, out_dir: str | Path) -> Path:
         """Where notebook 02 writes the models it trains: the shipped folder, or its ``out_dir``."""
         return shipped_checkpoints() if self.ships else Path(out_dir)
-
-
-def shipped_checkpoints() -> Path:
-    """The kit's own ``checkpoints/`` folder (the shipped cpu models), wherever the caller runs."""
-    return KIT / "checkpoints"
 
 
 MAIN_PLANNERS = ("dgmap", "no-search", "baseline-ld", "baseline-ed", "baseline-ld-bc", "baseline-ed-bc")
