@@ -7,6 +7,10 @@ count (``dgmap tasks --dynamic --difficulty medium --seed 0``), at each ``replan
 ``--steps`` under the same charge per call: successes, steps and calls per episode, wall time.
 The paper executes a collision-free plan whole (16 steps); on a moving target every step of a
 plan aims at where the target was when the call began.
+
+``--trace``: the first task of the first arm count only, at the first ``--steps`` (16: every
+plan whole), each arm's distance to its moving target every 10 steps (how far the paper's
+DG-MAP trails: ``--arms 2 --tasks 1 --latency 0 --steps 16 --trace``).
 """
 
 from __future__ import annotations
@@ -32,10 +36,25 @@ def main() -> None:
     ap.add_argument("--steps", type=int, nargs="+", default=[1, 2, 4, 8])
     ap.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
                     help="a DG-MAP option, e.g. goal_line=true")
+    ap.add_argument("--trace", action="store_true", help="per-arm distance to the target over time")
     args = ap.parse_args()
     options = {k: {"true": True, "false": False}.get(v, v) for k, v in (o.split("=", 1) for o in args.option)}
     planner = make_planner("dgmap", options=options)
     world = WorldConfig(max_steps=MOVING_MAX_STEPS)
+    if args.trace:
+        import numpy as np
+
+        from dgmap.world import kinematics
+
+        task = next(tasks.generate_tasks(args.arms[0], "medium", 1, seed=0, dynamic=True))
+        ep = run_episode(planner, task, world, dynamic=True, latency=args.latency, replan_steps=args.steps[0])
+        ee = kinematics.ee_pose(ep.trajectory, task.base_poses)
+        gap = np.linalg.norm(ee[..., :3] - ep.targets[..., :3], axis=-1)
+        print(f"{task.id}: {'solved' if ep.success else 'not solved'} in {ep.steps} steps; metres to "
+              "the moving target per arm:")
+        for k in range(0, ep.steps + 1, 10):
+            print(f"  step {k:3d}: " + " ".join(f"{g:.3f}" for g in gap[k]))
+        return
     for n in args.arms:
         made = list(tasks.generate_tasks(n, "medium", args.tasks, seed=0, dynamic=True))
         for k in args.steps:

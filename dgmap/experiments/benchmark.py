@@ -512,10 +512,12 @@ def read_results(*paths: str | Path) -> list[dict]:
     return out
 
 
-def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[Path, str]:
+def check_task_files(files: list[Path], root: str | Path | None = None,
+                     moving: bool = False) -> dict[Path, str]:
     """Load every task file before the first episode; returns each file's task id. One
-    BenchmarkError names every file that does not load (and what is wrong) and every task id
-    used twice (a resumed run would skip the second)."""
+    BenchmarkError names every file that does not load (and what is wrong), every task id
+    used twice (a resumed run would skip the second) and, with ``moving``, every file without a
+    moving target."""
     ids, bad, ignored, loaded = {}, [], [], []
     for f in files:
         try:
@@ -526,6 +528,9 @@ def check_task_files(files: list[Path], root: str | Path | None = None) -> dict[
         ids[f] = task.id
         ignored.append(task.ignored)
         loaded.append(task)
+        if moving and not task.moving:
+            bad.append(f"{f}: no moving target (start_goal_config and goal_config for every arm): "
+                       "make such files with `dgmap tasks --dynamic`")
     tasks_mod.warn_ignored(ignored, str(root or "the task files"))
     tasks_mod.warn_start_contacts(loaded, str(root or "the task files"))
     seen: dict[str, Path] = {}
@@ -569,7 +574,7 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
     if not files:
         raise BenchmarkError(f"{tasks_dir}: no task files (*.json), subfolders included")
     files = files[:limit]
-    ids = check_task_files(files, tasks_dir)
+    ids = check_task_files(files, tasks_dir, moving=dynamic)
     world = dict(world or {})
     if dynamic:
         world.setdefault("max_steps", MOVING_MAX_STEPS)
@@ -595,11 +600,6 @@ def run_benchmark(tasks_dir: str | Path, planner: str, out: str | Path, workers:
             raise BenchmarkError(str(e)) from None
         if replan_steps is not None and (int(replan_steps) != replan_steps or replan_steps < 1):
             raise BenchmarkError(f"replan_steps must be a positive number of steps, got {replan_steps}")
-        still = [f for f in files if not tasks_mod.load_quietly(f, tasks_dir).moving]
-        if still:
-            raise BenchmarkError(f"{still[0]}: no moving target (start_goal_config and goal_config "
-                                 f"for every arm; {len(still)} of {len(files)} files): make them "
-                                 "with `dgmap tasks --dynamic`")
         spec["moving"] = {"latency": DEFAULT_LATENCY if latency is None else latency,
                           "replan_steps": MOVING_REPLAN_STEPS if replan_steps is None else int(replan_steps)}
     elif latency is not None or replan_steps is not None:

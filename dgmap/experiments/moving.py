@@ -19,10 +19,12 @@ from dgmap.experiments import benchmark
 from dgmap.experiments.benchmark import counted, read_results
 from dgmap.experiments.stats import exact_paired, wilson
 
+LED = "DG-MAP, goal line and leading the target"
+LED_OPTIONS = {"goal_line": True, "lead_target": True}
 ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
     ("DG-MAP with the goal line", "dgmap", {"goal_line": True}),
-    (LED := "DG-MAP, goal line and leading the target", "dgmap", {"goal_line": True, "lead_target": True}),
+    (LED, "dgmap", LED_OPTIONS),
     ("no search", "no-search", {}),
     ("Baseline-ED (DAgger)", "baseline-ed", {}),
     ("Baseline-LD (DAgger)", "baseline-ld", {}),
@@ -33,11 +35,12 @@ ROWS: tuple[tuple[str, str, dict], ...] = (
 (:attr:`~dgmap.planner.PlannerConfig.lead_target`) aims at where the target is going, both off
 in the paper's method; BiRRT plans to the goal of the moment and replans by the same rule as
 every row."""
-LED_OPTIONS = {"goal_line": True, "lead_target": True}
 CEILING = "DG-MAP, targets frozen (the ceiling)"
 CEILING_LINE = "DG-MAP with the goal line, targets frozen"
 """The ceiling of the rows with the goal line (the lead does nothing on a standing target)."""
-MEASURED_ROWS: tuple[tuple[str, str, dict], ...] = (
+MEASURED_LED = "DG-MAP, goal line and leading the target"
+LED_OPTIONS = {"goal_line": True, "lead_target": True}
+ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
     (LED, "dgmap", LED_OPTIONS),
     ("reference (the released code's way)", "reference", {}),
@@ -116,6 +119,9 @@ def run(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: s
     swept = subset(folder, out / "tasks-sweep", sweep_arms, per_arms)
     sweep = {}
     for charge in sweep_latencies:
+        if charge == latency and fixed.get(LED) is not None:   # that row, already run on every task
+            sweep[charge] = fixed[LED]                          # (sweep_rows keeps sweep_arms)
+            continue
         sweep[charge] = benchmark.run_benchmark(swept, "dgmap", out / "sweep" / f"latency-{charge:g}",
                                                 workers, options=LED_OPTIONS, latency=charge,
                                                 **moving, **common)

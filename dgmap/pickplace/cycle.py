@@ -30,6 +30,7 @@ import numpy as np
 from dgmap.errors import DgmapError
 from dgmap.pickplace import assets
 from dgmap.pickplace.scene import Placement
+from dgmap.planner.loop import joint_line
 from dgmap.world import collision, kinematics, ur5
 
 PREGRASP_BACKOFF = 0.10
@@ -161,17 +162,6 @@ def solo_free(path: np.ndarray, base_pose: np.ndarray, step: float) -> bool:
     if len(states) < 2:
         states = np.concatenate([states, states])
     return collision.first_motion_collision(states[None], base_pose[None]) is None
-
-
-def joint_line(q: np.ndarray, target: np.ndarray, horizon: int, step: float) -> np.ndarray:
-    """The next ``horizon`` actions ``(horizon, 6)`` of the straight joint-space line from ``q`` to
-    ``target`` in equal steps of at most ``step`` on every joint (zeros once there)."""
-    out = np.zeros((horizon, 6))
-    rest = np.asarray(target, dtype=np.float64) - q
-    n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
-    if n > 0:
-        out[:min(n, horizon)] = rest / n
-    return out
 
 
 @dataclass

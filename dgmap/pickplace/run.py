@@ -36,7 +36,8 @@ import numpy as np
 
 from dgmap.errors import DgmapError
 from dgmap.pickplace import assets
-from dgmap.pickplace.cycle import Cycle, GraspError, arm_phases, joint_line
+from dgmap.pickplace.cycle import Cycle, GraspError, arm_phases
+from dgmap.planner.loop import joint_line
 from dgmap.pickplace.scene import PHYSICS_PER_STEP, Placement, Scene
 from dgmap.runner import Runner, check_request, claim_folder
 from dgmap.world import collision, kinematics, ur5

@@ -355,9 +355,7 @@ class DGMAP:
         self._held = {i for i, b in enumerate(plan) if root.hold.get(i) == b}
         self._call_step, self._last_step = world.steps, world.steps + steps
         chosen = np.stack([cands.actions[i][b] for i, b in enumerate(plan)])
-        self._end_q = world.q.copy()
-        for a in np.swapaxes(chosen[:, :steps], 0, 1):
-            self._end_q = np.clip(self._end_q + world.clip(a), -ur5.JOINT_LIMITS, ur5.JOINT_LIMITS)
+        self._end_q = np.stack([cands.states[i][b][steps - 1] for i, b in enumerate(plan)])
         record = _call_record(world.steps, time.perf_counter() - t0, sample_seconds, steps,
                               result, held, in_collision, self._times, len(root.escaped), paired)
         return chosen, steps, record
@@ -453,6 +451,7 @@ class DGMAP:
         of whose samples is kept its solo escape (:meth:`_escape`); choose the root's plans."""
         cfg = self.config
         plans, hold, pruned, escaped = [], {}, {}, []
+        lined = ~world.at_target() if cfg.goal_line else np.zeros(cands.n_arms, dtype=bool)
         for i in range(cands.n_arms):
             if i in fixed:
                 # its segment alone: the search plans the other arms around it and never changes
@@ -462,7 +461,7 @@ class DGMAP:
                 pruned[i] = set()
                 continue
             samples_i = acts[i]
-            line = cfg.goal_line and not world.at_target()[i]
+            line = bool(lined[i])
             if line:
                 samples_i = np.concatenate([samples_i, goal_line(world, i, cands.horizon)[None]])
             if cfg.hold_plan:
@@ -600,16 +599,21 @@ class DGMAP:
         return result
 
 
-def goal_line(world: World, i: int, horizon: int) -> np.ndarray:
-    """``(horizon, 6)``: arm ``i``'s straight joint-space line from its state to its goal
-    configuration, every step the world's largest (the joint furthest to go at the full
-    step), zeros once there."""
-    delta = world.goal_config[i] - world.q[i]
-    n = int(np.ceil(np.abs(delta).max() / world.config.max_joint_step - 1e-9))
-    out = np.zeros((horizon, ur5.N_JOINTS))
-    if n:
-        out[:min(n, horizon)] = delta / n
+def joint_line(q: np.ndarray, target: np.ndarray, horizon: int, step: float) -> np.ndarray:
+    """The next ``horizon`` actions ``(horizon, 6)`` of the straight joint-space line from ``q`` to
+    ``target`` in equal steps of at most ``step`` on every joint (zeros once there)."""
+    out = np.zeros((horizon, 6))
+    rest = np.asarray(target, dtype=np.float64) - q
+    n = int(np.ceil(np.abs(rest).max() / step - 1e-9))
+    if n > 0:
+        out[:min(n, horizon)] = rest / n
     return out
+
+
+def goal_line(world: World, i: int, horizon: int) -> np.ndarray:
+    """``(horizon, 6)``: arm ``i``'s :func:`joint_line` from its state to its goal configuration
+    at the world's full step."""
+    return joint_line(world.q[i], world.goal_config[i], horizon, world.config.max_joint_step)
 
 
 def _call_record(step: int, seconds: float, sample_seconds: float, steps: int,
@@ -875,9 +879,9 @@ def _start(world: World, task: Task, world_config: WorldConfig) -> Episode | Non
     """A start in contact: on the meshes the episode ends here; under the capsules alone its
     contacts are backed out first (:func:`clear_start`). None: planning begins."""
     world.start_contact, world.clear_steps = "none", 0
-    if world.in_collision() is None:
-        return None
     hit = world.in_collision()
+    if hit is None:
+        return None
     from dgmap.world import sim
 
     with sim.PyBulletChecker(task.base_poses, model="meshes") as meshes:

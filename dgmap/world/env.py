@@ -184,7 +184,7 @@ class World:
         self.shown_step = step
         if self.moving:
             self.goal_config = self.moving_goals([step])[0]
-            self.targets = self.moving_targets([step])[0]
+            self.targets = kinematics.ee_pose(self.goal_config, self.base_poses)
 
     # ----------------------------------------------------------------------------------------
     # Criteria

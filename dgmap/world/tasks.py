@@ -362,7 +362,7 @@ def parse_task(raw: dict, path: str = "<task>", strict_start: bool | None = None
         if raw.get(key):  # an empty list changes nothing
             raise TaskError(f"not supported: {why}", path=path, field=key)
     speed = raw.get("dynamic_speed")
-    if speed is not None and not isinstance(speed, (int, float, dict)) or isinstance(speed, bool):
+    if isinstance(speed, bool) or not (speed is None or isinstance(speed, (int, float, dict))):
         raise TaskError(f"must be a number, an object (Ha et al.'s compute_speed) or null, got "
                         f"{speed!r}", path=path, field="dynamic_speed")
     ignored = tuple(sorted(k for k in raw if k not in READ_KEYS and k not in KIT_KEYS))
