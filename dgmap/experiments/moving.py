@@ -38,9 +38,7 @@ every row."""
 CEILING = "DG-MAP, targets frozen (the ceiling)"
 CEILING_LINE = "DG-MAP with the goal line, targets frozen"
 """The ceiling of the rows with the goal line (the lead does nothing on a standing target)."""
-MEASURED_LED = "DG-MAP, goal line and leading the target"
-LED_OPTIONS = {"goal_line": True, "lead_target": True}
-ROWS: tuple[tuple[str, str, dict], ...] = (
+MEASURED_ROWS: tuple[tuple[str, str, dict], ...] = (
     ("DG-MAP", "dgmap", {}),
     (LED, "dgmap", LED_OPTIONS),
     ("reference (the released code's way)", "reference", {}),
