@@ -1,4 +1,6 @@
-"""Small file helpers: atomic writes, so an interrupted run never leaves a half-written file."""
+"""Small file helpers: atomic writes, so an interrupted run never leaves a half-written file,
+and paths written into artifacts relative to the checkout, so an artifact's bytes do not depend
+on where the checkout lies."""
 
 from __future__ import annotations
 
@@ -6,6 +8,9 @@ import json
 import os
 import tempfile
 from pathlib import Path
+
+CHECKOUT = Path(__file__).resolve().parents[1]
+"""The folder holding the ``dgmap`` package: the checkout, for an editable install."""
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -32,3 +37,13 @@ def atomic_write_json(path: str | os.PathLike, obj) -> None:
     else:
         text = json.dumps(obj) + "\n"
     atomic_write_text(path, text)
+
+
+def checkout_relative(path: str | os.PathLike) -> str:
+    """``path`` as written into an artifact (a checkpoint's metadata, a history): posix and
+    relative to the checkout when it lies inside it, else as given. A run in a clone at /tmp/x
+    and one in /work/kit then write the same bytes."""
+    try:
+        return Path(path).resolve().relative_to(CHECKOUT).as_posix()
+    except ValueError:
+        return str(path)

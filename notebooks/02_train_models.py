@@ -53,6 +53,7 @@ import torch
 
 from dgmap.data import collect, dataset
 from dgmap import manifest as mf
+from dgmap.io import checkout_relative
 from dgmap.viz import plots, recording
 from dgmap.planner import cost
 from dgmap.experiments import benchmark, evaluation, profiles
@@ -188,7 +189,7 @@ for m in histories:
     size = path.stat().st_size / 1e6
     if record_in:
         mf.record(record_in, f"checkpoint-{m}-{profile}", "checkpoint", path, model=m, profile=profile,
-                  config=policies[m].config.to_dict(), dataset=str(data_paths[m]))
+                  config=policies[m].config.to_dict(), dataset=checkout_relative(data_paths[m]))
     print(f"{m}: {path} ({size:.1f} MB), from {fp32[m]}")
 
 # %% [markdown]
@@ -224,6 +225,6 @@ if train_models:
     path = train.save_checkpoint(student_path, student, half=True, data_path=data_paths["single"])
     if record_in:
         mf.record(record_in, f"checkpoint-single-1step-{profile}", "checkpoint", path, model="single",
-                  profile=profile, config=student.config.to_dict(), dataset=str(data_paths["single"]),
-                  teacher=str(fp16["single"]))
+                  profile=profile, config=student.config.to_dict(),
+                  dataset=checkout_relative(data_paths["single"]), teacher=checkout_relative(fp16["single"]))
     print(f"student: {path} ({path.stat().st_size / 1e6:.1f} MB)")

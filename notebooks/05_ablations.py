@@ -86,6 +86,8 @@ rows = ablations.summarise({name: benchmark.read_results(path) for name, path in
 record_in = prof.manifest(manifest)
 if record_in:
     mf.record(record_in, f"run-ablations-{profile}", "run", out / "ablations.json")
+    mf.record(record_in, f"tasks-ablation-{profile}", "tasks", task_dir)
+benchmark.record_runs(record_in, "ablation", runs, profile)
 display(Markdown(tables.ablation_table(rows)))
 
 # %%

@@ -101,6 +101,7 @@ record_in = prof.manifest(manifest)
 if record_in:
     mf.record(record_in, f"run-suite-{profile}", "run", out / "suite.md")
     mf.record(record_in, f"tasks-conflict-{profile}", "tasks", task_dir)
+benchmark.record_runs(record_in, "suite", runs, profile)
 display(Markdown(table))
 if bp.costly and bp.costly_tasks:
     print(f"{list(bp.costly)}: on the first {bp.costly_tasks} tasks per arm count, paired on those")
@@ -140,6 +141,8 @@ team_table = beyond.team_table(team_rows)
 (out / "teams.json").write_text(json.dumps(team_rows, indent=1))
 if record_in:
     mf.record(record_in, f"run-teams-{profile}", "run", out / "teams.md")
+    mf.record(record_in, f"tasks-teams-{profile}", "tasks", Path(data_dir) / "teams")
+benchmark.record_runs(record_in, "teams", team_runs, profile)
 display(Markdown(team_table))
 
 # %% [markdown]
@@ -185,4 +188,5 @@ crowded_md = beyond.crowded_table(crowded)
 if record_in:
     mf.record(record_in, f"run-crowded-{profile}", "run", out / "crowded.md")
     mf.record(record_in, f"tasks-crowded-{profile}", "tasks", crowded_dir)
+benchmark.record_runs(record_in, "crowded", crowded_runs, profile)
 display(Markdown(crowded_md))

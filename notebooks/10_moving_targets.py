@@ -41,6 +41,7 @@ checkpoints_dir = ""       # "": the shipped checkpoints/ folder
 checkpoints_profile = None  # which models: <model>_<checkpoints_profile>.* (None: the profile's)
 seed = 0
 workers = None
+manifest = None            # None: the profile's (cpu, paper: the kit's data_manifest.json); "": none
 
 # %%
 import json
@@ -49,6 +50,7 @@ from pathlib import Path
 import numpy as np
 from IPython.display import Markdown, display
 
+from dgmap import manifest as mf
 from dgmap.experiments import benchmark, moving, profiles
 from dgmap.planner import run_episode
 from dgmap.viz import recording, render
@@ -62,6 +64,7 @@ prof = profiles.get(profile)
 mp = prof.moving
 models = checkpoints_profile or prof.models
 workers = workers or mp.workers
+record_in = prof.manifest(manifest)
 print(f"{mp.per_arms} moving-target tasks at each of {mp.arms} arms; {mp.latency} s charged per call, "
       f"a call due every {mp.replan_steps} steps; sweep {mp.sweep_latencies} s at {mp.sweep_arms} arms")
 
@@ -95,6 +98,11 @@ display(Markdown("| arms | tasks | mean target speed over 10 s, m/s (median of t
 fixed_rows, fixed_md = moving.fixed_table(run, mp.arms)
 (out / "moving.md").write_text(fixed_md)
 (out / "moving.json").write_text(json.dumps(fixed_rows, indent=1))
+if record_in:
+    mf.record(record_in, f"tasks-moving-{profile}", "tasks", run.tasks)
+    mf.record(record_in, f"run-moving-{profile}", "run", out / "moving.md")
+benchmark.record_runs(record_in, "moving", {**run.fixed, moving.CEILING: run.ceiling,
+                                            moving.CEILING_LINE: run.ceiling_line}, profile)
 display(Markdown(fixed_md))
 
 # %% [markdown]
@@ -109,6 +117,9 @@ ceiling = {r["arms"]: r["rate"] for r in fixed_rows if r["row"] == moving.CEILIN
 fig = moving.plot_sweep(sweep, ceiling)
 fig.savefig(out / "latency_sweep.png", dpi=120)
 (out / "sweep.json").write_text(json.dumps(sweep, indent=1))
+if record_in:
+    mf.record(record_in, f"run-moving-sweep-{profile}", "run", out / "sweep.json")
+benchmark.record_runs(record_in, "moving-sweep", {f"latency-{c:g}": p for c, p in run.sweep.items()}, profile)
 display(Markdown("| seconds per call | " + " | ".join(f"{n} arms" for n in mp.sweep_arms) + " |\n|---|"
                  + "---|" * len(mp.sweep_arms) + "\n" + "\n".join(
                      f"| {c:g} | " + " | ".join(f"{r['success']}/{r['episodes']}" for r in sweep
@@ -126,6 +137,9 @@ display(Markdown("| seconds per call | " + " | ".join(f"{n} arms" for n in mp.sw
 measured_rows, measured_md = moving.measured_table(run, mp.arms)
 (out / "measured.md").write_text(measured_md)
 (out / "measured.json").write_text(json.dumps(measured_rows, indent=1))
+if record_in:
+    mf.record(record_in, f"run-moving-measured-{profile}", "run", out / "measured.md")
+benchmark.record_runs(record_in, "moving-measured", run.measured, profile)
 display(Markdown(measured_md))
 
 # %% [markdown]

@@ -358,3 +358,42 @@ def test_an_explicit_steps_wins_over_the_paper_profiles_epochs(tiny_single, tmp_
     history = tr.train(tiny_single, tmp_path / "paper.safetensors",
                        replace(cfg, batch_size=8, warmup_steps=1, val_every=1000), progress=False)
     assert len(history["loss"]) == 2
+
+
+def test_the_paper_profile_trains_every_network_for_two_steps_and_plans_a_task(tmp_path_factory):
+    """No GPU has run the paper profile: its networks (both diffusion models at paper size, the
+    one-step student, the baselines' paper LSTMs) train for an explicit 2 steps on tiny data
+    (the profile's schedules and batches otherwise), and DG-MAP and both baselines plan a 3-arm
+    task with them, so a user with a GPU finds the profile working."""
+    from dataclasses import replace
+
+    from dgmap.cli import train_config
+    from dgmap.data import collect
+    from dgmap.experiments import baselines, benchmark
+    from dgmap.models import distil, train as tr
+    from dgmap.planner import run_episode
+    from dgmap.world import tasks
+    from dgmap.world.env import WorldConfig
+
+    root = tmp_path_factory.mktemp("paper")
+    data, ckpt = root / "data", root / "checkpoints"
+    made = {kind: collect.collect(collect.CollectConfig(kind=kind, seed=3, shard_size=3), count, data / kind,
+                                  progress=False) for kind, count in (("single", 3), ("dual", 2), ("multi", 2))}
+    paths = benchmark.checkpoint_paths(ckpt, "paper")
+    for model in ("single", "dual"):
+        cfg = train_config("paper", model, steps=2)
+        assert cfg.model.down_dims == (256, 512, 1024)
+        history = tr.train(made[model], paths[model], replace(cfg, batch_size=8, warmup_steps=1, val_every=1000),
+                           progress=False)
+        assert len(history["loss"]) == 2 and np.isfinite(history["loss"]).all()
+    student = replace(profiles.get("paper").train.student, pairs=16, steps=2, batch_size=8, warmup_steps=1, val_pairs=8, val_every=1000, chunk=8)
+    distil.distil(paths["single"], made["single"], paths["single-1step"], student, progress=False)
+    for name in ("baseline-ld", "baseline-ed"):
+        cfg = profiles.baseline("paper", name)
+        assert cfg.hidden == 256 and cfg.batch_size == 2048
+        log = baselines.train_bc(data, paths[name], replace(cfg, steps=2, batch_size=8), progress=False)
+        assert paths[name].exists(), log
+    task = tasks.generate_task(3, "easy", np.random.default_rng(0), "paper-3arm")
+    for planner in ("dgmap", "baseline-ld", "baseline-ed"):
+        ep = run_episode(benchmark.make_planner(planner, ckpt, "paper"), task, WorldConfig(max_steps=6))
+        assert ep.error is None and ep.calls and ep.steps > 0, (planner, ep.error)  # it planned and moved

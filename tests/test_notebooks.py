@@ -67,6 +67,11 @@ def test_make_reproduce_smoke_runs_every_notebook_in_order(tmp_path, kernel):
     assert {"dataset-single-s0", "checkpoint-dual-smoke", "tasks-test-smoke", "run-benchmark-dgmap-smoke",
             "run-benchmark-birrt-centralized-smoke", "run-ablations-smoke", "run-tables-smoke",
             "run-pickplace-dgmap-smoke", "run-table4-smoke"} <= names, names
+    assert {"tasks-moving-smoke", "run-moving-smoke", "run-moving-measured-smoke", "run-teams-dgmap-smoke",
+            "run-moving-sweep-smoke", "tasks-crowded-smoke"} <= names, names
+    recorded = {(manifest.parent / e["path"]).resolve() for e in mf.entries(manifest)}
+    written = {p.resolve() for p in runs.rglob("results.jsonl")}
+    assert written and written <= recorded, sorted(map(str, written - recorded))  # every run of the chain
     assert mf.verify(manifest) == []
     table5 = (runs / "08_diffusion_ql" / "table5.md").read_text()
     row3 = next(line for line in table5.splitlines() if line.startswith("| 3 |"))

@@ -1,134 +1,214 @@
-"""Will `make reproduce PROFILE=cpu` fit its budgets on this machine? A one-minute answer.
+"""Will `make reproduce PROFILE=cpu` fit its budgets on this machine? A two-minute answer.
 
-    python tools/pace.py [--steps 60]
+    python tools/pace.py                       # read the probes, estimate every stage
+    python tools/pace.py --record FILE         # ... and keep the readings (JSON)
+    python tools/pace.py --calibrate STAGES.tsv READINGS.json [READINGS.json ...]
 
-Machines of the same kind differ a lot: the cpu profile's single-arm model has trained at 3.7,
-2.9, 1.8, 1.45 and 1.3 optimiser steps per second on this kit's 2-core machines, and the other
-stages slow with it (at 11:16 UTC on 2026-12-17 the expert collection ran 1.46x slower and
-training 1.24x slower than in the run at 6a316de that morning; at 15:00, 1.23x and 1.45x). This times the cpu profile's training step on random batches of
-its shapes (``bench/training.py``'s loop, the kit's way: fused AdamW, EMA) and scales the
-chain's stage minutes, estimated at the pace of the end-to-end run at 6a316de (1.8 steps/s),
-by the ratio. The estimate is a guide for whether to start, not a measurement: the stage table
-of the README is the measurement. The pace also drifts within minutes (on 2026-12-17: 1.67,
-then a real `dgmap train` at 1.42, then 1.32, in four minutes; a run started after readings of
-1.50-1.77 trained at 1.24), so only an estimate well under the budget says "start".
+Machines of the same kind differ a lot, and not alike for every kind of work: on one run a
+training-step probe alone underestimated stage 01 (expert data: BiRRT queries in PyBullet
+worlds) by 1.9x and stage 04's benchmark (planning calls) by 2.1x. So three probes, one per
+kind of stage, each a fixed piece of the chain's own work timed here:
+
+* ``train``: optimiser steps of the cpu profile's single-arm network on random batches of its
+  shapes (``bench/training.py``'s loop, the kit's way: fused AdamW, EMA), steps per second;
+* ``expert``: the dual-arm collector's first slots (:func:`dgmap.data.collect.run_slot`: task
+  draws, BiRRT, replay in the world, observations), slots per second;
+* ``plan``: DG-MAP episodes with the shipped cpu models on fixed hard 6-arm test tasks (the
+  planning calls, the world's steps and checks of a benchmark), episodes per second.
+
+Each stage is scaled by its own kind's ratio to the reading taken right before the stage ran
+in the reference run (:data:`REFERENCE`). ``--calibrate`` prints the constants a new run gives:
+its stage minutes (``stages.tsv``) beside the readings recorded before each part of it.
+
+The estimate is a guide for whether to start, not a measurement: the stage table of the README
+is the measurement. The pace also drifts within minutes (on 2026-12-17 the training probe read
+1.67, 1.42, 1.32 steps/s within four minutes), so only an estimate well under the budget says
+"start". Run it on an idle machine: a busy one understates the pace.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
 import platform
 import sys
+import time
 from pathlib import Path
 
 KIT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(KIT))
 
-from bench.training import WAYS, time_steps  # noqa: E402
-from dgmap.experiments import profiles  # noqa: E402
+KINDS = ("train", "expert", "plan")
+"""The probes, each the pace of one kind of stage's work (units: per second)."""
 
-REFERENCE_PACE = 1.8
-"""Steps per second of the cpu profile's training in the end-to-end run at 6a316de."""
+STAGE_KIND = {"01_collect_data": "expert", "02_train_models": "train", "03_planner_walkthrough": "plan",
+              "04_baselines": "train", "04_benchmark": "plan", "05_ablations": "plan", "06_tables": "plan",
+              "07_pick_and_place": "plan", "08_diffusion_ql": "train", "09_beyond_the_paper": "plan",
+              "10_moving_targets": "plan"}
+"""Which probe scales each stage: the kind of work most of its minutes go to (notebook 04's
+baselines and 08 mostly train; 08's benchmark rows make it a mix)."""
 
-_TRAIN_STEPS = profiles.CPU.train.single.steps + profiles.CPU.train.dual.steps
-_STUDENT = profiles.CPU.train.student
-_STUDENT_PAIR_MINUTES = 3.0 * _STUDENT.pairs / 100_000 * 1.99 / REFERENCE_PACE
-"""The student's teacher targets: 3 min for 100,000 pairs measured on 2026-12-20 beside its
-2000 training steps at 1.99 steps/s."""
-
-STAGES = {
-    # stage: (minutes at REFERENCE_PACE, where the figure comes from)
-    "01 expert data": (22.7, "18.1 min measured with Ha et al.'s end effector (make collect "
-                       "PROFILE=cpu on a fresh clone at 15acd6c, 2026-12-19, single 80 s, dual 895 s, "
-                       "multi 51 s) where this script read 2.26 steps/s; 11.1 with the thin tool at 6a316de"),
-    "02 two diffusion models": ((_TRAIN_STEPS + _STUDENT.steps) / REFERENCE_PACE / 60 + 6.2
-                                + _STUDENT_PAIR_MINUTES + 1.0,
-                                f"{_TRAIN_STEPS} steps (the cpu profile's two models) and the student's "
-                                f"{_STUDENT.steps} (16.8 min measured at 1.99 steps/s, the same step cost) at "
-                                f"{REFERENCE_PACE} steps/s, plus that run's 6.2 min of evaluations, the "
-                                "student's teacher targets and about 1 min for its reaching check"),
-    "03 walkthrough": (0.4, "measured"),
-    # Notebook 04_baselines: the clones (6.0 + 8.7 min measured at about 2.4 steps/s on the new
-    # world's cpu data) and the DAgger rounds of the cpu profile (ED 3, LD 2: 13.0 + 3.9 min measured
-    # on 2026-12-20 where this script read 3.17 steps/s; docs/baselines.md).
-    "04 baselines": ((6.0 + 8.7) * 2.4 / REFERENCE_PACE + (13.0 + 3.9) * 3.17 / REFERENCE_PACE,
-                     "the clones 6.0 + 8.7 min at about 2.4 steps/s, DAgger ED 13.0 + LD 3.9 min at 3.17"),
-    "04 benchmark": (40.9 - 8.1 + (6.2 + 4.5) * 2.4 / REFERENCE_PACE,
-                     "that run's 44.6 min, less 3.7 for cloning 8000 steps not 12,000, less the "
-                     "clones' 8.1 (now in 04 baselines), plus the clones' runs on the 612 tasks "
-                     "(6.2 + 4.5 min measured on 2 workers at about 2.4 steps/s)"),
-    "05 ablations": (13.5, "that run's 16.1 for 11 settings, +0.4 for a 12th, -3.0 with the two DDPM-100 rows on 3 tasks per arm count, not 5"),
-    "06 tables": (0.1, "measured"),
-    "07 pick-and-place": (19.1 * 3.37 / REFERENCE_PACE,
-                          "both layouts x six planners x 50 trials and the staggered layout with three "
-                          "objects per arm x six planners x 20 trials: 19.1 min measured on a clone at "
-                          "3315b28 (2026-12-24, 2 workers, 12.0 min until an asset-writing race stopped "
-                          "it, 7.1 min resumed; a whole run at 72ba5ae took 11.9), this script reading "
-                          "3.37 steps/s right after"),
+REFERENCE = {
+    # stage: (minutes, probe readings taken right before it ran). The regeneration of issue 45
+    # replaces these with its own (`--calibrate`); until then the stage minutes of the run at
+    # f6c298a (docs/run.md) and stage 10's at a92011e-3b159e3, at the training probe's pace of
+    # that time and no reading of the other probes (they scale as the training probe does).
+    "01_collect_data": (14.7, {"train": 1.8}),
+    "02_train_models": (21.6, {"train": 1.8}),
+    "03_planner_walkthrough": (0.5, {"train": 1.8}),
+    "04_baselines": (15.8, {"train": 1.8}),
+    "04_benchmark": (34.3, {"train": 1.8}),
+    "05_ablations": (7.8, {"train": 1.8}),
+    "06_tables": (0.1, {"train": 1.8}),
+    "07_pick_and_place": (19.1, {"train": 1.8}),
+    "08_diffusion_ql": (10.1, {"train": 1.8}),
+    "09_beyond_the_paper": (23.1, {"train": 1.8}),
+    "10_moving_targets": (42.7, {"train": 1.8}),
 }
-MOVING_MINUTES = 42.7
-"""Stage 10's minutes: the run at a92011e (36.5), the rows added at c38b43c (5.7) and the
-8-arm filmstrip at 3b159e3 (0.4)."""
-LATER = {
-    # stages with budgets of their own, after 01-07
-    "08 DiffusionQL": (25.0 * 1.52 / REFERENCE_PACE,
-                       "25.0 min measured on the clone of the run at a480456 (b51f3be, 2026-12-17), "
-                       "where the training ran at about 1.52 steps/s"),
-    "09 beyond the paper": (34.4 * 3.17 / REFERENCE_PACE,
-                            "34.4 min measured on a clone at bad9a60 (2026-12-20) with a fresh-clone "
-                            "make test beside it for 17 min; the pace was not read that hour, this "
-                            "machine's of that morning was 3.17 steps/s"),
-    "10 moving targets": (MOVING_MINUTES,
-                          "measured on a clone at a92011e, c38b43c and 3b159e3 (2026-12-25, 2 workers; the "
-                          "machine shared with a distillation and a conflict-suite run for most of "
-                          "it, so an overestimate; the pace was not read)"),
-}
-LATER_BUDGETS = {"08 DiffusionQL": 45.0, "09 beyond the paper": 60.0, "10 moving targets": 60.0}
-STAGE_BUDGETS = {"07 pick-and-place": 40.0}
-"""Stages of 01-07 with a budget of their own (minutes on 2 cores; issue 39: stage 07)."""
-BUDGET = 165.0
-"""Minutes for stages 01-07 on a 2-core machine (150, then 165 once the DAgger baselines and
-Table 4's controls joined them)."""
+BUDGETS = {("01_collect_data", "07_pick_and_place"): 165.0, ("07_pick_and_place",): 40.0,
+           ("08_diffusion_ql",): 45.0, ("09_beyond_the_paper",): 60.0, ("10_moving_targets",): 60.0,
+           ("01_collect_data", "10_moving_targets"): 330.0}
+"""Minutes on a 2-core machine: a pair is a span of stages (first, last), one stage alone its
+own budget; the whole chain 01-10 in at most 330 (issue 45)."""
 MARGIN = 0.8
-"""Start only below this share of the budget: the pace drifts by a quarter within minutes."""
+"""Start only below this share of a budget: the pace drifts by a quarter within minutes."""
+
+TRAIN_STEPS = 60
+EXPERT_SLOTS = 40
+PLAN_TASKS = 8
 
 
-def main(argv=None) -> float:
+def probe_train(steps: int = TRAIN_STEPS) -> float:
+    from bench.training import WAYS, time_steps
+    from dgmap.experiments import profiles
+
+    parts = time_steps(profiles.train("cpu", "single"), WAYS["kit"], steps)
+    return 1.0 / sum(parts.values())
+
+
+def probe_expert(slots: int = EXPERT_SLOTS) -> float:
+    from dgmap.data import collect
+
+    cfg = collect.CollectConfig(kind="dual", seed=0)
+    collect.run_slot(cfg, 10**6)                      # warm-up (PyBullet, first draws), not timed
+    t0 = time.perf_counter()
+    for s in range(slots):
+        collect.run_slot(cfg, s)
+    return slots / (time.perf_counter() - t0)
+
+
+def probe_plan(count: int = PLAN_TASKS) -> float:
+    from dgmap.experiments import benchmark
+    from dgmap.planner import run_episode
+    from dgmap.world import tasks
+
+    planner = benchmark.make_planner("dgmap", benchmark.shipped_checkpoints(), "cpu")
+    chosen = list(tasks.generate_tasks(6, "hard", count + 1, seed=0, split="test"))
+    run_episode(planner, chosen[0])                   # warm-up (models, PyBullet), not timed
+    t0 = time.perf_counter()
+    for task in chosen[1:]:
+        run_episode(planner, task)
+    return count / (time.perf_counter() - t0)
+
+
+PROBES = {"train": probe_train, "expert": probe_expert, "plan": probe_plan}
+
+
+def read_probes() -> dict[str, float]:
+    torch_threads = os.environ.get("OMP_NUM_THREADS")
+    readings = {}
+    for kind in KINDS:
+        t0 = time.perf_counter()
+        readings[kind] = PROBES[kind]()
+        print(f"  probe {kind:<7} {readings[kind]:7.3f} /s  ({time.perf_counter() - t0:.0f} s)", flush=True)
+    readings["load"] = os.getloadavg()[0]
+    readings["when"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    readings["machine"] = f"{platform.machine()}, {os.cpu_count()} cores, OMP_NUM_THREADS={torch_threads}"
+    return readings
+
+
+def scale(stage: str, readings: dict) -> float:
+    """The factor on the reference minutes of ``stage``: the reference reading of its kind over
+    the reading here (the training probe's where the reference has no reading of that kind)."""
+    _, ref = REFERENCE[stage]
+    kind = STAGE_KIND[stage] if STAGE_KIND[stage] in ref else "train"
+    return ref[kind] / readings[kind]
+
+
+def estimate(readings: dict) -> dict[str, float]:
+    return {stage: minutes * scale(stage, readings) for stage, (minutes, _) in REFERENCE.items()}
+
+
+def report(minutes: dict[str, float]) -> list[str]:
+    stages = list(REFERENCE)
+    lines = []
+    for stage in stages:
+        kind = STAGE_KIND[stage]
+        lines.append(f"  {stage:<24} {minutes[stage]:6.1f} min  (probe: {kind}; {REFERENCE[stage][0]:.1f} in the reference run)")
+    for span, budget in BUDGETS.items():
+        first, last = span[0], span[-1]
+        chosen = stages[stages.index(first):stages.index(last) + 1]
+        total = sum(minutes[s] for s in chosen)
+        name = first[:2] if len(chosen) == 1 else f"{first[:2]}-{last[:2]}"
+        verdict = ("fits" if total <= MARGIN * budget else f"is within {(1 - MARGIN) * 100:.0f}% of"
+                   if total <= budget else f"does not fit (over by {total - budget:.0f} min)")
+        lines.append(f"  stages {name:<8} {total:6.1f} min: {verdict} the {budget:.0f}-minute budget")
+    return lines
+
+
+def calibrate(stages_tsv: str, readings_files: list[str]) -> dict[str, tuple[float, dict]]:
+    """The REFERENCE of a run: each stage's minutes from ``stages_tsv`` beside the readings
+    taken before the part of the run it belongs to. A readings file may name the stages it
+    was read before (``"stages": [...]``); one without covers every stage not yet covered."""
+    rows = [r for r in csv.reader(Path(stages_tsv).read_text().splitlines(), delimiter="\t") if r]
+    got = {name: float(sec) / 60 for name, sec, *_ in rows}
+    parts = [json.loads(Path(f).read_text()) for f in readings_files]
+    out = {}
+    for stage, minutes in got.items():
+        reading = next((p for p in parts if stage in p.get("stages", ())), None) or \
+            next((p for p in parts if "stages" not in p), None)
+        if reading is None:
+            raise SystemExit(f"{stage}: no readings file names it (and none covers every stage)")
+        out[stage] = (round(minutes, 1), {k: round(reading[k], 3) for k in KINDS})
+    return out
+
+
+def main(argv=None) -> dict[str, float] | None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=60, help="timed training steps")
+    ap.add_argument("--record", help="write the probes' readings here (JSON)")
+    ap.add_argument("--stages", nargs="*", default=None,
+                    help="with --record: the stages these readings are taken before (default: all)")
+    ap.add_argument("--calibrate", nargs="+", metavar=("STAGES_TSV", "READINGS"),
+                    help="a run's stages.tsv and the readings files of its parts: print REFERENCE")
     args = ap.parse_args(argv)
+    if args.calibrate:
+        if len(args.calibrate) < 2:
+            ap.error("--calibrate needs a stages.tsv and at least one readings file")
+        ref = calibrate(args.calibrate[0], args.calibrate[1:])
+        print("REFERENCE = {")
+        for stage, (minutes, reading) in ref.items():
+            print(f"    {stage!r}: ({minutes}, {reading}),")
+        print("}")
+        return None
     load = os.getloadavg()[0]
     if load > 0.5:
-        print(f"warning: the machine is busy (load {load:.1f} over the last minute): torch's two threads "
+        print(f"warning: the machine is busy (load {load:.1f} over the last minute): the probes "
               "share the cores with it, and the pace below is understated", file=sys.stderr)
-    config = profiles.train("cpu", "single")
-    parts = time_steps(config, WAYS["kit"], args.steps)
-    pace = 1.0 / sum(parts.values())
-    scale = REFERENCE_PACE / pace
-    print(f"{platform.machine()}, {os.cpu_count()} cores: the cpu profile trains at {pace:.2f} steps/s "
-          f"here ({REFERENCE_PACE} in the run at 6a316de): stages x {scale:.2f}")
-    total = 0.0
-    for stage, (minutes, source) in STAGES.items():
-        total += minutes * scale
-        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({minutes:.1f} at {REFERENCE_PACE} steps/s: {source})")
-    if total <= MARGIN * BUDGET:
-        verdict = "fits"
-    elif total <= BUDGET:
-        verdict = f"is within {(1 - MARGIN) * 100:.0f}% of"
-    else:
-        verdict = f"does not fit (over by {total - BUDGET:.0f} min)"
-    print(f"  {'estimate, 01-07':<24} {total:6.1f} min: {verdict} the {BUDGET:.0f}-minute budget")
-    for stage, budget in STAGE_BUDGETS.items():
-        minutes = STAGES[stage][0] * scale
-        fits = "fits" if minutes <= MARGIN * budget else "is near or over"
-        print(f"  {stage:<24} {minutes:6.1f} min: {fits} its own {budget:.0f}-minute budget")
-    for stage, (minutes, source) in LATER.items():
-        fits = "fits" if minutes * scale <= MARGIN * LATER_BUDGETS[stage] else "is near or over"
-        print(f"  {stage:<24} {minutes * scale:6.1f} min   ({source}): {fits} its "
-              f"{LATER_BUDGETS[stage]:.0f}-minute budget")
-    print(f"  break-even pace: {REFERENCE_PACE * sum(m for m, _ in STAGES.values()) / BUDGET:.2f} steps/s")
-    return total
+    readings = read_probes()
+    if args.record:
+        if args.stages:
+            unknown = [s for s in args.stages if s not in REFERENCE]
+            if unknown:
+                ap.error(f"--stages: unknown stages {unknown} (known: {list(REFERENCE)})")
+            readings["stages"] = args.stages
+        Path(args.record).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.record).write_text(json.dumps(readings, indent=1) + "\n")
+    minutes = estimate(readings)
+    print(f"{readings['machine']}, load {readings['load']:.1f}:")
+    print("\n".join(report(minutes)))
+    return minutes
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from dataclasses import asdict, fields, is_dataclass
 from functools import partial
@@ -490,6 +491,23 @@ def _moving_fields(ep) -> dict:
 
 
 # -- the run --------------------------------------------------------------------------------------
+
+def slug(label: str) -> str:
+    """A row's label as a folder or manifest name: "DG-MAP + goal line" -> "dg-map-goal-line"."""
+    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
+
+
+def record_runs(manifest: str | Path | None, stage: str, runs: dict, profile: str) -> None:
+    """Each run's results.jsonl in ``manifest`` as ``run-<stage>-<slug(row)>-<profile>`` (none
+    when ``manifest`` is None or empty): a notebook records every row it ran, not its tables
+    alone."""
+    if not manifest:
+        return
+    from dgmap import manifest as mf
+
+    for name, path in runs.items():
+        mf.record(manifest, f"run-{stage}-{slug(str(name))}-{profile}", "run", path)
+
 
 def read_results(*paths: str | Path) -> list[dict]:
     """Records of one or more ``results.jsonl`` files (or run folders). A torn last line (a run

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import json
 import os
-import re
 from pathlib import Path
 
 import numpy as np
 
 from dgmap.experiments import ablations, suites
-from dgmap.experiments.benchmark import counted, met_conflict
+from dgmap.experiments.benchmark import counted, met_conflict, slug
 from dgmap.experiments.stats import exact_paired, holm, wilson
 from dgmap.world import tasks as tasks_mod
 
@@ -261,10 +260,6 @@ def crowded_failure(r: dict) -> str | None:
     return "step limit"
 
 
-def _slug(label: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
-
-
 def run_crowded(data_dir, out, arms, per_arms: int, workers: int, checkpoints, models: str,
                 max_steps: int, seed: int = 0, rows=CROWDED_ROWS, dgmap_options=None,
                 node_budget: int | None = None) -> tuple[Path, dict[str, Path]]:
@@ -281,7 +276,7 @@ def run_crowded(data_dir, out, arms, per_arms: int, workers: int, checkpoints, m
     for label, planner, options in rows:
         searched = planner.startswith("dgmap")
         runs[label] = benchmark.run_benchmark(
-            folder, planner, Path(out) / _slug(label), workers,
+            folder, planner, Path(out) / slug(label), workers,
             checkpoints=checkpoints, profile=models,
             options={**(dict(dgmap_options or {}) if searched else {}), **options},
             world={"max_steps": max_steps}, node_budget=node_budget if searched else None)

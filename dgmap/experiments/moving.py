@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dgmap.experiments import benchmark
-from dgmap.experiments.benchmark import counted, read_results
+from dgmap.experiments.benchmark import counted, read_results, slug
 from dgmap.experiments.stats import exact_paired, wilson
 
 LED = "DG-MAP, goal line and leading the target"
@@ -63,10 +63,6 @@ class MovingRun:
     ceiling_line: Path
     measured: dict[str, Path]
     sweep: dict[float, Path]
-
-
-def slug(label: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", label.lower()).strip("-")
 
 
 def make_tasks(data_dir, arms, per_arms: int, seed: int = 0, bucket: str = "medium") -> Path:

@@ -359,7 +359,10 @@ SMOKE = Profile(
 CPU = Profile(
     name="cpu",
     # About 3000 + 3000 for the training issue, in minutes on 2 cores (README: figures).
-    collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2),
+    # A quarter of the single-arm goals drawn Ha et al.'s way: a model trained so solved 148 of
+    # their 150 one-arm files against 145 without, and the kit's own 150 of 150 either way
+    # (docs/tasks.md, "Single-arm reach"; python tools/widened_single.py --share 0.25).
+    collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2, theirs_goals=0.25),
     train=_models("cpu"),
     # 8000 behaviour-cloning steps each (12,000 took 5.2 and 5.9 min in the run at 6a316de).
     # DAgger within its stage's 25 minutes (docs/baselines.md): 4 rounds of 128 tasks and 2000 steps
@@ -417,7 +420,8 @@ CPU = Profile(
 PAPER = Profile(
     name="paper",
     # Ha et al. scale is hundreds of thousands of steps per kind: use a Ray cluster.
-    collect=CollectProfile(single=100_000, dual=100_000, multi=20_000, workers=32, backend="ray"),
+    collect=CollectProfile(single=100_000, dual=100_000, multi=20_000, workers=32, backend="ray",
+                           theirs_goals=0.25),
     train=_models("paper"),
     # DAgger at scale: more rounds, 15x the states per round, rollouts on a Ray cluster. Not run
     # here (docs/baselines.md): the rounds' curve of this scale is its own to read.

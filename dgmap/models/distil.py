@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from dgmap.data import dataset as ds
+from dgmap.io import checkout_relative
 from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.train import (WindowDraws, device, ema_of, load_checkpoint, save_checkpoint,
                                 update, window_observations)
@@ -133,7 +134,7 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
     if len(val_streams):
         val = teacher_pairs(teacher, Windows(data, teacher.config, val_streams), config.val_pairs,
                             config, config.seed + 1)
-    history = {"config": config.to_dict(), "teacher": str(teacher_path), "loss": [], "val": []}
+    history = {"config": config.to_dict(), "teacher": checkout_relative(teacher_path), "loss": [], "val": []}
     if val is not None:
         history["teacher_ddim"] = {str(s): distance(teacher, val, s) for s in (1, 2)}
     model = teacher.config.model
@@ -171,7 +172,7 @@ def distil(teacher_path: str | Path, data_path: str | Path, out: str | Path,
         bar.close()
     history["seconds"] = time.perf_counter() - t0
     save_checkpoint(out, ema.module.eval(), data_path=data_path,
-                    extra={"distil": config.to_dict(), "teacher": str(teacher_path)})
+                    extra={"distil": config.to_dict(), "teacher": checkout_relative(teacher_path)})
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
 

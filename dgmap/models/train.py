@@ -33,6 +33,7 @@ from dgmap.data import dataset as ds
 from dgmap.world import observation
 from dgmap.models.diffusion import DiffusionPolicy, ModelConfig
 from dgmap.errors import DgmapError
+from dgmap.io import checkout_relative
 from dgmap.models.windows import Windows, split_streams
 
 CHECKPOINT_VERSION = 1
@@ -246,7 +247,7 @@ def save_checkpoint(path: str | Path, policy: DiffusionPolicy, data_path: str | 
             "max_joint_step": str(float(policy.max_joint_step)), "git_revision": _git_revision(),
             "dataset": "", "dataset_sha256": ""}
     if data_path is not None:
-        meta["dataset"] = str(data_path)
+        meta["dataset"] = checkout_relative(data_path)
         try:
             from dgmap.manifest import artifact_sha256
 
