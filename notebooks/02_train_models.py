@@ -223,8 +223,11 @@ print(f"student, best of {samples}: success {reach_student['success']:.3f} [{lo:
       f"over {reach_student['tasks']} tasks (the teacher's: {reach['success']:.3f})")
 if train_models:
     path = train.save_checkpoint(student_path, student, half=True, data_path=data_paths["single"])
+    history_path = Path(f"{path}.history.json")           # its history beside it (the teacher's path in it)
+    history_path.write_text(Path(f"{student_fp32}.history.json").read_text())
     if record_in:
         mf.record(record_in, f"checkpoint-single-1step-{profile}", "checkpoint", path, model="single",
                   profile=profile, config=student.config.to_dict(),
                   dataset=checkout_relative(data_paths["single"]), teacher=checkout_relative(fp16["single"]))
+        mf.record(record_in, f"checkpoint-single-1step-{profile}-history", "history", history_path)
     print(f"student: {path} ({path.stat().st_size / 1e6:.1f} MB)")

@@ -2,6 +2,7 @@
 plans in one network pass."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -126,19 +127,28 @@ def test_a_student_that_ignores_its_noise_is_flagged_and_the_shipped_one_keeps_i
     assert itself.ratio == pytest.approx(1.0) and itself.to_teacher < 1e-9
 
 
-def test_repair_samples_the_shipped_dual_student_when_asked_and_refuses_an_unknown_source(tmp_path):
+def test_repair_samples_a_dual_student_when_asked_and_refuses_an_unknown_source(tmp_path):
     """``repair_proposals=student`` gives Repair the one-step dual-arm model (a model that
-    predicts the sample, from its own checkpoint); a folder without it, or another name, is
+    predicts the sample, from its own checkpoint ``dual-1step_<profile>``): here one distilled
+    for a few steps from the shipped dual-arm model; a folder without it, or another name, is
     refused by name."""
-    from dgmap.experiments.benchmark import BenchmarkError, make_planner
+    from dgmap.experiments.benchmark import BenchmarkError, checkpoint_paths, make_planner
 
-    planner = make_planner("dgmap", options={"repair_proposals": "student"})
+    with_student, without = tmp_path / "with", tmp_path / "without"
+    for folder in (with_student, without):                   # every shipped model but a dual student
+        folder.mkdir()
+        for f in profiles.shipped_checkpoints().iterdir():
+            if not f.name.startswith("dual-1step"):
+                (folder / f.name).symlink_to(f)
+    shipped = checkpoint_paths(None, "cpu")["dual"]
+    data = collect.collect(CollectConfig(kind="dual", seed=4, shard_size=2), 2, tmp_path / "dual", progress=False)
+    distil.distil(shipped, data, checkpoint_paths(with_student, "cpu")["dual-1step"],
+                  replace(profiles.get("smoke").train.student, pairs=32, steps=2, val_pairs=8, chunk=32),
+                  progress=False)
+    planner = make_planner("dgmap", checkpoints=with_student, options={"repair_proposals": "student"})
     assert planner.dual.config.model == "dual" and planner.dual.config.prediction == "sample"
-    assert make_planner("dgmap").dual.config.prediction != "sample"
-    for f in profiles.shipped_checkpoints().iterdir():        # every model but the dual student
-        if not f.name.startswith("dual-1step"):
-            (tmp_path / f.name).symlink_to(f)
+    assert make_planner("dgmap", checkpoints=with_student).dual.config.prediction != "sample"
     with pytest.raises(BenchmarkError, match="dual-arm student"):
-        make_planner("dgmap", checkpoints=tmp_path, options={"repair_proposals": "student"})
+        make_planner("dgmap", checkpoints=without, options={"repair_proposals": "student"})
     with pytest.raises(BenchmarkError, match="repair_proposals"):
         make_planner("dgmap", options={"repair_proposals": "fast"})

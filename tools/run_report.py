@@ -6,7 +6,9 @@ RUNS_DIR is a run's folder (``runs/cpu``): the time per stage (``stages.tsv``) a
 stages' budgets, Tables 1-2 in one (``tables.headline_table`` on notebook 04's results), then
 each notebook's tables as the notebook wrote them (06's Tables 1-2 and
 ablations, 07's Table 4 on both layouts and with three objects per arm, 08's Table 5, its paired comparison and its critics,
-09's conflict-dense suite and teams). With ``--figures`` the notebooks' main figures are copied
+09's conflict-dense suite, teams and crowded bucket, 10's moving-target tables). A file
+``commits.tsv`` in RUNS_DIR (stage, commit: a run split in parts) adds each stage's commit to
+the stage table. With ``--figures`` the notebooks' main figures are copied
 there and linked. A table the run has not written yet is named as missing, so a page made
 mid-run says how far the run got.
 """
@@ -25,8 +27,9 @@ sys.path.insert(0, str(KIT))
 from dgmap import io  # noqa: E402
 from dgmap.experiments import tables  # noqa: E402
 
-BUDGETS = {"01-07": 165.0, "08": 45.0, "09": 60.0}
-"""Minutes on a 2-core machine for stages 01-07, 08 and 09 (the issues' budgets)."""
+BUDGETS = {"01-07": 165.0, "08": 45.0, "09": 60.0, "10": 60.0, "01-10": 330.0}
+"""Minutes on a 2-core machine for stages 01-07, 08, 09, 10 and the whole chain (the issues'
+budgets)."""
 
 TABLES = [
     ("Tables 1-2: the benchmark, 3-8 arms (notebooks 04, 06)", "06_tables/tables.md"),
@@ -41,6 +44,9 @@ TABLES = [
     ("DiffusionQL's critics (notebook 08)", "08_diffusion_ql/critics.md"),
     ("Beyond the paper: the conflict-dense suite (notebook 09)", "09_beyond_the_paper/suite.md"),
     ("Beyond the paper: teams of 10-16 arms (notebook 09)", "09_beyond_the_paper/teams.md"),
+    ("Beyond the paper: the crowded bucket (notebook 09)", "09_beyond_the_paper/crowded.md"),
+    ("Moving targets: every call charged the same (notebook 10)", "10_moving_targets/moving.md"),
+    ("Moving targets: each call charged its own wall time (notebook 10)", "10_moving_targets/measured.md"),
 ]
 
 FIGURES = [
@@ -50,22 +56,30 @@ FIGURES = [
     "06_tables/latency_vs_arms.png", "07_pick_and_place/filmstrip-paper.png",
     "07_pick_and_place/filmstrip-staggered.png", "08_diffusion_ql/training.png",
     "09_beyond_the_paper/suite.png", "09_beyond_the_paper/latency_arms.png",
+    "10_moving_targets/latency_sweep.png", "10_moving_targets/filmstrip.png",
 ]
 
 
 def stage_rows(stages: Path) -> list[str]:
-    """The stage table: each stage's minutes (its last run, where it ran twice), the sums of the
-    budgeted groups against their budgets."""
+    """The stage table: each stage's minutes (its last run, where it ran twice) and, where the
+    run folder has a ``commits.tsv``, its commit; the sums of the budgeted groups against their
+    budgets."""
     latest = tables.stage_minutes(stages)
-    rows = ["| stage | minutes |", "|---|---|"]
-    rows += [f"| {stage} | {minutes:.1f} |" for stage, minutes in latest.items()]
+    commits = {}
+    if (stages.parent / "commits.tsv").exists():
+        commits = dict(line.split("\t")[:2] for line in (stages.parent / "commits.tsv").read_text().splitlines()
+                       if line.strip())
+    rows = ["| stage | minutes | commit |" if commits else "| stage | minutes |", "|---|---|---|" if commits else "|---|---|"]
+    rows += [f"| {stage} | {minutes:.1f} |" + (f" {commits.get(stage, '')} |" if commits else "")
+             for stage, minutes in latest.items()]
     groups = {"01-07": [s for s in latest if s[:2] <= "07"], "08": [s for s in latest if s[:2] == "08"],
-              "09": [s for s in latest if s[:2] == "09"]}
+              "09": [s for s in latest if s[:2] == "09"], "10": [s for s in latest if s[:2] == "10"],
+              "01-10": list(latest)}
+    pad = " |" if commits else ""
     for group, members in groups.items():
         if members:
             total = sum(latest[s] for s in members)
-            rows.append(f"| **stages {group}** | **{total:.1f}** (budget {BUDGETS[group]:.0f}) |")
-    rows.append(f"| **all** | **{sum(latest.values()):.1f}** |")
+            rows.append(f"| **stages {group}** | **{total:.1f}** (budget {BUDGETS[group]:.0f}) |{pad}")
     return rows
 
 

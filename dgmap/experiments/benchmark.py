@@ -155,7 +155,9 @@ def _diffusion(kind: str, paths: dict[str, Path], options: dict):
     single = _single(paths, cfg)
     dual_path = paths["dual-1step" if cfg.repair_proposals == "student" else "dual"]
     if cfg.repair_proposals == "student" and not dual_path.exists():
-        raise BenchmarkError(f"repair_proposals=student: no dual-arm student at {dual_path}")
+        raise BenchmarkError(f"repair_proposals=student: no dual-arm student at {dual_path} (the chain "
+                             "distils only the single-arm one; make it with dgmap.models.distil.distil"
+                             f"({paths['dual']}, <the dual-arm dataset>, {dual_path}): docs/moving.md)")
     dual = None if not cfg.search.repair or cfg.repair_model == "single" else load_checkpoint(
         dual_path, "dual", layout=single.config.layout).eval()
     return planner.DGMAP(single, dual, cfg)
