@@ -28,3 +28,22 @@ def test_every_pin_of_the_project_is_what_is_installed_and_the_environment_file_
         assert importlib.metadata.version(name).split("+")[0] == version, name   # torch: 2.13.0+cpu
     conda = (ROOT / "environment.yml").read_text()
     assert [n for n in pins if f"{n}=={pins[n]}" not in conda] == []
+
+
+def test_every_shipped_checkpoint_is_in_the_manifest_and_matches_it():
+    """What a fresh clone holds of the chain's artifacts (checkpoints/, their histories and
+    DAgger records) is each recorded in data_manifest.json, and `dgmap manifest verify` finds
+    every one as recorded (the data and runs it lists are not in a clone: not made yet)."""
+    import subprocess
+
+    from dgmap import manifest
+
+    shipped = subprocess.run(["git", "ls-files", "checkpoints"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    entries = manifest.entries(ROOT / "data_manifest.json")
+    recorded = {e["path"]: e["name"] for e in entries}
+    assert shipped and [f for f in shipped if f not in recorded] == []
+    mine = [recorded[f] for f in shipped]
+    assert manifest.verify(ROOT / "data_manifest.json", mine) == []
+    stale = [e["path"] for e in entries if e["path"].startswith("checkpoints/") and e["path"] not in shipped]
+    assert stale == []                                    # no entry for a checkpoint no longer shipped

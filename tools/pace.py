@@ -39,6 +39,11 @@ from pathlib import Path
 
 KIT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(KIT))
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"   # the expert and planning probes run as the chain's workers do: one thread
+TRAIN_THREADS = os.cpu_count() or 1
+"""Torch threads of the training probe: notebook 02's kernel trains with every core (no
+OMP_NUM_THREADS in `make reproduce`), whatever this shell sets."""
 
 KINDS = ("train", "expert", "plan")
 """The probes, each the pace of one kind of stage's work (units: per second)."""
@@ -53,19 +58,20 @@ baselines and 08 mostly train; 08's benchmark rows make it a mix)."""
 REFERENCE = {
     # stage: (minutes, probe readings taken right before it ran). The regeneration of issue 45
     # replaces these with its own (`--calibrate`); until then the stage minutes of the run at
-    # f6c298a (docs/run.md) and stage 10's at a92011e-3b159e3, at the training probe's pace of
-    # that time and no reading of the other probes (they scale as the training probe does).
-    "01_collect_data": (14.7, {"train": 1.8}),
-    "02_train_models": (21.6, {"train": 1.8}),
-    "03_planner_walkthrough": (0.5, {"train": 1.8}),
-    "04_baselines": (15.8, {"train": 1.8}),
-    "04_benchmark": (34.3, {"train": 1.8}),
-    "05_ablations": (7.8, {"train": 1.8}),
-    "06_tables": (0.1, {"train": 1.8}),
-    "07_pick_and_place": (19.1, {"train": 1.8}),
-    "08_diffusion_ql": (10.1, {"train": 1.8}),
-    "09_beyond_the_paper": (23.1, {"train": 1.8}),
-    "10_moving_targets": (42.7, {"train": 1.8}),
+    # f6c298a (docs/run.md), whose training probe read 5.2 steps/s, and stage 10's at
+    # a92011e-3b159e3 (not read; taken as the same); no reading of the other probes then (they
+    # scale as the training probe does).
+    "01_collect_data": (14.7, {"train": 5.2}),
+    "02_train_models": (21.6, {"train": 5.2}),
+    "03_planner_walkthrough": (0.5, {"train": 5.2}),
+    "04_baselines": (15.8, {"train": 5.2}),
+    "04_benchmark": (34.3, {"train": 5.2}),
+    "05_ablations": (7.8, {"train": 5.2}),
+    "06_tables": (0.1, {"train": 5.2}),
+    "07_pick_and_place": (19.1, {"train": 5.2}),
+    "08_diffusion_ql": (10.1, {"train": 5.2}),
+    "09_beyond_the_paper": (23.1, {"train": 5.2}),
+    "10_moving_targets": (42.7, {"train": 5.2}),
 }
 BUDGETS = {("01_collect_data", "07_pick_and_place"): 165.0, ("07_pick_and_place",): 40.0,
            ("08_diffusion_ql",): 45.0, ("09_beyond_the_paper",): 60.0, ("10_moving_targets",): 60.0,
@@ -84,7 +90,14 @@ def probe_train(steps: int = TRAIN_STEPS) -> float:
     from bench.training import WAYS, time_steps
     from dgmap.experiments import profiles
 
-    parts = time_steps(profiles.train("cpu", "single"), WAYS["kit"], steps)
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(TRAIN_THREADS)
+    try:
+        parts = time_steps(profiles.train("cpu", "single"), WAYS["kit"], steps)
+    finally:
+        torch.set_num_threads(before)
     return 1.0 / sum(parts.values())
 
 
@@ -117,7 +130,6 @@ PROBES = {"train": probe_train, "expert": probe_expert, "plan": probe_plan}
 
 
 def read_probes() -> dict[str, float]:
-    torch_threads = os.environ.get("OMP_NUM_THREADS")
     readings = {}
     for kind in KINDS:
         t0 = time.perf_counter()
@@ -125,7 +137,8 @@ def read_probes() -> dict[str, float]:
         print(f"  probe {kind:<7} {readings[kind]:7.3f} /s  ({time.perf_counter() - t0:.0f} s)", flush=True)
     readings["load"] = os.getloadavg()[0]
     readings["when"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    readings["machine"] = f"{platform.machine()}, {os.cpu_count()} cores, OMP_NUM_THREADS={torch_threads}"
+    readings["machine"] = (f"{platform.machine()}, {os.cpu_count()} cores; training probe on {TRAIN_THREADS} "
+                           "torch threads, the others on 1")
     return readings
 
 
