@@ -39,7 +39,7 @@ from tqdm import tqdm
 from dgmap.data import expert
 from dgmap.errors import DgmapError
 from dgmap.experiments import baselines
-from dgmap.io import atomic_write_json
+from dgmap.io import atomic_write_json, checkout_relative
 from dgmap.runner import Runner, check_request, claim_folder
 from dgmap.world import tasks as tasks_mod
 
@@ -304,7 +304,7 @@ def run(model: str, data_dir: str | Path, out: str | Path, bc: baselines.BCConfi
     # how many processes ran it is no setting of the result (labels are seeded per task)
     rounds = {k: v for k, v in asdict(cfg).items() if k not in ("workers", "backend")}
     settings = {"model": model, "bc": asdict(bc), "dagger": rounds,
-                "init": None if init is None else str(init), "data": str(data_dir)}
+                "init": None if init is None else checkout_relative(init), "data": checkout_relative(data_dir)}
     claim_folder(work, "settings.json", settings, "DAgger run", DAggerError)
     rounds_path = work / "rounds.json"
     table = json.loads(rounds_path.read_text()) if rounds_path.exists() else []

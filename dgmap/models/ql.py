@@ -41,6 +41,7 @@ from torch import nn
 
 from dgmap.data import dataset as ds
 from dgmap.errors import DgmapError
+from dgmap.io import checkout_relative
 from dgmap.models.diffusion import DiffusionPolicy
 from dgmap.models.windows import Windows, frames, split_streams
 from dgmap.world import collision, kinematics, observation, ur5
@@ -597,7 +598,7 @@ def train_ql(data_path: str | Path, init: str | Path, out: str | Path, config: Q
     history["seconds"] = time.perf_counter() - t0
     say("held-out ranking:", json.dumps(history["ranking_after"]))
     save_checkpoint(out, ema.module, data_path=data_path, half=True,
-                    extra={"ql": config.to_dict(), "init": str(init)})
+                    extra={"ql": config.to_dict(), "init": checkout_relative(init)})
     save_critic(critic_path(out), critic)
     Path(f"{out}.history.json").write_text(json.dumps(history))
     return history
@@ -635,7 +636,7 @@ def train_critic(data_path: str | Path, actor_path: str | Path, out: str | Path,
     _, train_set, val_set = critic_sets(data_path, actor.config, config, world, progress is True)
     critic = SegmentCritic(actor, config.critic)
     fit = CriticFit(critic, train_set, config.critic_lr, config.tau, config.batch_size, config.seed)
-    history = {"config": config.to_dict(), "actor": str(actor_path), "critic_rows": len(train_set),
+    history = {"config": config.to_dict(), "actor": checkout_relative(actor_path), "critic_rows": len(train_set),
                "colliding_share": float((train_set.kind == 2).mean()),
                "ranking_before": ranking(critic, val_set), "critic_loss": []}
     total = config.critic_steps + config.steps
