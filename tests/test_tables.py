@@ -105,11 +105,16 @@ def test_the_run_report_gathers_a_runs_tables_and_names_those_not_written_yet(tm
                     "--figures", str(tmp_path / "docs" / "figures" / "run")], check=True)
     text = page.read_text()
     assert "| 02_train_models | 20.0 |" in text
-    assert "| **stages 01-07** | **30.0** (budget 165) |" in text and "| **all** | **60.0** |" in text
+    assert "| **stages 01-07** | **30.0** (budget 165) |" in text
+    assert "| **stages 01-10** | **60.0** (budget 330) |" in text and "commit" not in text.split("## Tables")[0]
     assert "| DG-MAP | 0.99 |" in text
     assert "(not written yet: `07_pick_and_place/table4.md`)" in text
     assert "![06_tables/success_vs_arms.png](figures/run/06_tables-success_vs_arms.png)" in text
     assert (tmp_path / "docs" / "figures" / "run" / "06_tables-success_vs_arms.png").read_bytes() == b"png"
+    (runs / "commits.tsv").write_text("01_collect_data\tabc1234\n02_train_models\tdef5678\n")  # a run in parts
+    subprocess.run([sys.executable, str(tool), str(runs), "--out", str(page)], check=True)
+    text = page.read_text()
+    assert "| 01_collect_data | 10.0 | abc1234 |" in text and "| 09_beyond_the_paper | 30.0 |  |" in text
 
 
 def test_the_exact_paired_test_stays_exact_past_a_thousand_discordant_pairs():
