@@ -361,7 +361,7 @@ CPU = Profile(
     # About 3000 + 3000 for the training issue, in minutes on 2 cores (README: figures).
     # A quarter of the single-arm goals drawn Ha et al.'s way: a model trained so solved 148 of
     # their 150 one-arm files against 145 without, and the kit's own 150 of 150 either way
-    # (docs/tasks.md, "Single-arm reach"; python tools/widened_single.py --share 0.25).
+    # (docs/data.md, "Goals drawn Ha et al.'s way"; python tools/widened_single.py --share 0.25).
     collect=CollectProfile(single=3000, dual=3000, multi=600, workers=2, theirs_goals=0.25),
     train=_models("cpu"),
     # 8000 behaviour-cloning steps each (12,000 took 5.2 and 5.9 min in the run at 6a316de).
