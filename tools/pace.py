@@ -56,22 +56,22 @@ STAGE_KIND = {"01_collect_data": "expert", "02_train_models": "train", "03_plann
 baselines and 08 mostly train; 08's benchmark rows make it a mix)."""
 
 REFERENCE = {
-    # stage: (minutes, probe readings taken right before it ran). The regeneration of issue 45
-    # replaces these with its own (`--calibrate`); until then the stage minutes of the run at
-    # f6c298a (docs/run.md), whose training probe read 5.2 steps/s, and stage 10's at
-    # a92011e-3b159e3 (not read; taken as the same); no reading of the other probes then (they
-    # scale as the training probe does).
-    "01_collect_data": (14.7, {"train": 5.2}),
-    "02_train_models": (21.6, {"train": 5.2}),
-    "03_planner_walkthrough": (0.5, {"train": 5.2}),
-    "04_baselines": (15.8, {"train": 5.2}),
-    "04_benchmark": (34.3, {"train": 5.2}),
-    "05_ablations": (7.8, {"train": 5.2}),
-    "06_tables": (0.1, {"train": 5.2}),
-    "07_pick_and_place": (19.1, {"train": 5.2}),
-    "08_diffusion_ql": (10.1, {"train": 5.2}),
-    "09_beyond_the_paper": (23.1, {"train": 5.2}),
-    "10_moving_targets": (42.7, {"train": 5.2}),
+    # stage: (minutes, probe readings taken right before it ran): the regeneration of issue 45
+    # (docs/results.md, "The regeneration on the final code"), by `--calibrate runs/cpu/stages.tsv
+    # runs/cpu/pace-part2.json PART1`, where PART1 is part 1's readings with its training probe
+    # (2.264, read on one thread under OMP_NUM_THREADS=1) times 1.63, the ratio of the probe on
+    # 2 threads to 1 on the idle machine (3.63/2.19, 3.69/2.22, 2.85/1.81).
+    "01_collect_data": (10.3, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "02_train_models": (30.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "03_planner_walkthrough": (0.5, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "04_baselines": (15.7, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "04_benchmark": (25.4, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "05_ablations": (6.5, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "06_tables": (0.1, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "07_pick_and_place": (11.1, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "08_diffusion_ql": (25.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "09_beyond_the_paper": (33.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
+    "10_moving_targets": (25.5, {"train": 3.16, "expert": 3.865, "plan": 3.015}),
 }
 BUDGETS = {("01_collect_data", "07_pick_and_place"): 165.0, ("07_pick_and_place",): 40.0,
            ("08_diffusion_ql",): 45.0, ("09_beyond_the_paper",): 60.0, ("10_moving_targets",): 60.0,

@@ -39,6 +39,7 @@ TABLES = [
     ("Table 4 beyond the paper: three objects per arm, the staggered layout (notebook 07)",
      "07_pick_and_place/table4-staggered-k3.md"),
     ("Table 5: DiffusionQL (notebook 08)", "08_diffusion_ql/table5.md"),
+    ("Table 5's grid: actor x pick, one factor at a time (notebook 08)", "08_diffusion_ql/table5_grid.md"),
     ("Table 5, episode by episode (notebook 08)", "08_diffusion_ql/paired.md"),
     ("Table 5 on pick-and-place (notebook 08)", "08_diffusion_ql/table5_pickplace.md"),
     ("DiffusionQL's critics (notebook 08)", "08_diffusion_ql/critics.md"),
