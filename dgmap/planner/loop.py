@@ -59,7 +59,8 @@ class PlannerConfig:
     repair_proposals: str = "diffusion"
     """Which dual-arm model the kit's loaders give Repair: 'diffusion' (the dual-arm model by
     ``sampler`` in ``denoise_steps``) or 'student' (its one-step student, checkpoint
-    ``dual-1step_<profile>``: docs/speed.md, "The dual-arm student")."""
+    ``dual-1step_<profile>``: docs/moving.md, "The dual-arm student for Repair, judged
+    again"; not shipped: distil one as that section says)."""
     hold_plan: bool = True
     deadlock_breaker: bool = True
     """An arm short of its target that held in the previous call may not hold again unless
