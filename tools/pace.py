@@ -55,23 +55,27 @@ STAGE_KIND = {"01_collect_data": "expert", "02_train_models": "train", "03_plann
 """Which probe scales each stage: the kind of work most of its minutes go to (notebook 04's
 baselines and 08 mostly train; 08's benchmark rows make it a mix)."""
 
+_PART1 = {"train": 3.69, "expert": 3.936, "plan": 3.106}
+_PART2 = {"train": 3.16, "expert": 3.865, "plan": 3.015}
 REFERENCE = {
     # stage: (minutes, probe readings taken right before it ran): the regeneration of issue 45
     # (docs/results.md, "The regeneration on the final code"), by `--calibrate runs/cpu/stages.tsv
     # runs/cpu/pace-part2.json PART1`, where PART1 is part 1's readings with its training probe
     # (2.264, read on one thread under OMP_NUM_THREADS=1) times 1.63, the ratio of the probe on
-    # 2 threads to 1 on the idle machine (3.63/2.19, 3.69/2.22, 2.85/1.81).
-    "01_collect_data": (10.3, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "02_train_models": (30.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "03_planner_walkthrough": (0.5, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "04_baselines": (15.7, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "04_benchmark": (25.4, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "05_ablations": (6.5, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "06_tables": (0.1, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "07_pick_and_place": (11.1, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "08_diffusion_ql": (25.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "09_beyond_the_paper": (33.8, {"train": 3.69, "expert": 3.936, "plan": 3.106}),
-    "10_moving_targets": (25.5, {"train": 3.16, "expert": 3.865, "plan": 3.015}),
+    # 2 threads to 1 on the idle machine (3.63/2.19, 3.69/2.22, 2.85/1.81: `python -c "import
+    # sys; sys.path[:0] = ['tools', '.']; import pace; [print(t, pace.probe_train()) for t in (1, 2)
+    # if not setattr(pace, 'TRAIN_THREADS', t)]"`).
+    "01_collect_data": (10.3, _PART1),
+    "02_train_models": (30.8, _PART1),
+    "03_planner_walkthrough": (0.5, _PART1),
+    "04_baselines": (15.7, _PART1),
+    "04_benchmark": (25.4, _PART1),
+    "05_ablations": (6.5, _PART1),
+    "06_tables": (0.1, _PART1),
+    "07_pick_and_place": (11.1, _PART1),
+    "08_diffusion_ql": (25.8, _PART1),
+    "09_beyond_the_paper": (33.8, _PART1),
+    "10_moving_targets": (25.5, _PART2),
 }
 BUDGETS = {("01_collect_data", "07_pick_and_place"): 165.0, ("07_pick_and_place",): 40.0,
            ("08_diffusion_ql",): 45.0, ("09_beyond_the_paper",): 60.0, ("10_moving_targets",): 60.0,
